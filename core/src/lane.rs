@@ -1,0 +1,197 @@
+//! The private lane abstraction every fast-path kernel is written against (DESIGN "Fast path").
+//!
+//! A kernel body is written once, generic over [`Lane`]; it is instantiated for [`Wide`]
+//! (`wide::f32x8`, or `f32` under the `force-scalar` feature) over the bulk of a column and for
+//! `f32` over the tail, so the tail and the scalar build run the very same arithmetic. No lane
+//! operation here is fused or approximated, which is what lets the projection and splat kernels
+//! be bit-identical to `reference::<f32>`.
+
+use core::ops::{Add, BitAnd, BitOr, Div, Mul, Not, Sub};
+use wide::f32x8;
+
+/// The bulk lane type of the fast path.
+#[cfg(not(feature = "force-scalar"))]
+pub(crate) type Wide = f32x8;
+/// The bulk lane type of the fast path (scalar: `force-scalar` is on).
+#[cfg(feature = "force-scalar")]
+pub(crate) type Wide = f32;
+
+/// `WIDTH` f32 values processed together; see the module docs.
+pub(crate) trait Lane:
+    Copy
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Div<Output = Self>
+{
+    /// Per-lane boolean.
+    type Mask: Copy + BitAnd<Output = Self::Mask> + BitOr<Output = Self::Mask> + Not<Output = Self::Mask>;
+    /// Number of lanes.
+    const WIDTH: usize;
+    /// Every lane set to `v`.
+    fn splat(v: f32) -> Self;
+    /// Lane k = `s[k]`; `s` must hold at least `WIDTH` values.
+    fn load(s: &[f32]) -> Self;
+    /// `s[k]` = lane k; `s` must hold at least `WIDTH` values.
+    fn store(self, s: &mut [f32]);
+    /// Lane k = `start + k` (exact below 2²⁴).
+    fn ramp(start: f32) -> Self;
+    /// Correctly rounded square root.
+    fn sqrt(self) -> Self;
+    /// `self < o`, false when either is NaN.
+    fn lt(self, o: Self) -> Self::Mask;
+    /// `self <= o`, false when either is NaN.
+    fn le(self, o: Self) -> Self::Mask;
+    /// `self > o`, false when either is NaN.
+    fn gt(self, o: Self) -> Self::Mask;
+    /// `self >= o`, false when either is NaN.
+    fn ge(self, o: Self) -> Self::Mask;
+    /// Neither infinite nor NaN.
+    fn finite(self) -> Self::Mask;
+    /// Per lane `if m { a } else { b }`.
+    fn select(m: Self::Mask, a: Self, b: Self) -> Self;
+    /// Bit k set iff lane k of `m` is true.
+    fn bits(m: Self::Mask) -> u32;
+    /// Lane k as f32.
+    fn lane(self, k: usize) -> f32;
+}
+
+impl Lane for f32 {
+    type Mask = bool;
+    const WIDTH: usize = 1;
+    #[inline(always)]
+    fn splat(v: f32) -> Self {
+        v
+    }
+    #[inline(always)]
+    fn load(s: &[f32]) -> Self {
+        s[0]
+    }
+    #[inline(always)]
+    fn store(self, s: &mut [f32]) {
+        s[0] = self;
+    }
+    #[inline(always)]
+    fn ramp(start: f32) -> Self {
+        start
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        libm::sqrtf(self)
+    }
+    #[inline(always)]
+    fn lt(self, o: Self) -> bool {
+        self < o
+    }
+    #[inline(always)]
+    fn le(self, o: Self) -> bool {
+        self <= o
+    }
+    #[inline(always)]
+    fn gt(self, o: Self) -> bool {
+        self > o
+    }
+    #[inline(always)]
+    fn ge(self, o: Self) -> bool {
+        self >= o
+    }
+    #[inline(always)]
+    fn finite(self) -> bool {
+        self.is_finite()
+    }
+    #[inline(always)]
+    fn select(m: bool, a: Self, b: Self) -> Self {
+        if m { a } else { b }
+    }
+    #[inline(always)]
+    fn bits(m: bool) -> u32 {
+        m as u32
+    }
+    #[inline(always)]
+    fn lane(self, _k: usize) -> f32 {
+        self
+    }
+}
+
+impl Lane for f32x8 {
+    type Mask = f32x8;
+    const WIDTH: usize = 8;
+    #[inline(always)]
+    fn splat(v: f32) -> Self {
+        f32x8::splat(v)
+    }
+    #[inline(always)]
+    fn load(s: &[f32]) -> Self {
+        let a: [f32; 8] = s[..8].try_into().expect("load needs 8 lanes");
+        f32x8::from_array(a)
+    }
+    #[inline(always)]
+    fn store(self, s: &mut [f32]) {
+        s[..8].copy_from_slice(&self.to_array());
+    }
+    #[inline(always)]
+    fn ramp(start: f32) -> Self {
+        f32x8::splat(start) + f32x8::from_array([0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0])
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        f32x8::sqrt(self)
+    }
+    #[inline(always)]
+    fn lt(self, o: Self) -> f32x8 {
+        self.simd_lt(o)
+    }
+    #[inline(always)]
+    fn le(self, o: Self) -> f32x8 {
+        self.simd_le(o)
+    }
+    #[inline(always)]
+    fn gt(self, o: Self) -> f32x8 {
+        self.simd_gt(o)
+    }
+    #[inline(always)]
+    fn ge(self, o: Self) -> f32x8 {
+        self.simd_ge(o)
+    }
+    #[inline(always)]
+    fn finite(self) -> f32x8 {
+        self.is_finite()
+    }
+    #[inline(always)]
+    fn select(m: f32x8, a: Self, b: Self) -> Self {
+        m.select(a, b)
+    }
+    #[inline(always)]
+    fn bits(m: f32x8) -> u32 {
+        m.to_bitmask()
+    }
+    #[inline(always)]
+    fn lane(self, k: usize) -> f32 {
+        self.as_array()[k]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn check<L: Lane>() {
+        let v: [f32; 8] = [0.0, -0.0, 1.5, f32::NAN, f32::INFINITY, -2.0, 1e-40, 7.0];
+        let a = L::load(&v);
+        let b = L::splat(1.0);
+        let m = a.lt(b);
+        for k in 0..L::WIDTH {
+            assert_eq!(L::bits(m) >> k & 1 == 1, v[k] < 1.0, "lane {k}");
+            assert_eq!(L::bits(a.finite()) >> k & 1 == 1, v[k].is_finite(), "lane {k}");
+            assert_eq!(L::ramp(3.0).lane(k), 3.0 + k as f32);
+            let s = L::select(m, a, b).lane(k);
+            assert_eq!(s.to_bits(), if v[k] < 1.0 { v[k] } else { 1.0 }.to_bits());
+        }
+    }
+
+    #[test]
+    fn lanes_agree_with_scalar_semantics() {
+        check::<f32>();
+        check::<f32x8>();
+    }
+}

@@ -1,0 +1,68 @@
+#![no_std]
+#![forbid(unsafe_code)]
+#![deny(missing_docs)]
+//! # froth-core
+//!
+//! Screen-space foam for particle water, after Jong-Hyun Kim, "Massive Fluid Simulation Using
+//! a Responsive Interaction Between Surface and Wave Foams" (KCGS 2017). `#![no_std]`, no
+//! allocation, no threads: every buffer is borrowed from the caller through a [`Workspace`].
+//!
+//! ## The frame, stage by stage
+//!
+//! 1. [`camera`]: P = projection·view and Q = P⁻¹ (METHOD eq. 1, 7).
+//! 2. [`project`]: water particles → screen (xp, yp, zp), |Δv| and projected radius rp
+//!    (eq. 1–3), culling what the camera cannot see.
+//! 3. [`splat`]: depth map Z, acceleration map D and a velocity map of the front-most
+//!    particle (eq. 4–5), on tiles with an occupancy bitset so later stages skip empty screen.
+//!
+//! Each stage has a fast path (`wide::f32x8` lanes over structure-of-arrays columns; `f32`
+//! lanes with the `force-scalar` feature) and a plain transcription in [`reference`], generic
+//! over f32 and f64. Each stage's docs state how closely the two agree.
+//!
+//! ## Using it without std
+//!
+//! ```
+//! use froth_core::{AccelSource, Camera, Capacities, Layout, Params, WaterView, Workspace};
+//! use glam::Vec3;
+//!
+//! let camera = Camera::look_at_perspective(
+//!     Vec3::new(0.0, 1.5, 5.0), Vec3::new(0.0, 0.9, 0.0), Vec3::Y,
+//!     45f32.to_radians(), 0.1, 20.0, 160, 90, 2.0,
+//! )?;
+//! let params = Params::for_radius(0.1);
+//! let layout = Layout::new(camera.grid(), Capacities { water: 2 });
+//! // Any memory will do: a static, an engine arena, a GPU readback buffer.
+//! let mut block = [0u64; 16 * 1024];
+//! let mut ws = Workspace::from_pod(layout, &mut block[..layout.bytes().div_ceil(8)])?;
+//!
+//! let (x, y, z) = ([0.0f32, 0.1], [0.9f32, 0.9], [0.0f32, 0.0]);
+//! let (vx, vy, vz) = ([1.0f32, 0.0], [0.0f32; 2], [0.0f32; 2]);
+//! let dv = [0.5f32, 0.0];
+//! let water = WaterView::new([&x, &y, &z], [&vx, &vy, &vz], AccelSource::Magnitude(&dv))?;
+//! let (p, s) = ws.project_and_splat(&camera, &params, &water)?;
+//! assert_eq!(p.kept, 2);
+//! assert!(s.node_writes > 0 && ws.maps().occupied_tiles() > 0);
+//! # Ok::<(), froth_core::Error>(())
+//! ```
+
+pub mod camera;
+pub mod error;
+pub mod grid;
+mod lane;
+pub mod params;
+pub mod project;
+pub mod real;
+pub mod reference;
+pub mod splat;
+pub mod water;
+pub mod workspace;
+
+pub use camera::Camera;
+pub use error::{Error, Result};
+pub use grid::{MAX_NODES, Maps, MapsMut, ScreenGrid, TILE};
+pub use params::{Capacities, Params};
+pub use project::{ProjectConsts, ProjectStats};
+pub use real::Real;
+pub use splat::{SplatConsts, SplatStats};
+pub use water::{AccelSource, WaterView};
+pub use workspace::{Layout, Projected, ProjectedMut, Workspace, WorkspaceParts};

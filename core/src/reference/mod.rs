@@ -1,0 +1,10 @@
+//! The reference implementations: plain scalar transcriptions of METHOD.md, generic over
+//! [`Real`](crate::Real) (f32 as the fast path's oracle, f64 as the accuracy yardstick). Short
+//! and obvious, never optimised; each stage's docs state its tolerance contract against them.
+//! Particles are plain structs here rather than columns, to keep the equations readable.
+
+mod project;
+mod splat;
+
+pub use project::{RefProjected, project};
+pub use splat::{RefMaps, splat};
