@@ -9,6 +9,10 @@ use crate::error::{Error, Result};
 use crate::grid::{MAX_NODES, ScreenGrid};
 use glam::{Mat4, Vec3, Vec4};
 
+/// Most nodes per row or column: node indices are exact in f32 up to 2²⁴ (a grid of
+/// [`MAX_NODES`] nodes could otherwise be 2²⁵ nodes wide).
+const MAX_NODES_PER_AXIS: u64 = 1 << 24;
+
 /// A validated camera: P and Q are finite and Q = P⁻¹.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Camera {
@@ -24,13 +28,23 @@ impl Camera {
     /// of `width × height` pixels and node spacing `spacing` pixels.
     ///
     /// Errors: a zero or non-finite W, H or h, h larger than the screen, a grid over
-    /// [`MAX_NODES`], or a non-finite or non-invertible P.
-    pub fn new(view: Mat4, projection: Mat4, width: u32, height: u32, spacing: f32) -> Result<Self> {
+    /// [`MAX_NODES`] or a row or column over 2²⁴ nodes, or a non-finite or non-invertible P.
+    pub fn new(
+        view: Mat4,
+        projection: Mat4,
+        width: u32,
+        height: u32,
+        spacing: f32,
+    ) -> Result<Self> {
         let dim = |name, v: f32| {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
-                Err(Error::InvalidParam { name, value: v as f64, expected: "finite and > 0" })
+                Err(Error::InvalidParam {
+                    name,
+                    value: v as f64,
+                    expected: "finite and > 0",
+                })
             }
         };
         dim("width", width as f32)?;
@@ -44,19 +58,49 @@ impl Camera {
                 expected: "at most the smaller screen dimension",
             });
         }
-        let nx = libm::floorf(w / spacing) as u64 + 1;
-        let ny = libm::floorf(h / spacing) as u64 + 1;
-        if nx * ny > MAX_NODES {
-            return Err(Error::GridTooLarge { nodes: nx * ny });
+        // Saturating: a tiny spacing must give GridTooLarge, not an overflow.
+        let nx = (libm::floorf(w / spacing) as u64).saturating_add(1);
+        let ny = (libm::floorf(h / spacing) as u64).saturating_add(1);
+        if nx.saturating_mul(ny) > MAX_NODES {
+            return Err(Error::GridTooLarge {
+                nodes: nx.saturating_mul(ny),
+            });
+        }
+        // The splat forms node coordinates i·h from `i as f32`, exact only below 2²⁴.
+        for (name, v, n) in [("width", w, nx), ("height", h, ny)] {
+            if n > MAX_NODES_PER_AXIS {
+                return Err(Error::InvalidParam {
+                    name,
+                    value: v as f64,
+                    expected: "at most (2^24 - 1)·spacing: 2^24 nodes per row and column",
+                });
+            }
         }
         let p = projection * view;
-        let det = p.determinant();
-        let q = p.inverse();
+        // Invert in f64: f32's inverse loses digits of Q as fast as P's condition number grows,
+        // and back-projection (eq. 7–8) reads every one of them.
+        let p64 = p.as_dmat4();
+        let det = p64.determinant();
+        let q = p64.inverse().as_mat4();
         if !p.is_finite() || !det.is_finite() || det == 0.0 || !q.is_finite() {
-            return Err(Error::SingularCamera { determinant: det });
+            return Err(Error::SingularCamera {
+                determinant: det as f32,
+            });
         }
-        let grid = ScreenGrid { width: w, height: h, spacing, nx: nx as usize, ny: ny as usize };
-        Ok(Self { view, projection, p, q, grid })
+        let grid = ScreenGrid {
+            width: w,
+            height: h,
+            spacing,
+            nx: nx as usize,
+            ny: ny as usize,
+        };
+        Ok(Self {
+            view,
+            projection,
+            p,
+            q,
+            grid,
+        })
     }
 
     /// Right-handed look-at with an OpenGL-style perspective (vertical field of view in
@@ -75,7 +119,13 @@ impl Camera {
     ) -> Result<Self> {
         let aspect = width as f32 / height.max(1) as f32;
         let proj = Mat4::perspective_rh_gl(fov_y, aspect, near, far);
-        Self::new(Mat4::look_at_rh(eye, target, up), proj, width, height, spacing)
+        Self::new(
+            Mat4::look_at_rh(eye, target, up),
+            proj,
+            width,
+            height,
+            spacing,
+        )
     }
 
     /// The view matrix.
@@ -165,13 +215,37 @@ mod tests {
     #[test]
     fn bad_cameras_are_typed_errors() {
         let v = Mat4::IDENTITY;
-        assert!(matches!(Camera::new(v, Mat4::ZERO, 8, 8, 1.0), Err(Error::SingularCamera { .. })));
+        assert!(matches!(
+            Camera::new(v, Mat4::ZERO, 8, 8, 1.0),
+            Err(Error::SingularCamera { .. })
+        ));
         let nan = Mat4::from_diagonal(Vec4::new(f32::NAN, 1.0, 1.0, 1.0));
-        assert!(matches!(Camera::new(v, nan, 8, 8, 1.0), Err(Error::SingularCamera { .. })));
-        assert!(matches!(Camera::new(v, v, 0, 8, 1.0), Err(Error::InvalidParam { name: "width", .. })));
-        assert!(matches!(Camera::new(v, v, 8, 8, 0.0), Err(Error::InvalidParam { name: "spacing", .. })));
-        assert!(matches!(Camera::new(v, v, 8, 8, f32::NAN), Err(Error::InvalidParam { name: "spacing", .. })));
-        assert!(matches!(Camera::new(v, v, 1 << 16, 1 << 16, 1.0), Err(Error::GridTooLarge { .. })));
+        assert!(matches!(
+            Camera::new(v, nan, 8, 8, 1.0),
+            Err(Error::SingularCamera { .. })
+        ));
+        assert!(matches!(
+            Camera::new(v, v, 0, 8, 1.0),
+            Err(Error::InvalidParam { name: "width", .. })
+        ));
+        assert!(matches!(
+            Camera::new(v, v, 8, 8, 0.0),
+            Err(Error::InvalidParam {
+                name: "spacing",
+                ..
+            })
+        ));
+        assert!(matches!(
+            Camera::new(v, v, 8, 8, f32::NAN),
+            Err(Error::InvalidParam {
+                name: "spacing",
+                ..
+            })
+        ));
+        assert!(matches!(
+            Camera::new(v, v, 1 << 16, 1 << 16, 1.0),
+            Err(Error::GridTooLarge { .. })
+        ));
     }
 
     #[test]

@@ -126,7 +126,17 @@ impl<'a> MapsMut<'a> {
         let (t0, t1) = self.tiles.split_at_mut(words);
         let g = self.grid;
         (
-            MapsMut { grid: g, row0: self.row0, rows, depth: d0, accel: a0, vel_x: x0, vel_y: y0, vel_z: z0, tiles: t0 },
+            MapsMut {
+                grid: g,
+                row0: self.row0,
+                rows,
+                depth: d0,
+                accel: a0,
+                vel_x: x0,
+                vel_y: y0,
+                vel_z: z0,
+                tiles: t0,
+            },
             MapsMut {
                 grid: g,
                 row0: self.row0 + rows,
@@ -204,6 +214,11 @@ impl<'a> MapsMut<'a> {
         for tx in i_first / TILE..=i_last / TILE {
             self.tiles[local_ty * wpr + tx / 64] |= 1 << (tx % 64);
         }
+    }
+
+    /// Number of occupied tiles in this band.
+    pub fn occupied_tiles(&self) -> usize {
+        self.tiles.iter().map(|w| w.count_ones() as usize).sum()
     }
 
     /// Read-only view of this band (the whole screen when this is the whole-screen band).

@@ -18,14 +18,13 @@ pub(crate) type Wide = f32;
 
 /// `WIDTH` f32 values processed together; see the module docs.
 pub(crate) trait Lane:
-    Copy
-    + Add<Output = Self>
-    + Sub<Output = Self>
-    + Mul<Output = Self>
-    + Div<Output = Self>
+    Copy + Add<Output = Self> + Sub<Output = Self> + Mul<Output = Self> + Div<Output = Self>
 {
     /// Per-lane boolean.
-    type Mask: Copy + BitAnd<Output = Self::Mask> + BitOr<Output = Self::Mask> + Not<Output = Self::Mask>;
+    type Mask: Copy
+        + BitAnd<Output = Self::Mask>
+        + BitOr<Output = Self::Mask>
+        + Not<Output = Self::Mask>;
     /// Number of lanes.
     const WIDTH: usize;
     /// Every lane set to `v`.
@@ -180,12 +179,12 @@ mod tests {
         let a = L::load(&v);
         let b = L::splat(1.0);
         let m = a.lt(b);
-        for k in 0..L::WIDTH {
-            assert_eq!(L::bits(m) >> k & 1 == 1, v[k] < 1.0, "lane {k}");
-            assert_eq!(L::bits(a.finite()) >> k & 1 == 1, v[k].is_finite(), "lane {k}");
+        for (k, &x) in v.iter().enumerate().take(L::WIDTH) {
+            assert_eq!(L::bits(m) >> k & 1 == 1, x < 1.0, "lane {k}");
+            assert_eq!(L::bits(a.finite()) >> k & 1 == 1, x.is_finite(), "lane {k}");
             assert_eq!(L::ramp(3.0).lane(k), 3.0 + k as f32);
             let s = L::select(m, a, b).lane(k);
-            assert_eq!(s.to_bits(), if v[k] < 1.0 { v[k] } else { 1.0 }.to_bits());
+            assert_eq!(s.to_bits(), if x < 1.0 { x } else { 1.0 }.to_bits());
         }
     }
 

@@ -43,6 +43,28 @@ pub trait Real:
     fn is_finite(self) -> bool;
     /// Saturating conversion to i64 (NaN gives 0).
     fn to_i64(self) -> i64;
+    /// `self.floor().to_i64()`, exactly, without a libm call.
+    #[inline]
+    fn floor_i64(self) -> i64 {
+        let t = self.to_i64();
+        if Self::from_i64(t) > self {
+            t.saturating_sub(1)
+        } else {
+            t
+        }
+    }
+    /// `self.ceil().to_i64()`, exactly, without a libm call.
+    #[inline]
+    fn ceil_i64(self) -> i64 {
+        let t = self.to_i64();
+        if Self::from_i64(t) < self {
+            t.saturating_add(1)
+        } else {
+            t
+        }
+    }
+    /// Conversion from i64 (rounded).
+    fn from_i64(v: i64) -> Self;
 }
 
 macro_rules! impl_real {
@@ -91,9 +113,51 @@ macro_rules! impl_real {
             fn to_i64(self) -> i64 {
                 self as i64
             }
+            #[inline]
+            fn from_i64(v: i64) -> Self {
+                v as $t
+            }
         }
     };
 }
 
 impl_real!(f32, libm::sqrtf, libm::floorf, libm::ceilf);
 impl_real!(f64, libm::sqrt, libm::floor, libm::ceil);
+
+#[cfg(test)]
+mod tests {
+    use super::Real;
+
+    #[test]
+    fn fast_floor_and_ceil_match_libm_on_edge_values() {
+        let xs = [
+            0.0f32,
+            -0.0,
+            0.5,
+            -0.5,
+            1.0,
+            -1.0,
+            2.5,
+            -2.5,
+            1e-40,
+            -1e-40,
+            16777215.5,
+            -16777217.0,
+            9.3e18,
+            -9.3e18,
+            1e30,
+            -1e30,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+            0.999_999_9,
+        ];
+        for x in xs {
+            assert_eq!(x.floor_i64(), x.floor().to_i64(), "floor {x}");
+            assert_eq!(x.ceil_i64(), x.ceil().to_i64(), "ceil {x}");
+            let y = x as f64;
+            assert_eq!(y.floor_i64(), y.floor().to_i64(), "floor {y}");
+            assert_eq!(y.ceil_i64(), y.ceil().to_i64(), "ceil {y}");
+        }
+    }
+}
