@@ -1,6 +1,8 @@
 #![no_std]
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]
+// `!(x > 0.0)` is how the stages say "reject NaN too"; partial_cmp would hide that.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 //! # froth-core
 //!
 //! Screen-space foam for particle water, after Jong-Hyun Kim, "Massive Fluid Simulation Using
@@ -14,10 +16,15 @@
 //!    (eq. 1–3), culling what the camera cannot see.
 //! 3. [`splat`]: depth map Z, acceleration map D and a velocity map of the front-most
 //!    particle (eq. 4–5), on tiles with an occupancy bitset so later stages skip empty screen.
+//! 4. [`curvature`]: mean curvature H and view-space normals of the depth map (§2), on
+//!    occupied tiles only.
+//! 5. [`source`]: the candidate mask (eq. 6), marching squares over it (§4), back-projection of
+//!    the triangles (eq. 7–8) and emission into the [`foam`] pool (eq. 9–10), with random
+//!    numbers from the counter-based hash in [`rng`].
 //!
 //! Each stage has a fast path (`wide::f32x8` lanes over structure-of-arrays columns; `f32`
-//! lanes with the `force-scalar` feature) and a plain transcription in [`reference`], generic
-//! over f32 and f64. Each stage's docs state how closely the two agree.
+//! lanes with the `force-scalar` feature) and a plain transcription in [`mod@reference`],
+//! generic over f32 and f64. Each stage's docs state how closely the two agree.
 //!
 //! ## Using it without std
 //!
@@ -46,23 +53,32 @@
 //! ```
 
 pub mod camera;
+pub mod curvature;
 pub mod error;
+pub mod foam;
 pub mod grid;
 mod lane;
 pub mod params;
 pub mod project;
 pub mod real;
 pub mod reference;
+pub mod rng;
+pub mod source;
 pub mod splat;
 pub mod water;
 pub mod workspace;
 
 pub use camera::Camera;
+pub use curvature::{CurvatureConsts, CurvatureMut, CurvatureStats};
 pub use error::{Error, Result};
+pub use foam::{FoamColumns, FoamKind, FoamParticle, FoamPool, FoamView};
 pub use grid::{MAX_NODES, Maps, MapsMut, ScreenGrid, TILE};
-pub use params::{Capacities, Params};
+pub use params::{Capacities, EmissionArea, Params};
 pub use project::{ProjectConsts, ProjectStats};
 pub use real::Real;
+pub use source::{
+    CandidateMut, Candidates, SourceInput, SourceStats, Triangles, TrianglesMut, sources,
+};
 pub use splat::{SplatConsts, SplatStats};
 pub use water::{AccelSource, WaterView};
 pub use workspace::{Layout, Projected, ProjectedMut, Workspace, WorkspaceParts};

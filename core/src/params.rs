@@ -3,12 +3,25 @@
 
 use crate::error::{Error, Result};
 
-/// The tunable parameters of the stages implemented so far (METHOD §1–§6, §14). Lengths are in
-/// the solver's units (metres in the examples), screen quantities in pixels.
+/// Which area the emission count of METHOD §6 ("Resolution independence") is scaled by.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum EmissionArea {
+    /// A = the triangle's screen area in pixels², A_ref = h_ref²/2 (METHOD §6, default): at the
+    /// default spacing the paper's "γ·d̄ per triangle" holds exactly and the foam density on
+    /// screen does not depend on h.
+    #[default]
+    Screen,
+    /// A = the back-projected world area, A_ref = [`Params::world_reference_area`]: the foam per
+    /// square metre does not depend on the camera.
+    World,
+}
+
+/// The tunable parameters of the stages implemented so far (METHOD §1–§6, §13, §14). Lengths are
+/// in the solver's units (metres in the examples), screen quantities in pixels, times in seconds.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Params {
     /// r, the water particle radius used by the splat (METHOD §1, eq. 3). Use the solver radius
-    /// (×1.5 for the wider footprint of the [M07] port).
+    /// (×1.5 for the wider footprint of the \[M07\] port).
     pub particle_radius: f32,
     /// `radius_ndc_half` (METHOD §1): use the exact 0.5·W factor in eq. 3 (NDC spans 2 units).
     pub radius_ndc_half: bool,
@@ -16,9 +29,46 @@ pub struct Params {
     /// in depth-map units (z'). Default 10·r_p with r_p = 1.5·r.
     pub depth_jump: f32,
     /// δ, the acceleration threshold of candidate nodes (METHOD eq. 6), on the per-frame |Δv|.
+    /// Default 1e-5.
     pub accel_threshold: f32,
-    /// γ, the Weber-proxy weight: foam particles per triangle = γ·d̄ (METHOD eq. 10).
+    /// δ_κ, the optional curvature threshold of candidate nodes (METHOD §3): a node also needs
+    /// |H| > δ_κ. Default 0 = off, so the mask is exactly eq. 6 (a curvature map passed with
+    /// δ_κ = 0 is not read).
+    pub curvature_threshold: f32,
+    /// ε of the control mask (METHOD §13): δ_ij = δ / max(M_ij, ε). Default 1e-3, in (0, 1].
+    pub control_epsilon: f32,
+    /// γ, the Weber-proxy weight: foam particles per triangle = γ·d̄ (METHOD eq. 10). Default 12.
     pub weber_weight: f32,
+    /// n_max, the cap on foam particles emitted per triangle per frame (METHOD §6, §14).
+    /// Default 32.
+    pub max_per_triangle: u32,
+    /// Which area scales the emission count (METHOD §6). Default [`EmissionArea::Screen`].
+    pub emission_area: EmissionArea,
+    /// h_ref, the reference node spacing in pixels: A_ref = h_ref²/2 in
+    /// [`EmissionArea::Screen`] mode (METHOD §6). Default 2 px.
+    pub reference_spacing: f32,
+    /// A_ref in [`EmissionArea::World`] mode (METHOD §6), in world units². INFERRED default:
+    /// half a square of one particle diameter, (2r)²/2.
+    pub world_reference_area: f32,
+    /// ε_v, the spawn velocity jitter as a fraction of U (METHOD §6, §14): the jitter of each
+    /// velocity component is uniform in ±ε_v·U. Default 0.05.
+    pub velocity_jitter: f32,
+    /// U, the scene speed scale in m/s (METHOD §7, §14). Default 1 m/s.
+    pub speed_scale: f32,
+    /// τ_hi / U: water faster than τ_hi makes wave foam (METHOD §7). Emitted foam starts as wave
+    /// foam iff its triangle's water speed is ≥ τ_hi. Default 1.0.
+    pub wave_speed_high: f32,
+    /// τ_lo / U: foam slower than τ_lo becomes surface foam (METHOD §7 hysteresis). Default 0.7;
+    /// must not exceed `wave_speed_high`.
+    pub wave_speed_low: f32,
+    /// Lmin, the shortest initial lifetime in s (METHOD §6, \[I12\]). Default 2 s.
+    pub lifetime_min: f32,
+    /// Lmax, the longest initial lifetime in s (METHOD §6, \[I12\]). Default 5 s.
+    pub lifetime_max: f32,
+    /// d_ref of L0 = Lmin + clamp(d̄/d_ref, 0, 1)·ξ·(Lmax − Lmin) (METHOD §6), on the per-frame
+    /// |Δv|. INFERRED default 0.1 m/s per frame (≈ the velocity change of free fall over one
+    /// 60 Hz frame, i.e. a splash).
+    pub lifetime_accel_ref: f32,
     /// Seed of the counter-based random numbers (emission, jitter).
     pub seed: u64,
 }
@@ -31,7 +81,20 @@ impl Params {
             radius_ndc_half: true,
             depth_jump: 10.0 * 1.5 * r,
             accel_threshold: 1e-5,
+            curvature_threshold: 0.0,
+            control_epsilon: 1e-3,
             weber_weight: 12.0,
+            max_per_triangle: 32,
+            emission_area: EmissionArea::Screen,
+            reference_spacing: 2.0,
+            world_reference_area: 0.5 * (2.0 * r) * (2.0 * r),
+            velocity_jitter: 0.05,
+            speed_scale: 1.0,
+            wave_speed_high: 1.0,
+            wave_speed_low: 0.7,
+            lifetime_min: 2.0,
+            lifetime_max: 5.0,
+            lifetime_accel_ref: 0.1,
             seed: 0x5eed_f0a3,
         }
     }
@@ -41,7 +104,54 @@ impl Params {
         positive("particle_radius", self.particle_radius)?;
         positive("depth_jump", self.depth_jump)?;
         non_negative("accel_threshold", self.accel_threshold)?;
+        non_negative("curvature_threshold", self.curvature_threshold)?;
+        positive("control_epsilon", self.control_epsilon)?;
+        if self.control_epsilon > 1.0 {
+            return Err(invalid(
+                "control_epsilon",
+                self.control_epsilon,
+                "in (0, 1]",
+            ));
+        }
         non_negative("weber_weight", self.weber_weight)?;
+        positive("reference_spacing", self.reference_spacing)?;
+        positive("world_reference_area", self.world_reference_area)?;
+        non_negative("velocity_jitter", self.velocity_jitter)?;
+        positive("speed_scale", self.speed_scale)?;
+        non_negative("wave_speed_low", self.wave_speed_low)?;
+        non_negative("wave_speed_high", self.wave_speed_high)?;
+        if self.wave_speed_low > self.wave_speed_high {
+            return Err(invalid(
+                "wave_speed_low",
+                self.wave_speed_low,
+                "at most wave_speed_high",
+            ));
+        }
+        non_negative("lifetime_min", self.lifetime_min)?;
+        non_negative("lifetime_max", self.lifetime_max)?;
+        if self.lifetime_max < self.lifetime_min {
+            return Err(invalid(
+                "lifetime_max",
+                self.lifetime_max,
+                "at least lifetime_min",
+            ));
+        }
+        positive("lifetime_accel_ref", self.lifetime_accel_ref)?;
+        // Products the stages form once per frame must stay finite too.
+        finite(
+            "reference_spacing² / 2",
+            0.5 * self.reference_spacing * self.reference_spacing,
+        )?;
+        finite(
+            "velocity_jitter·speed_scale",
+            self.velocity_jitter * self.speed_scale,
+        )?;
+        let tau = self.wave_speed_high * self.speed_scale;
+        finite("(wave_speed_high·speed_scale)²", tau * tau)?;
+        finite(
+            "lifetime_max − lifetime_min",
+            self.lifetime_max - self.lifetime_min,
+        )?;
         Ok(())
     }
 }
@@ -53,11 +163,19 @@ impl Default for Params {
     }
 }
 
+fn invalid(name: &'static str, v: f32, expected: &'static str) -> Error {
+    Error::InvalidParam {
+        name,
+        value: v as f64,
+        expected,
+    }
+}
+
 fn positive(name: &'static str, v: f32) -> Result<()> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
-        Err(Error::InvalidParam { name, value: v as f64, expected: "finite and > 0" })
+        Err(invalid(name, v, "finite and > 0"))
     }
 }
 
@@ -65,7 +183,15 @@ fn non_negative(name: &'static str, v: f32) -> Result<()> {
     if v.is_finite() && v >= 0.0 {
         Ok(())
     } else {
-        Err(Error::InvalidParam { name, value: v as f64, expected: "finite and >= 0" })
+        Err(invalid(name, v, "finite and >= 0"))
+    }
+}
+
+fn finite(name: &'static str, v: f32) -> Result<()> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(invalid(name, v, "finite (the factors are too large)"))
     }
 }
 
@@ -82,10 +208,125 @@ mod tests {
 
     #[test]
     fn defaults_are_valid_and_bad_values_are_named() {
-        assert_eq!(Params::default().validate(), Ok(()));
-        let p = Params { particle_radius: 0.0, ..Params::default() };
-        assert!(matches!(p.validate(), Err(Error::InvalidParam { name: "particle_radius", .. })));
-        let p = Params { accel_threshold: f32::NAN, ..Params::default() };
-        assert!(matches!(p.validate(), Err(Error::InvalidParam { name: "accel_threshold", .. })));
+        let d = Params::default();
+        assert_eq!(d.validate(), Ok(()));
+        assert_eq!(
+            (d.accel_threshold, d.weber_weight, d.max_per_triangle),
+            (1e-5, 12.0, 32)
+        );
+        assert_eq!(
+            (d.curvature_threshold, d.velocity_jitter, d.speed_scale),
+            (0.0, 0.05, 1.0)
+        );
+        assert_eq!(
+            (d.lifetime_min, d.lifetime_max, d.reference_spacing),
+            (2.0, 5.0, 2.0)
+        );
+        assert_eq!(d.emission_area, EmissionArea::Screen);
+        let named = |p: Params, name: &str| {
+            assert!(
+                matches!(p.validate(), Err(Error::InvalidParam { name: n, .. }) if n == name),
+                "{name}: {:?}",
+                p.validate()
+            );
+        };
+        named(
+            Params {
+                particle_radius: 0.0,
+                ..d
+            },
+            "particle_radius",
+        );
+        named(
+            Params {
+                accel_threshold: f32::NAN,
+                ..d
+            },
+            "accel_threshold",
+        );
+        named(
+            Params {
+                curvature_threshold: -1.0,
+                ..d
+            },
+            "curvature_threshold",
+        );
+        named(
+            Params {
+                control_epsilon: 0.0,
+                ..d
+            },
+            "control_epsilon",
+        );
+        named(
+            Params {
+                control_epsilon: 2.0,
+                ..d
+            },
+            "control_epsilon",
+        );
+        named(
+            Params {
+                weber_weight: f32::INFINITY,
+                ..d
+            },
+            "weber_weight",
+        );
+        named(
+            Params {
+                reference_spacing: 0.0,
+                ..d
+            },
+            "reference_spacing",
+        );
+        named(
+            Params {
+                world_reference_area: -1.0,
+                ..d
+            },
+            "world_reference_area",
+        );
+        named(
+            Params {
+                velocity_jitter: f32::NAN,
+                ..d
+            },
+            "velocity_jitter",
+        );
+        named(
+            Params {
+                speed_scale: 0.0,
+                ..d
+            },
+            "speed_scale",
+        );
+        named(
+            Params {
+                wave_speed_low: 1.5,
+                ..d
+            },
+            "wave_speed_low",
+        );
+        named(
+            Params {
+                lifetime_max: 1.0,
+                ..d
+            },
+            "lifetime_max",
+        );
+        named(
+            Params {
+                lifetime_accel_ref: 0.0,
+                ..d
+            },
+            "lifetime_accel_ref",
+        );
+        named(
+            Params {
+                reference_spacing: 1e30,
+                ..d
+            },
+            "reference_spacing² / 2",
+        );
     }
 }

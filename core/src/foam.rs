@@ -1,0 +1,399 @@
+//! The foam pool (DESIGN "Data layout"): fixed-capacity structure-of-arrays columns
+//! `x y z vx vy vz life age: f32`, `kind: u8` ([`FoamKind`]) and `id: u32`, borrowed from the
+//! caller. Every column is `bytemuck::Pod`, so an engine can hand over its own memory. The pool
+//! keeps the number of live particles and a running counter of stable ids; particles
+//! `0..len()` are alive, in emission order (stages that remove particles compact stably with
+//! [`FoamPool::retain`]).
+//!
+//! The pool never holds a non-finite value: [`FoamPool::push`] refuses one.
+
+use crate::error::{Error, Result};
+
+/// The type of a foam particle (METHOD §7), stored as its `u8` discriminant in the `kind`
+/// column.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum FoamKind {
+    /// Surface foam: slow, laminar water; follows the flow, long-lived.
+    Surface = 0,
+    /// Wave foam: fast, turbulent water; drag-advected with the wave-pattern correction.
+    Wave = 1,
+    /// Airborne spray: few water neighbours; ballistic.
+    Spray = 2,
+}
+
+impl FoamKind {
+    /// Number of kinds (the length of per-kind statistics arrays, indexed by `kind as usize`).
+    pub const COUNT: usize = 3;
+
+    /// The kind with discriminant `v`, `None` for any other byte.
+    pub fn from_u8(v: u8) -> Option<Self> {
+        match v {
+            0 => Some(Self::Surface),
+            1 => Some(Self::Wave),
+            2 => Some(Self::Spray),
+            _ => None,
+        }
+    }
+}
+
+/// One foam particle, by value.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FoamParticle {
+    /// Position (world).
+    pub pos: [f32; 3],
+    /// Velocity (world units per second).
+    pub vel: [f32; 3],
+    /// Remaining lifetime in seconds.
+    pub life: f32,
+    /// Age in seconds.
+    pub age: f32,
+    /// Type.
+    pub kind: FoamKind,
+    /// Stable id (assigned by the pool on [`FoamPool::push`]).
+    pub id: u32,
+}
+
+impl FoamParticle {
+    /// Whether every f32 field is finite (the pool stores only such particles).
+    pub fn is_finite(&self) -> bool {
+        self.pos.iter().chain(&self.vel).all(|v| v.is_finite())
+            && self.life.is_finite()
+            && self.age.is_finite()
+    }
+}
+
+/// The caller's memory for a pool: every column of the same length (the capacity).
+#[derive(Debug)]
+pub struct FoamColumns<'a> {
+    /// Position x.
+    pub x: &'a mut [f32],
+    /// Position y.
+    pub y: &'a mut [f32],
+    /// Position z.
+    pub z: &'a mut [f32],
+    /// Velocity x.
+    pub vx: &'a mut [f32],
+    /// Velocity y.
+    pub vy: &'a mut [f32],
+    /// Velocity z.
+    pub vz: &'a mut [f32],
+    /// Remaining lifetime (s).
+    pub life: &'a mut [f32],
+    /// Age (s).
+    pub age: &'a mut [f32],
+    /// [`FoamKind`] discriminant.
+    pub kind: &'a mut [u8],
+    /// Stable id.
+    pub id: &'a mut [u32],
+}
+
+impl<'a> FoamColumns<'a> {
+    /// Carves the ten columns of capacity `ids.len()` out of one f32 block of at least
+    /// 8·capacity entries, a kind column and an id column.
+    pub fn carve(f32s: &'a mut [f32], kind: &'a mut [u8], id: &'a mut [u32]) -> Result<Self> {
+        let cap = id.len();
+        if f32s.len() < 8 * cap {
+            return Err(Error::BufferTooSmall {
+                buffer: "foam f32 columns",
+                needed: 8 * cap,
+                got: f32s.len(),
+            });
+        }
+        if kind.len() < cap {
+            return Err(Error::BufferTooSmall {
+                buffer: "foam.kind",
+                needed: cap,
+                got: kind.len(),
+            });
+        }
+        let (x, r) = f32s.split_at_mut(cap);
+        let (y, r) = r.split_at_mut(cap);
+        let (z, r) = r.split_at_mut(cap);
+        let (vx, r) = r.split_at_mut(cap);
+        let (vy, r) = r.split_at_mut(cap);
+        let (vz, r) = r.split_at_mut(cap);
+        let (life, r) = r.split_at_mut(cap);
+        let age = &mut r[..cap];
+        Ok(Self {
+            x,
+            y,
+            z,
+            vx,
+            vy,
+            vz,
+            life,
+            age,
+            kind: &mut kind[..cap],
+            id,
+        })
+    }
+
+    fn check(&self) -> Result<usize> {
+        let n = self.x.len();
+        let lens = [
+            ("foam.y", self.y.len()),
+            ("foam.z", self.z.len()),
+            ("foam.vx", self.vx.len()),
+            ("foam.vy", self.vy.len()),
+            ("foam.vz", self.vz.len()),
+            ("foam.life", self.life.len()),
+            ("foam.age", self.age.len()),
+            ("foam.kind", self.kind.len()),
+            ("foam.id", self.id.len()),
+        ];
+        for (column, got) in lens {
+            if got != n {
+                return Err(Error::LengthMismatch {
+                    column,
+                    expected: n,
+                    got,
+                });
+            }
+        }
+        Ok(n)
+    }
+}
+
+/// Read-only view of the live particles (every column has [`FoamView::len`] entries).
+#[derive(Clone, Copy, Debug)]
+pub struct FoamView<'a> {
+    /// Position x.
+    pub x: &'a [f32],
+    /// Position y.
+    pub y: &'a [f32],
+    /// Position z.
+    pub z: &'a [f32],
+    /// Velocity x.
+    pub vx: &'a [f32],
+    /// Velocity y.
+    pub vy: &'a [f32],
+    /// Velocity z.
+    pub vz: &'a [f32],
+    /// Remaining lifetime (s).
+    pub life: &'a [f32],
+    /// Age (s).
+    pub age: &'a [f32],
+    /// [`FoamKind`] discriminant.
+    pub kind: &'a [u8],
+    /// Stable id.
+    pub id: &'a [u32],
+}
+
+impl FoamView<'_> {
+    /// Live particles.
+    pub fn len(&self) -> usize {
+        self.x.len()
+    }
+    /// Whether no particle is alive.
+    pub fn is_empty(&self) -> bool {
+        self.x.is_empty()
+    }
+    /// Particle `i` by value.
+    pub fn get(&self, i: usize) -> FoamParticle {
+        FoamParticle {
+            pos: [self.x[i], self.y[i], self.z[i]],
+            vel: [self.vx[i], self.vy[i], self.vz[i]],
+            life: self.life[i],
+            age: self.age[i],
+            kind: FoamKind::from_u8(self.kind[i]).unwrap_or(FoamKind::Surface),
+            id: self.id[i],
+        }
+    }
+    /// Live particles of each kind, indexed by `kind as usize`.
+    pub fn count_by_kind(&self) -> [usize; FoamKind::COUNT] {
+        let mut n = [0; FoamKind::COUNT];
+        for &k in self.kind {
+            n[(k as usize).min(FoamKind::COUNT - 1)] += 1;
+        }
+        n
+    }
+}
+
+/// The fixed-capacity foam pool over caller-provided columns (see the module docs).
+#[derive(Debug)]
+pub struct FoamPool<'a> {
+    cols: FoamColumns<'a>,
+    len: usize,
+    next_id: u32,
+}
+
+impl<'a> FoamPool<'a> {
+    /// An empty pool whose first id will be 0. Errors when the columns differ in length.
+    pub fn new(cols: FoamColumns<'a>) -> Result<Self> {
+        Self::with_state(cols, 0, 0)
+    }
+
+    /// A pool whose first `len` entries are alive and whose next id is `next_id` (to resume a
+    /// pool kept in memory across frames). Errors when the columns differ in length, `len`
+    /// exceeds the capacity or a live entry is not finite or has an unknown kind.
+    pub fn with_state(cols: FoamColumns<'a>, len: usize, next_id: u32) -> Result<Self> {
+        let cap = cols.check()?;
+        if len > cap {
+            return Err(Error::BufferTooSmall {
+                buffer: "foam pool",
+                needed: len,
+                got: cap,
+            });
+        }
+        let pool = Self { cols, len, next_id };
+        let v = pool.view();
+        for i in 0..len {
+            if FoamKind::from_u8(v.kind[i]).is_none() || !v.get(i).is_finite() {
+                return Err(Error::InvalidParam {
+                    name: "foam pool entry",
+                    value: i as f64,
+                    expected: "finite, with kind 0, 1 or 2",
+                });
+            }
+        }
+        Ok(pool)
+    }
+
+    /// Most particles the pool holds.
+    pub fn capacity(&self) -> usize {
+        self.cols.x.len()
+    }
+    /// Live particles.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+    /// Whether no particle is alive.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+    /// Free slots.
+    pub fn free(&self) -> usize {
+        self.capacity() - self.len
+    }
+    /// The id the next pushed particle gets (ids wrap around after 2³² particles).
+    pub fn next_id(&self) -> u32 {
+        self.next_id
+    }
+
+    /// Read-only view of the live particles.
+    pub fn view(&self) -> FoamView<'_> {
+        let n = self.len;
+        let c = &self.cols;
+        FoamView {
+            x: &c.x[..n],
+            y: &c.y[..n],
+            z: &c.z[..n],
+            vx: &c.vx[..n],
+            vy: &c.vy[..n],
+            vz: &c.vz[..n],
+            life: &c.life[..n],
+            age: &c.age[..n],
+            kind: &c.kind[..n],
+            id: &c.id[..n],
+        }
+    }
+
+    /// Mutable columns of the live particles (for the advection and lifetime stages). Stages
+    /// writing through it must keep every value finite and every kind valid.
+    pub fn live_mut(&mut self) -> FoamColumns<'_> {
+        let n = self.len;
+        let c = &mut self.cols;
+        FoamColumns {
+            x: &mut c.x[..n],
+            y: &mut c.y[..n],
+            z: &mut c.z[..n],
+            vx: &mut c.vx[..n],
+            vy: &mut c.vy[..n],
+            vz: &mut c.vz[..n],
+            life: &mut c.life[..n],
+            age: &mut c.age[..n],
+            kind: &mut c.kind[..n],
+            id: &mut c.id[..n],
+        }
+    }
+
+    /// Appends `p` with the next id and returns that id; `None` (nothing written, no id used)
+    /// when the pool is full or `p` is not finite. `p.id` is ignored.
+    pub fn push(&mut self, p: FoamParticle) -> Option<u32> {
+        if self.len == self.capacity() || !p.is_finite() {
+            return None;
+        }
+        let (i, id) = (self.len, self.next_id);
+        self.write(i, FoamParticle { id, ..p });
+        self.len += 1;
+        self.next_id = id.wrapping_add(1);
+        Some(id)
+    }
+
+    fn write(&mut self, i: usize, p: FoamParticle) {
+        let c = &mut self.cols;
+        [c.x[i], c.y[i], c.z[i]] = p.pos;
+        [c.vx[i], c.vy[i], c.vz[i]] = p.vel;
+        c.life[i] = p.life;
+        c.age[i] = p.age;
+        c.kind[i] = p.kind as u8;
+        c.id[i] = p.id;
+    }
+
+    /// Keeps the particles for which `keep` is true, in order (a stable compaction); returns
+    /// how many were removed. Ids are kept.
+    pub fn retain(&mut self, mut keep: impl FnMut(&FoamParticle) -> bool) -> usize {
+        let mut w = 0;
+        for r in 0..self.len {
+            let p = self.view().get(r);
+            if keep(&p) {
+                if w != r {
+                    self.write(w, p);
+                }
+                w += 1;
+            }
+        }
+        let removed = self.len - w;
+        self.len = w;
+        removed
+    }
+
+    /// Removes every particle (ids keep counting).
+    pub fn clear(&mut self) {
+        self.len = 0;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn push_view_retain() {
+        let (mut f, mut k, mut id) = ([0f32; 24], [0u8; 3], [0u32; 3]);
+        let mut pool = FoamPool::new(FoamColumns::carve(&mut f, &mut k, &mut id).unwrap()).unwrap();
+        let p = |x: f32, kind| FoamParticle {
+            pos: [x, 0.0, 0.0],
+            vel: [0.0; 3],
+            life: 1.0,
+            age: 0.0,
+            kind,
+            id: 99,
+        };
+        assert_eq!(pool.push(p(f32::NAN, FoamKind::Wave)), None);
+        assert_eq!(pool.push(p(1.0, FoamKind::Wave)), Some(0));
+        assert_eq!(pool.push(p(2.0, FoamKind::Surface)), Some(1));
+        assert_eq!(pool.push(p(3.0, FoamKind::Wave)), Some(2));
+        assert_eq!(pool.push(p(4.0, FoamKind::Wave)), None);
+        assert_eq!(pool.view().count_by_kind(), [1, 2, 0]);
+        assert_eq!(pool.retain(|q| q.pos[0] != 2.0), 1);
+        let v = pool.view();
+        assert_eq!((v.len(), v.x, v.id), (2, &[1.0, 3.0][..], &[0, 2][..]));
+        assert_eq!(
+            pool.push(p(5.0, FoamKind::Spray)).map(|i| (i, pool.len())),
+            Some((3, 3))
+        );
+        assert_eq!(FoamKind::from_u8(2), Some(FoamKind::Spray));
+        assert_eq!(FoamKind::from_u8(3), None);
+    }
+
+    #[test]
+    fn bad_columns_and_state_are_errors() {
+        let (mut f, mut k, mut id) = ([0f32; 15], [0u8; 2], [0u32; 2]);
+        assert!(FoamColumns::carve(&mut f, &mut k, &mut id).is_err());
+        let (mut f, mut k, mut id) = ([f32::NAN; 16], [0u8; 2], [0u32; 2]);
+        let c = FoamColumns::carve(&mut f, &mut k, &mut id).unwrap();
+        assert!(FoamPool::with_state(c, 1, 0).is_err());
+    }
+}

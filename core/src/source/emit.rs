@@ -1,0 +1,193 @@
+//! Emission (METHOD §6 eq. 9–10), scalar per triangle.
+//!
+//! Per triangle t (random numbers ξ from [`crate::rng`], stream (seed, frame, id of t)):
+//!
+//! - **Count**: e = γ·M̄·d̄·(A/A_ref), evaluated as ((γ·M̄)·d̄)·(A/A_ref), with A the screen
+//!   area (pixels², A_ref = h_ref²/2) or the world area ½|(w₁ − w₀)×(w₂ − w₀)| (A_ref =
+//!   `world_reference_area`); n = min(⌊e + ξ₀⌋, n_max), 0 when e is not > 0 (NaN included).
+//!   Below the cap E[n] = e exactly (stochastic rounding is unbiased).
+//! - **Thinning**: with R = Σn requested and F free slots in the pool, if R > F triangle t keeps
+//!   ⌊(C_t·F + φ)/R⌋ − ⌊(C_{t−1}·F + φ)/R⌋ of its n_t, where C_t = n_1 + … + n_t and
+//!   φ ∈ [0, R) is one random integer per frame (systematic sampling, exact integers). Every
+//!   triangle keeps n_t·F/R on average, the total is exactly F, and no part of the screen is
+//!   favoured (a per-triangle stochastic rounding followed by a clamp would favour the first
+//!   triangles in row order).
+//! - **Sample s** (counters 1 + 6s … 6 + 6s): position w₀ + u·(w₁ − w₀) + v·(w₂ − w₀) with
+//!   u, v ~ U[0, 1) folded (u, v ← 1 − u, 1 − v) when u + v > 1, which is uniform on the
+//!   triangle; velocity v̄ + ε_v·U·(2ξ − 1) per component (a jitter uniform in a cube); lifetime
+//!   L0 = Lmin + clamp(d̄/d_ref, 0, 1)·ξ·(Lmax − Lmin); age 0; kind [`FoamKind::Wave`] iff
+//!   |v̄|² ≥ (τ_hi·U)², else [`FoamKind::Surface`] (spray is decided later, by neighbour
+//!   count). A sample with a non-finite value is not written and is counted.
+//!
+//! The particles of triangle t are appended after those of triangle t − 1, in sample order.
+
+use super::{SourceConsts, Triangles};
+use crate::error::Result;
+use crate::foam::{FoamKind, FoamParticle, FoamPool};
+use crate::params::{EmissionArea, Params};
+use crate::rng;
+
+/// What emission did. `requested = emitted + dropped()`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct EmitStats {
+    /// Triangles read.
+    pub triangles: usize,
+    /// Triangles whose count reached n_max.
+    pub capped: usize,
+    /// Σn over the triangles (after the n_max cap).
+    pub requested: usize,
+    /// Particles written to the pool.
+    pub emitted: usize,
+    /// Requested particles thinned away because the pool was full.
+    pub dropped_capacity: usize,
+    /// Particles not written because a value was not finite.
+    pub dropped_non_finite: usize,
+    /// Particles written per kind (indexed by `FoamKind as usize`).
+    pub emitted_by_kind: [usize; FoamKind::COUNT],
+    /// Requested particles not written, per the kind they would have had.
+    pub dropped_by_kind: [usize; FoamKind::COUNT],
+}
+
+impl EmitStats {
+    /// Requested particles not written.
+    pub fn dropped(&self) -> usize {
+        self.dropped_capacity + self.dropped_non_finite
+    }
+}
+
+/// The stream key of triangle `id` in frame `frame`.
+#[inline]
+pub(crate) fn triangle_key(seed: u64, frame: u64, id: u32) -> u64 {
+    rng::key(seed, rng::DOMAIN_EMIT, frame, id as u64)
+}
+
+/// The per-frame thinning offset φ ∈ [0, requested).
+#[inline]
+pub(crate) fn thinning_offset(seed: u64, frame: u64, requested: u64) -> u64 {
+    rng::below(rng::key(seed, rng::DOMAIN_THIN, frame, 0), 0, requested)
+}
+
+/// Particles kept by the triangle whose counts end at cumulative `c_prev`, `c`.
+#[inline]
+pub(crate) fn thinned(c_prev: u64, c: u64, free: u64, requested: u64, phi: u64) -> u64 {
+    let at = |c: u64| (c as u128 * free as u128 + phi as u128) / requested as u128;
+    (at(c) - at(c_prev)) as u64
+}
+
+/// Emits foam from the back-projected triangles of frame `frame` into `pool` (fast path; see
+/// the module docs).
+pub fn emit(
+    params: &Params,
+    frame: u64,
+    tris: &Triangles,
+    pool: &mut FoamPool,
+) -> Result<EmitStats> {
+    // The spacing only matters to marching squares.
+    let k = SourceConsts::<f32>::new(params, 1.0)?;
+    let n = tris.len();
+    let mut stats = EmitStats {
+        triangles: n,
+        ..EmitStats::default()
+    };
+    let mut requested = 0u64;
+    for i in 0..n {
+        let c = count(&k, frame, tris, i);
+        stats.capped += (c == k.max_per_triangle && c > 0) as usize;
+        requested += c as u64;
+    }
+    stats.requested = requested as usize;
+    let free = pool.free() as u64;
+    let phi = if requested > free {
+        thinning_offset(k.seed, frame, requested)
+    } else {
+        0
+    };
+    let mut cum = 0u64;
+    for i in 0..n {
+        let c = count(&k, frame, tris, i) as u64;
+        let tv = [tris.vel[0][i], tris.vel[1][i], tris.vel[2][i]];
+        let speed2 = tv[0] * tv[0] + tv[1] * tv[1] + tv[2] * tv[2];
+        let kind = if speed2 >= k.wave_speed2 {
+            FoamKind::Wave
+        } else {
+            FoamKind::Surface
+        };
+        let keep = if requested > free {
+            thinned(cum, cum + c, free, requested, phi)
+        } else {
+            c
+        };
+        cum += c;
+        stats.dropped_capacity += (c - keep) as usize;
+        stats.dropped_by_kind[kind as usize] += (c - keep) as usize;
+        if keep == 0 {
+            continue;
+        }
+        let key = triangle_key(k.seed, frame, tris.id[i]);
+        let ratio = tris.accel[i] / k.lifetime_accel_ref;
+        let ratio = if ratio > 1.0 {
+            1.0
+        } else if ratio > 0.0 {
+            ratio
+        } else {
+            0.0
+        };
+        let w = |v: usize, c: usize| tris.world[v][c][i];
+        for s in 0..keep {
+            let b = 1 + 6 * s;
+            let (mut u, mut v) = (rng::unit(key, b), rng::unit(key, b + 1));
+            if u + v > 1.0 {
+                u = 1.0 - u;
+                v = 1.0 - v;
+            }
+            let p = FoamParticle {
+                pos: core::array::from_fn(|c| {
+                    w(0, c) + u * (w(1, c) - w(0, c)) + v * (w(2, c) - w(0, c))
+                }),
+                vel: core::array::from_fn(|c| {
+                    tv[c] + k.velocity_jitter * (2.0 * rng::unit(key, b + 2 + c as u64) - 1.0)
+                }),
+                life: k.lifetime_min + ratio * rng::unit(key, b + 5) * k.lifetime_span,
+                age: 0.0,
+                kind,
+                id: 0,
+            };
+            if pool.push(p).is_some() {
+                stats.emitted += 1;
+                stats.emitted_by_kind[kind as usize] += 1;
+            } else {
+                stats.dropped_non_finite += 1;
+                stats.dropped_by_kind[kind as usize] += 1;
+            }
+        }
+    }
+    Ok(stats)
+}
+
+/// n of triangle `i` (after the cap).
+#[inline]
+fn count(k: &SourceConsts<f32>, frame: u64, t: &Triangles, i: usize) -> u32 {
+    let area = match k.emission_area {
+        EmissionArea::Screen => t.area[i],
+        EmissionArea::World => {
+            let w = |v: usize, c: usize| t.world[v][c][i];
+            let e1 = [w(1, 0) - w(0, 0), w(1, 1) - w(0, 1), w(1, 2) - w(0, 2)];
+            let e2 = [w(2, 0) - w(0, 0), w(2, 1) - w(0, 1), w(2, 2) - w(0, 2)];
+            let cx = e1[1] * e2[2] - e1[2] * e2[1];
+            let cy = e1[2] * e2[0] - e1[0] * e2[2];
+            let cz = e1[0] * e2[1] - e1[1] * e2[0];
+            0.5 * libm::sqrtf(cx * cx + cy * cy + cz * cz)
+        }
+    };
+    let e = k.weber_weight * t.control[i] * t.accel[i] * (area / k.reference_area);
+    let positive = e > 0.0;
+    if !positive {
+        return 0;
+    }
+    let x = libm::floorf(e + rng::unit(triangle_key(k.seed, frame, t.id[i]), 0));
+    if x >= k.max_per_triangle as f32 {
+        k.max_per_triangle
+    } else {
+        x as u32
+    }
+}
