@@ -1,1 +1,1 @@
-
+//! Shared pieces of the froth benchmarks and report binaries.

@@ -1,1 +1,21 @@
+#![forbid(unsafe_code)]
+#![deny(missing_docs)]
+//! # froth
+//!
+//! The std adapter of [`froth_core`]: owned buffers, rayon threads, the built-in scene,
+//! pictures and the `froth` command-line tool. Every stage's math lives in `froth-core`; this
+//! crate only drives it.
 
+pub mod demo;
+pub mod error;
+pub mod owned;
+pub mod par;
+pub mod picture;
+pub mod scene;
+pub mod water;
+
+pub use error::{Error, Result};
+pub use froth_core as core;
+pub use owned::OwnedWorkspace;
+pub use par::{ProjectSplat, StageTimes};
+pub use water::WaterFrame;

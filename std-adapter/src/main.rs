@@ -1,0 +1,115 @@
+//! The `froth` command-line tool.
+
+use clap::{Parser, Subcommand};
+use froth::demo::{DemoOptions, run_demo};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(
+    name = "froth",
+    version,
+    about = "Screen-space foam for particle water (Kim, KCGS 2017)"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run the built-in breaking-wave scene and write the screen maps of every frame as PNG.
+    Demo {
+        /// Output directory.
+        #[arg(long, default_value = "out")]
+        out: PathBuf,
+        /// Frames to run.
+        #[arg(long, default_value_t = DemoOptions::default().frames)]
+        frames: u32,
+        /// Water particles.
+        #[arg(long, default_value_t = DemoOptions::default().particles)]
+        particles: usize,
+        /// Screen width in pixels.
+        #[arg(long, default_value_t = 1920)]
+        width: u32,
+        /// Screen height in pixels.
+        #[arg(long, default_value_t = 1080)]
+        height: u32,
+        /// Node spacing h in pixels.
+        #[arg(long, default_value_t = 2.0)]
+        spacing: f32,
+        /// Worker threads (0: one per core).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        /// Write pictures every k-th frame (0: none).
+        #[arg(long, default_value_t = 1)]
+        picture_every: u32,
+        /// Print no per-frame lines.
+        #[arg(long)]
+        quiet: bool,
+    },
+}
+
+fn main() -> ExitCode {
+    let Command::Demo {
+        out,
+        frames,
+        particles,
+        width,
+        height,
+        spacing,
+        threads,
+        picture_every,
+        quiet,
+    } = Cli::parse().command;
+    let opts = DemoOptions {
+        out,
+        frames,
+        particles,
+        width,
+        height,
+        spacing,
+        threads,
+        picture_every,
+    };
+    let bar = ProgressBar::new(frames as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} frames, {msg} [{elapsed_precise}]")
+            .expect("valid progress template"),
+    );
+    let result = run_demo(&opts, |r| {
+        let ms = (r.times.project + r.times.bin + r.times.splat).as_secs_f64() * 1e3;
+        bar.set_message(format!("{ms:.1} ms/frame"));
+        if !quiet {
+            // A hidden bar (stderr is not a terminal) prints nothing, so print directly.
+            if bar.is_hidden() {
+                println!("{}", r.summary())
+            } else {
+                bar.println(r.summary())
+            }
+        }
+        bar.inc(1);
+    });
+    bar.finish_and_clear();
+    match result {
+        Ok(s) => {
+            let per = |d: std::time::Duration| d.as_secs_f64() * 1e3 / s.frames as f64;
+            println!(
+                "{} frames, {} pictures in {}, workspace {:.1} MiB, mean project {:.2} ms, bin {:.2} ms, splat {:.2} ms",
+                s.frames,
+                s.pictures,
+                opts.out.display(),
+                s.workspace_bytes as f64 / (1 << 20) as f64,
+                per(s.times.project),
+                per(s.times.bin),
+                per(s.times.splat)
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("froth: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
