@@ -90,7 +90,11 @@ impl<R: Real> ProjectConsts<R> {
         let g = camera.grid();
         let r = R::from_f32(params.particle_radius);
         let w = R::from_f32(g.width);
-        let f = if params.radius_ndc_half { R::from_f32(0.5) } else { R::ONE };
+        let f = if params.radius_ndc_half {
+            R::from_f32(0.5)
+        } else {
+            R::ONE
+        };
         Ok(Self {
             p,
             width: w,
@@ -110,7 +114,10 @@ pub fn project_range(
     out: &mut ProjectedMut,
 ) -> ProjectStats {
     debug_assert!(out.capacity() >= range.len());
-    let mut stats = ProjectStats { input: range.len(), ..ProjectStats::default() };
+    let mut stats = ProjectStats {
+        input: range.len(),
+        ..ProjectStats::default()
+    };
     let mut i = range.start;
     while i + <Wide as Lane>::WIDTH <= range.end {
         project_lanes::<Wide>(k, water, i, out, &mut stats);
@@ -133,7 +140,10 @@ pub fn project(
 ) -> Result<ProjectStats> {
     water.check()?;
     if out.capacity() < water.len() {
-        return Err(crate::Error::TooManyParticles { count: water.len(), capacity: out.capacity() });
+        return Err(crate::Error::TooManyParticles {
+            count: water.len(),
+            capacity: out.capacity(),
+        });
     }
     let k = ProjectConsts::<f32>::new(camera, params)?;
     Ok(project_range(&k, water, 0..water.len(), out))
@@ -147,19 +157,41 @@ fn project_lanes<L: Lane>(
     out: &mut ProjectedMut,
     stats: &mut ProjectStats,
 ) {
-    let (x, y, z) = (L::load(&water.x[i..]), L::load(&water.y[i..]), L::load(&water.z[i..]));
-    let (vx, vy, vz) = (L::load(&water.vx[i..]), L::load(&water.vy[i..]), L::load(&water.vz[i..]));
+    let (x, y, z) = (
+        L::load(&water.x[i..]),
+        L::load(&water.y[i..]),
+        L::load(&water.z[i..]),
+    );
+    let (vx, vy, vz) = (
+        L::load(&water.vx[i..]),
+        L::load(&water.vy[i..]),
+        L::load(&water.vz[i..]),
+    );
     let dv = match water.accel {
-        AccelSource::PrevVelocity { vx: px, vy: py, vz: pz } => {
-            let (dx, dy, dz) = (vx - L::load(&px[i..]), vy - L::load(&py[i..]), vz - L::load(&pz[i..]));
+        AccelSource::PrevVelocity {
+            vx: px,
+            vy: py,
+            vz: pz,
+        } => {
+            let (dx, dy, dz) = (
+                vx - L::load(&px[i..]),
+                vy - L::load(&py[i..]),
+                vz - L::load(&pz[i..]),
+            );
             (dx * dx + dy * dy + dz * dz).sqrt()
         }
         AccelSource::Magnitude(d) => L::load(&d[i..]),
     };
-    let valid = x.finite() & y.finite() & z.finite() & vx.finite() & vy.finite() & vz.finite()
+    let valid = x.finite()
+        & y.finite()
+        & z.finite()
+        & vx.finite()
+        & vy.finite()
+        & vz.finite()
         & dv.finite()
         & dv.ge(L::splat(0.0));
-    let row = |r: [f32; 4]| L::splat(r[0]) * x + L::splat(r[1]) * y + L::splat(r[2]) * z + L::splat(r[3]);
+    let row =
+        |r: [f32; 4]| L::splat(r[0]) * x + L::splat(r[1]) * y + L::splat(r[2]) * z + L::splat(r[3]);
     let (xc, yc, zc, w) = (row(k.p[0]), row(k.p[1]), row(k.p[2]), row(k.p[3]));
     let front = w.gt(L::splat(0.0)) & zc.ge(L::splat(0.0) - w);
     let two_w = L::splat(2.0) * w;
@@ -167,13 +199,21 @@ fn project_lanes<L: Lane>(
     let yp = L::splat(k.height) * (L::splat(0.5) + yc / two_w);
     let rp = L::splat(k.radius_x) / w;
     let rp2 = rp * rp;
-    let sound = xp.finite() & yp.finite() & zc.finite() & rp2.finite() & rp2.gt(L::splat(0.0))
+    let sound = xp.finite()
+        & yp.finite()
+        & zc.finite()
+        & rp2.finite()
+        & rp2.gt(L::splat(0.0))
         & (zc - L::splat(k.radius_z)).finite();
     let inside = xp.ge(L::splat(0.0) - rp)
         & xp.le(L::splat(k.width) + rp)
         & yp.ge(L::splat(0.0) - rp)
         & yp.le(L::splat(k.height) + rp);
-    let lanes = if L::WIDTH == 32 { u32::MAX } else { (1u32 << L::WIDTH) - 1 };
+    let lanes = if L::WIDTH == 32 {
+        u32::MAX
+    } else {
+        (1u32 << L::WIDTH) - 1
+    };
     let valid = L::bits(valid);
     let front = valid & L::bits(front);
     let sound = front & L::bits(sound);
