@@ -10,15 +10,10 @@ use froth_core::{Camera, Capacities, Params};
 use std::hint::black_box;
 
 fn setup(n: usize) -> (Camera, Params, WaterFrame) {
-    let config = SceneConfig {
-        particles: n,
-        ..SceneConfig::default()
-    };
+    let config = SceneConfig { particles: n, ..SceneConfig::default() };
     let params = Params::for_radius(config.particle_radius());
     let scene = Scene::new(config);
-    let camera = scene
-        .default_camera(1920, 1080, 2.0)
-        .expect("default camera");
+    let camera = scene.default_camera(1920, 1080, 2.0).expect("default camera");
     let mut water = WaterFrame::default();
     scene.frame(30, &mut water);
     (camera, params, water)
@@ -32,49 +27,29 @@ fn project_splat(c: &mut Criterion) {
         let view = water.view().expect("consistent columns");
         g.throughput(Throughput::Elements(n as u64));
         let mut owned =
-            OwnedWorkspace::for_camera(&camera, Capacities { water: n }).expect("layout");
+            OwnedWorkspace::for_camera(&camera, Capacities::water_only(n)).expect("layout");
         for threads in [1, 2] {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .expect("pool");
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
             let mut driver = ProjectSplat::new();
-            g.bench_with_input(
-                BenchmarkId::new(format!("fast_{threads}t"), n),
-                &n,
-                |b, _| {
-                    b.iter(|| {
-                        let mut ws = owned.workspace();
-                        black_box(
-                            pool.install(|| driver.run(&mut ws, &camera, &params, &view))
-                                .expect("run"),
-                        )
-                    })
-                },
-            );
+            g.bench_with_input(BenchmarkId::new(format!("fast_{threads}t"), n), &n, |b, _| {
+                b.iter(|| {
+                    let mut ws = owned.workspace();
+                    black_box(
+                        pool.install(|| driver.run(&mut ws, &camera, &params, &view)).expect("run"),
+                    )
+                })
+            });
         }
         g.bench_with_input(BenchmarkId::new("core_1t", n), &n, |b, _| {
             b.iter(|| {
                 black_box(
-                    owned
-                        .workspace()
-                        .project_and_splat(&camera, &params, &view)
-                        .expect("run"),
+                    owned.workspace().project_and_splat(&camera, &params, &view).expect("run"),
                 )
             })
         });
         let grid = camera.grid();
-        let mut proj = vec![
-            RefProjected::<f32> {
-                xp: 0.0,
-                yp: 0.0,
-                zp: 0.0,
-                rp: 0.0,
-                dv: 0.0,
-                src: 0
-            };
-            n
-        ];
+        let mut proj =
+            vec![RefProjected::<f32> { xp: 0.0, yp: 0.0, zp: 0.0, rp: 0.0, dv: 0.0, src: 0 }; n];
         let mut maps: Vec<Vec<f32>> = (0..5).map(|_| vec![0.0; grid.nodes()]).collect();
         g.bench_with_input(BenchmarkId::new("reference_f32", n), &n, |b, _| {
             b.iter(|| {
@@ -84,17 +59,8 @@ fn project_splat(c: &mut Criterion) {
                 }
                 let ps =
                     reference::project::<f32>(&camera, &params, &view, &mut proj).expect("project");
-                let [depth, accel, vel_x, vel_y, vel_z] = &mut maps[..] else {
-                    unreachable!()
-                };
-                let mut m = RefMaps {
-                    grid,
-                    depth,
-                    accel,
-                    vel_x,
-                    vel_y,
-                    vel_z,
-                };
+                let [depth, accel, vel_x, vel_y, vel_z] = &mut maps[..] else { unreachable!() };
+                let mut m = RefMaps { grid, depth, accel, vel_x, vel_y, vel_z };
                 black_box(
                     reference::splat(&camera, &params, &proj[..ps.kept], &view, &mut m)
                         .expect("splat"),

@@ -40,11 +40,7 @@ impl Camera {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
-                Err(Error::InvalidParam {
-                    name,
-                    value: v as f64,
-                    expected: "finite and > 0",
-                })
+                Err(Error::InvalidParam { name, value: v as f64, expected: "finite and > 0" })
             }
         };
         dim("width", width as f32)?;
@@ -62,9 +58,7 @@ impl Camera {
         let nx = (libm::floorf(w / spacing) as u64).saturating_add(1);
         let ny = (libm::floorf(h / spacing) as u64).saturating_add(1);
         if nx.saturating_mul(ny) > MAX_NODES {
-            return Err(Error::GridTooLarge {
-                nodes: nx.saturating_mul(ny),
-            });
+            return Err(Error::GridTooLarge { nodes: nx.saturating_mul(ny) });
         }
         // The splat forms node coordinates i·h from `i as f32`, exact only below 2²⁴.
         for (name, v, n) in [("width", w, nx), ("height", h, ny)] {
@@ -83,24 +77,10 @@ impl Camera {
         let det = p64.determinant();
         let q = p64.inverse().as_mat4();
         if !p.is_finite() || !det.is_finite() || det == 0.0 || !q.is_finite() {
-            return Err(Error::SingularCamera {
-                determinant: det as f32,
-            });
+            return Err(Error::SingularCamera { determinant: det as f32 });
         }
-        let grid = ScreenGrid {
-            width: w,
-            height: h,
-            spacing,
-            nx: nx as usize,
-            ny: ny as usize,
-        };
-        Ok(Self {
-            view,
-            projection,
-            p,
-            q,
-            grid,
-        })
+        let grid = ScreenGrid { width: w, height: h, spacing, nx: nx as usize, ny: ny as usize };
+        Ok(Self { view, projection, p, q, grid })
     }
 
     /// Right-handed look-at with an OpenGL-style perspective (vertical field of view in
@@ -119,13 +99,7 @@ impl Camera {
     ) -> Result<Self> {
         let aspect = width as f32 / height.max(1) as f32;
         let proj = Mat4::perspective_rh_gl(fov_y, aspect, near, far);
-        Self::new(
-            Mat4::look_at_rh(eye, target, up),
-            proj,
-            width,
-            height,
-            spacing,
-        )
+        Self::new(Mat4::look_at_rh(eye, target, up), proj, width, height, spacing)
     }
 
     /// The view matrix.
@@ -215,32 +189,20 @@ mod tests {
     #[test]
     fn bad_cameras_are_typed_errors() {
         let v = Mat4::IDENTITY;
-        assert!(matches!(
-            Camera::new(v, Mat4::ZERO, 8, 8, 1.0),
-            Err(Error::SingularCamera { .. })
-        ));
+        assert!(matches!(Camera::new(v, Mat4::ZERO, 8, 8, 1.0), Err(Error::SingularCamera { .. })));
         let nan = Mat4::from_diagonal(Vec4::new(f32::NAN, 1.0, 1.0, 1.0));
-        assert!(matches!(
-            Camera::new(v, nan, 8, 8, 1.0),
-            Err(Error::SingularCamera { .. })
-        ));
+        assert!(matches!(Camera::new(v, nan, 8, 8, 1.0), Err(Error::SingularCamera { .. })));
         assert!(matches!(
             Camera::new(v, v, 0, 8, 1.0),
             Err(Error::InvalidParam { name: "width", .. })
         ));
         assert!(matches!(
             Camera::new(v, v, 8, 8, 0.0),
-            Err(Error::InvalidParam {
-                name: "spacing",
-                ..
-            })
+            Err(Error::InvalidParam { name: "spacing", .. })
         ));
         assert!(matches!(
             Camera::new(v, v, 8, 8, f32::NAN),
-            Err(Error::InvalidParam {
-                name: "spacing",
-                ..
-            })
+            Err(Error::InvalidParam { name: "spacing", .. })
         ));
         assert!(matches!(
             Camera::new(v, v, 1 << 16, 1 << 16, 1.0),

@@ -194,20 +194,8 @@ impl<'a> CurvatureMut<'a> {
         let (z0, z1) = self.normal_z.split_at_mut(nodes);
         let (w0, w1) = self.written.split_at_mut(words);
         (
-            CurvatureMut {
-                curvature: h0,
-                normal_x: x0,
-                normal_y: y0,
-                normal_z: z0,
-                written: w0,
-            },
-            CurvatureMut {
-                curvature: h1,
-                normal_x: x1,
-                normal_y: y1,
-                normal_z: z1,
-                written: w1,
-            },
+            CurvatureMut { curvature: h0, normal_x: x0, normal_y: y0, normal_z: z0, written: w0 },
+            CurvatureMut { curvature: h1, normal_x: x1, normal_y: y1, normal_z: z1, written: w1 },
         )
     }
 
@@ -318,25 +306,13 @@ impl<R: Real> CurvatureConsts<R> {
         ];
         for (name, value) in must_be_nonzero {
             if value == 0.0 {
-                return Err(Error::InvalidParam {
-                    name,
-                    value: 0.0,
-                    expected: "non-zero",
-                });
+                return Err(Error::InvalidParam { name, value: 0.0, expected: "non-zero" });
             }
         }
         let view = camera.view();
-        let view_row3 = [
-            view.col(0)[3],
-            view.col(1)[3],
-            view.col(2)[3],
-            view.col(3)[3],
-        ];
+        let view_row3 = [view.col(0)[3], view.col(1)[3], view.col(2)[3], view.col(3)[3]];
         if view_row3 != [0.0, 0.0, 0.0, 1.0] {
-            let bad = view_row3
-                .iter()
-                .zip([0.0, 0.0, 0.0, 1.0])
-                .find(|(v, w)| **v != *w);
+            let bad = view_row3.iter().zip([0.0, 0.0, 0.0, 1.0]).find(|(v, w)| **v != *w);
             return Err(Error::InvalidParam {
                 name: "camera.view[3]",
                 value: bad.map_or(f64::NAN, |(v, _)| *v as f64),
@@ -354,11 +330,7 @@ impl<R: Real> CurvatureConsts<R> {
         let cx = ndc_dx / fx;
         let cy = ndc_dy / fy;
         let inv_a = one / a;
-        let sigma = if (R::ZERO - a) * (cx * cy) > R::ZERO {
-            one
-        } else {
-            -one
-        };
+        let sigma = if (R::ZERO - a) * (cx * cy) > R::ZERO { one } else { -one };
         // W'_x(i) = (NDC_x(i)·s − proj₀₂)/proj₀₀ with NDC_x(i) = i·ndc_dx − 1.
         let (gx, hx) = (ndc_dx * s / fx, (R::ZERO - s - f(0, 2)) / fx);
         let (gy, hy) = (ndc_dy * s / fy, (R::ZERO - s - f(1, 2)) / fy);
@@ -492,11 +464,7 @@ fn check_band(g: &ScreenGrid, maps: &Maps, row0: usize, out: &CurvatureMut) -> R
     let n = out.curvature.len();
     let max_nodes = (g.ny - row0) * g.nx;
     if !n.is_multiple_of(g.nx) || n > max_nodes {
-        return Err(Error::BufferTooSmall {
-            buffer: "curvature",
-            needed: max_nodes,
-            got: n,
-        });
+        return Err(Error::BufferTooSmall { buffer: "curvature", needed: max_nodes, got: n });
     }
     let cols: [(&'static str, usize); 3] = [
         ("normal_x", out.normal_x.len()),
@@ -505,11 +473,7 @@ fn check_band(g: &ScreenGrid, maps: &Maps, row0: usize, out: &CurvatureMut) -> R
     ];
     for (buffer, got) in cols {
         if got != n {
-            return Err(Error::BufferTooSmall {
-                buffer,
-                needed: n,
-                got,
-            });
+            return Err(Error::BufferTooSmall { buffer, needed: n, got });
         }
     }
     let words = (n / g.nx).div_ceil(TILE) * g.tile_words_per_row();
@@ -626,11 +590,7 @@ fn nodes<L: Lane>(
     let zxx = L::select(jx, zero, (dxp - dxm) * inv_a);
     let zy = L::select(jy, zero, (zu - zd) * half_inv_a);
     let zyy = L::select(jy, zero, (dyp - dym) * inv_a);
-    let zxy = L::select(
-        jxy,
-        zero,
-        ((zur - zul) - (zdr - zdl)) * L::splat(k.quarter_inv_a),
-    );
+    let zxy = L::select(jxy, zero, ((zur - zul) - (zdr - zdl)) * L::splat(k.quarter_inv_a));
     let ze = (zc - L::splat(k.b)) * inv_a;
     let w = L::splat(k.w_slope) * ze + L::splat(k.w_offset);
     // Obliquity W'_x of the node column and W'_y of the row.

@@ -64,15 +64,8 @@ pub enum Error {
 impl fmt::Display for Error {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match *self {
-            Error::InvalidParam {
-                name,
-                value,
-                expected,
-            } => {
-                write!(
-                    f,
-                    "parameter `{name}` = {value} is invalid: it must be {expected}"
-                )
+            Error::InvalidParam { name, value, expected } => {
+                write!(f, "parameter `{name}` = {value} is invalid: it must be {expected}")
             }
             Error::SingularCamera { determinant } => write!(
                 f,
@@ -85,20 +78,12 @@ impl fmt::Display for Error {
                  spacing h or lower the screen size",
                 crate::MAX_NODES
             ),
-            Error::BufferTooSmall {
-                buffer,
-                needed,
-                got,
-            } => write!(
+            Error::BufferTooSmall { buffer, needed, got } => write!(
                 f,
                 "buffer `{buffer}` is too small: needs {needed}, got {got} (short by {})",
                 needed - got.min(needed)
             ),
-            Error::LengthMismatch {
-                column,
-                expected,
-                got,
-            } => write!(
+            Error::LengthMismatch { column, expected, got } => write!(
                 f,
                 "column `{column}` has {got} entries but `x` has {expected}; all columns of a \
                  particle view must have the same length"
@@ -109,10 +94,7 @@ impl fmt::Display for Error {
                  the workspace with a larger `Capacities::water`"
             ),
             Error::WorkspaceMismatch { what } => {
-                write!(
-                    f,
-                    "workspace was laid out for a different {what}; rebuild it"
-                )
+                write!(f, "workspace was laid out for a different {what}; rebuild it")
             }
         }
     }

@@ -115,18 +115,7 @@ impl<'a> FoamColumns<'a> {
         let (vz, r) = r.split_at_mut(cap);
         let (life, r) = r.split_at_mut(cap);
         let age = &mut r[..cap];
-        Ok(Self {
-            x,
-            y,
-            z,
-            vx,
-            vy,
-            vz,
-            life,
-            age,
-            kind: &mut kind[..cap],
-            id,
-        })
+        Ok(Self { x, y, z, vx, vy, vz, life, age, kind: &mut kind[..cap], id })
     }
 
     fn check(&self) -> Result<usize> {
@@ -144,11 +133,7 @@ impl<'a> FoamColumns<'a> {
         ];
         for (column, got) in lens {
             if got != n {
-                return Err(Error::LengthMismatch {
-                    column,
-                    expected: n,
-                    got,
-                });
+                return Err(Error::LengthMismatch { column, expected: n, got });
             }
         }
         Ok(n)
@@ -230,11 +215,7 @@ impl<'a> FoamPool<'a> {
     pub fn with_state(cols: FoamColumns<'a>, len: usize, next_id: u32) -> Result<Self> {
         let cap = cols.check()?;
         if len > cap {
-            return Err(Error::BufferTooSmall {
-                buffer: "foam pool",
-                needed: len,
-                got: cap,
-            });
+            return Err(Error::BufferTooSmall { buffer: "foam pool", needed: len, got: cap });
         }
         let pool = Self { cols, len, next_id };
         let v = pool.view();
@@ -380,10 +361,7 @@ mod tests {
         assert_eq!(pool.retain(|q| q.pos[0] != 2.0), 1);
         let v = pool.view();
         assert_eq!((v.len(), v.x, v.id), (2, &[1.0, 3.0][..], &[0, 2][..]));
-        assert_eq!(
-            pool.push(p(5.0, FoamKind::Spray)).map(|i| (i, pool.len())),
-            Some((3, 3))
-        );
+        assert_eq!(pool.push(p(5.0, FoamKind::Spray)).map(|i| (i, pool.len())), Some((3, 3)));
         assert_eq!(FoamKind::from_u8(2), Some(FoamKind::Spray));
         assert_eq!(FoamKind::from_u8(3), None);
     }

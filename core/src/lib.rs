@@ -37,9 +37,9 @@
 //!     45f32.to_radians(), 0.1, 20.0, 160, 90, 2.0,
 //! )?;
 //! let params = Params::for_radius(0.1);
-//! let layout = Layout::new(camera.grid(), Capacities { water: 2 });
+//! let layout = Layout::new(camera.grid(), Capacities { water: 2, triangles: 256, foam: 256 });
 //! // Any memory will do: a static, an engine arena, a GPU readback buffer.
-//! let mut block = [0u64; 16 * 1024];
+//! let mut block = [0u64; 32 * 1024];
 //! let mut ws = Workspace::from_pod(layout, &mut block[..layout.bytes().div_ceil(8)])?;
 //!
 //! let (x, y, z) = ([0.0f32, 0.1], [0.9f32, 0.9], [0.0f32, 0.0]);
@@ -49,6 +49,11 @@
 //! let (p, s) = ws.project_and_splat(&camera, &params, &water)?;
 //! assert_eq!(p.kept, 2);
 //! assert!(s.node_writes > 0 && ws.maps().occupied_tiles() > 0);
+//!
+//! // Foam is born where the first particle's d = 0.5 exceeds δ (eq. 6, 10).
+//! let (_, sources) = ws.sources(&camera, &params, 1, None, false)?;
+//! assert!(sources.march.made > 0);
+//! assert_eq!(ws.foam().len(), sources.emit.emitted);
 //! # Ok::<(), froth_core::Error>(())
 //! ```
 

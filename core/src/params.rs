@@ -107,11 +107,7 @@ impl Params {
         non_negative("curvature_threshold", self.curvature_threshold)?;
         positive("control_epsilon", self.control_epsilon)?;
         if self.control_epsilon > 1.0 {
-            return Err(invalid(
-                "control_epsilon",
-                self.control_epsilon,
-                "in (0, 1]",
-            ));
+            return Err(invalid("control_epsilon", self.control_epsilon, "in (0, 1]"));
         }
         non_negative("weber_weight", self.weber_weight)?;
         positive("reference_spacing", self.reference_spacing)?;
@@ -121,37 +117,20 @@ impl Params {
         non_negative("wave_speed_low", self.wave_speed_low)?;
         non_negative("wave_speed_high", self.wave_speed_high)?;
         if self.wave_speed_low > self.wave_speed_high {
-            return Err(invalid(
-                "wave_speed_low",
-                self.wave_speed_low,
-                "at most wave_speed_high",
-            ));
+            return Err(invalid("wave_speed_low", self.wave_speed_low, "at most wave_speed_high"));
         }
         non_negative("lifetime_min", self.lifetime_min)?;
         non_negative("lifetime_max", self.lifetime_max)?;
         if self.lifetime_max < self.lifetime_min {
-            return Err(invalid(
-                "lifetime_max",
-                self.lifetime_max,
-                "at least lifetime_min",
-            ));
+            return Err(invalid("lifetime_max", self.lifetime_max, "at least lifetime_min"));
         }
         positive("lifetime_accel_ref", self.lifetime_accel_ref)?;
         // Products the stages form once per frame must stay finite too.
-        finite(
-            "reference_spacing² / 2",
-            0.5 * self.reference_spacing * self.reference_spacing,
-        )?;
-        finite(
-            "velocity_jitter·speed_scale",
-            self.velocity_jitter * self.speed_scale,
-        )?;
+        finite("reference_spacing² / 2", 0.5 * self.reference_spacing * self.reference_spacing)?;
+        finite("velocity_jitter·speed_scale", self.velocity_jitter * self.speed_scale)?;
         let tau = self.wave_speed_high * self.speed_scale;
         finite("(wave_speed_high·speed_scale)²", tau * tau)?;
-        finite(
-            "lifetime_max − lifetime_min",
-            self.lifetime_max - self.lifetime_min,
-        )?;
+        finite("lifetime_max − lifetime_min", self.lifetime_max - self.lifetime_min)?;
         Ok(())
     }
 }
@@ -164,42 +143,39 @@ impl Default for Params {
 }
 
 fn invalid(name: &'static str, v: f32, expected: &'static str) -> Error {
-    Error::InvalidParam {
-        name,
-        value: v as f64,
-        expected,
-    }
+    Error::InvalidParam { name, value: v as f64, expected }
 }
 
 fn positive(name: &'static str, v: f32) -> Result<()> {
-    if v.is_finite() && v > 0.0 {
-        Ok(())
-    } else {
-        Err(invalid(name, v, "finite and > 0"))
-    }
+    if v.is_finite() && v > 0.0 { Ok(()) } else { Err(invalid(name, v, "finite and > 0")) }
 }
 
 fn non_negative(name: &'static str, v: f32) -> Result<()> {
-    if v.is_finite() && v >= 0.0 {
-        Ok(())
-    } else {
-        Err(invalid(name, v, "finite and >= 0"))
-    }
+    if v.is_finite() && v >= 0.0 { Ok(()) } else { Err(invalid(name, v, "finite and >= 0")) }
 }
 
 fn finite(name: &'static str, v: f32) -> Result<()> {
-    if v.is_finite() {
-        Ok(())
-    } else {
-        Err(invalid(name, v, "finite (the factors are too large)"))
-    }
+    if v.is_finite() { Ok(()) } else { Err(invalid(name, v, "finite (the factors are too large)")) }
 }
 
-/// Fixed capacities the workspace is laid out for.
+/// Fixed capacities the workspace is laid out for. Overflow is never an error: emission thins
+/// uniformly to the free space and the stats say how much was dropped.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Capacities {
     /// Most water particles per frame.
     pub water: usize,
+    /// Most marching-squares triangles per frame (METHOD §4).
+    pub triangles: usize,
+    /// Most foam particles alive (the foam pool, METHOD §6).
+    pub foam: usize,
+}
+
+impl Capacities {
+    /// Room for `water` particles and no triangles or foam: enough for projection, splat and
+    /// curvature.
+    pub fn water_only(water: usize) -> Self {
+        Self { water, triangles: 0, foam: 0 }
+    }
 }
 
 #[cfg(test)]
@@ -210,18 +186,9 @@ mod tests {
     fn defaults_are_valid_and_bad_values_are_named() {
         let d = Params::default();
         assert_eq!(d.validate(), Ok(()));
-        assert_eq!(
-            (d.accel_threshold, d.weber_weight, d.max_per_triangle),
-            (1e-5, 12.0, 32)
-        );
-        assert_eq!(
-            (d.curvature_threshold, d.velocity_jitter, d.speed_scale),
-            (0.0, 0.05, 1.0)
-        );
-        assert_eq!(
-            (d.lifetime_min, d.lifetime_max, d.reference_spacing),
-            (2.0, 5.0, 2.0)
-        );
+        assert_eq!((d.accel_threshold, d.weber_weight, d.max_per_triangle), (1e-5, 12.0, 32));
+        assert_eq!((d.curvature_threshold, d.velocity_jitter, d.speed_scale), (0.0, 0.05, 1.0));
+        assert_eq!((d.lifetime_min, d.lifetime_max, d.reference_spacing), (2.0, 5.0, 2.0));
         assert_eq!(d.emission_area, EmissionArea::Screen);
         let named = |p: Params, name: &str| {
             assert!(
@@ -230,103 +197,19 @@ mod tests {
                 p.validate()
             );
         };
-        named(
-            Params {
-                particle_radius: 0.0,
-                ..d
-            },
-            "particle_radius",
-        );
-        named(
-            Params {
-                accel_threshold: f32::NAN,
-                ..d
-            },
-            "accel_threshold",
-        );
-        named(
-            Params {
-                curvature_threshold: -1.0,
-                ..d
-            },
-            "curvature_threshold",
-        );
-        named(
-            Params {
-                control_epsilon: 0.0,
-                ..d
-            },
-            "control_epsilon",
-        );
-        named(
-            Params {
-                control_epsilon: 2.0,
-                ..d
-            },
-            "control_epsilon",
-        );
-        named(
-            Params {
-                weber_weight: f32::INFINITY,
-                ..d
-            },
-            "weber_weight",
-        );
-        named(
-            Params {
-                reference_spacing: 0.0,
-                ..d
-            },
-            "reference_spacing",
-        );
-        named(
-            Params {
-                world_reference_area: -1.0,
-                ..d
-            },
-            "world_reference_area",
-        );
-        named(
-            Params {
-                velocity_jitter: f32::NAN,
-                ..d
-            },
-            "velocity_jitter",
-        );
-        named(
-            Params {
-                speed_scale: 0.0,
-                ..d
-            },
-            "speed_scale",
-        );
-        named(
-            Params {
-                wave_speed_low: 1.5,
-                ..d
-            },
-            "wave_speed_low",
-        );
-        named(
-            Params {
-                lifetime_max: 1.0,
-                ..d
-            },
-            "lifetime_max",
-        );
-        named(
-            Params {
-                lifetime_accel_ref: 0.0,
-                ..d
-            },
-            "lifetime_accel_ref",
-        );
-        named(
-            Params {
-                reference_spacing: 1e30,
-                ..d
-            },
-            "reference_spacing² / 2",
-        );
+        named(Params { particle_radius: 0.0, ..d }, "particle_radius");
+        named(Params { accel_threshold: f32::NAN, ..d }, "accel_threshold");
+        named(Params { curvature_threshold: -1.0, ..d }, "curvature_threshold");
+        named(Params { control_epsilon: 0.0, ..d }, "control_epsilon");
+        named(Params { control_epsilon: 2.0, ..d }, "control_epsilon");
+        named(Params { weber_weight: f32::INFINITY, ..d }, "weber_weight");
+        named(Params { reference_spacing: 0.0, ..d }, "reference_spacing");
+        named(Params { world_reference_area: -1.0, ..d }, "world_reference_area");
+        named(Params { velocity_jitter: f32::NAN, ..d }, "velocity_jitter");
+        named(Params { speed_scale: 0.0, ..d }, "speed_scale");
+        named(Params { wave_speed_low: 1.5, ..d }, "wave_speed_low");
+        named(Params { lifetime_max: 1.0, ..d }, "lifetime_max");
+        named(Params { lifetime_accel_ref: 0.0, ..d }, "lifetime_accel_ref");
+        named(Params { reference_spacing: 1e30, ..d }, "reference_spacing² / 2");
     }
 }

@@ -90,11 +90,7 @@ impl<R: Real> ProjectConsts<R> {
         let g = camera.grid();
         let r = R::from_f32(params.particle_radius);
         let w = R::from_f32(g.width);
-        let f = if params.radius_ndc_half {
-            R::from_f32(0.5)
-        } else {
-            R::ONE
-        };
+        let f = if params.radius_ndc_half { R::from_f32(0.5) } else { R::ONE };
         Ok(Self {
             p,
             width: w,
@@ -114,10 +110,7 @@ pub fn project_range(
     out: &mut ProjectedMut,
 ) -> ProjectStats {
     debug_assert!(out.capacity() >= range.len());
-    let mut stats = ProjectStats {
-        input: range.len(),
-        ..ProjectStats::default()
-    };
+    let mut stats = ProjectStats { input: range.len(), ..ProjectStats::default() };
     let mut i = range.start;
     while i + <Wide as Lane>::WIDTH <= range.end {
         project_lanes::<Wide>(k, water, i, out, &mut stats);
@@ -157,27 +150,12 @@ fn project_lanes<L: Lane>(
     out: &mut ProjectedMut,
     stats: &mut ProjectStats,
 ) {
-    let (x, y, z) = (
-        L::load(&water.x[i..]),
-        L::load(&water.y[i..]),
-        L::load(&water.z[i..]),
-    );
-    let (vx, vy, vz) = (
-        L::load(&water.vx[i..]),
-        L::load(&water.vy[i..]),
-        L::load(&water.vz[i..]),
-    );
+    let (x, y, z) = (L::load(&water.x[i..]), L::load(&water.y[i..]), L::load(&water.z[i..]));
+    let (vx, vy, vz) = (L::load(&water.vx[i..]), L::load(&water.vy[i..]), L::load(&water.vz[i..]));
     let dv = match water.accel {
-        AccelSource::PrevVelocity {
-            vx: px,
-            vy: py,
-            vz: pz,
-        } => {
-            let (dx, dy, dz) = (
-                vx - L::load(&px[i..]),
-                vy - L::load(&py[i..]),
-                vz - L::load(&pz[i..]),
-            );
+        AccelSource::PrevVelocity { vx: px, vy: py, vz: pz } => {
+            let (dx, dy, dz) =
+                (vx - L::load(&px[i..]), vy - L::load(&py[i..]), vz - L::load(&pz[i..]));
             (dx * dx + dy * dy + dz * dz).sqrt()
         }
         AccelSource::Magnitude(d) => L::load(&d[i..]),
@@ -209,11 +187,7 @@ fn project_lanes<L: Lane>(
         & xp.le(L::splat(k.width) + rp)
         & yp.ge(L::splat(0.0) - rp)
         & yp.le(L::splat(k.height) + rp);
-    let lanes = if L::WIDTH == 32 {
-        u32::MAX
-    } else {
-        (1u32 << L::WIDTH) - 1
-    };
+    let lanes = if L::WIDTH == 32 { u32::MAX } else { (1u32 << L::WIDTH) - 1 };
     let valid = L::bits(valid);
     let front = valid & L::bits(front);
     let sound = front & L::bits(sound);

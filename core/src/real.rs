@@ -47,21 +47,13 @@ pub trait Real:
     #[inline]
     fn floor_i64(self) -> i64 {
         let t = self.to_i64();
-        if Self::from_i64(t) > self {
-            t.saturating_sub(1)
-        } else {
-            t
-        }
+        if Self::from_i64(t) > self { t.saturating_sub(1) } else { t }
     }
     /// `self.ceil().to_i64()`, exactly, without a libm call.
     #[inline]
     fn ceil_i64(self) -> i64 {
         let t = self.to_i64();
-        if Self::from_i64(t) < self {
-            t.saturating_add(1)
-        } else {
-            t
-        }
+        if Self::from_i64(t) < self { t.saturating_add(1) } else { t }
     }
     /// Conversion from i64 (rounded).
     fn from_i64(v: i64) -> Self;

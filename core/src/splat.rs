@@ -63,11 +63,7 @@ impl<R: Real> SplatConsts<R> {
     pub fn new(camera: &Camera, params: &Params) -> Result<Self> {
         let k = ProjectConsts::<R>::new(camera, params)?;
         let grid = camera.grid();
-        Ok(Self {
-            grid,
-            spacing: R::from_f32(grid.spacing),
-            radius_z: k.radius_z,
-        })
+        Ok(Self { grid, spacing: R::from_f32(grid.spacing), radius_z: k.radius_z })
     }
 
     /// Inclusive node range of the bounding box of a footprint along one axis, clipped to
@@ -172,13 +168,7 @@ pub fn splat(
 ) -> Result<SplatStats> {
     water.check()?;
     let k = SplatConsts::<f32>::new(camera, params)?;
-    Ok(splat_band(
-        &k,
-        proj,
-        [water.vx, water.vy, water.vz],
-        0..proj.len(),
-        maps,
-    ))
+    Ok(splat_band(&k, proj, [water.vx, water.vy, water.vz], 0..proj.len(), maps))
 }
 
 #[inline(always)]
@@ -189,14 +179,7 @@ fn splat_particle<L: Lane>(
     maps: &mut MapsMut,
     stats: &mut SplatStats,
 ) {
-    let SplatParticle {
-        xp,
-        yp,
-        zp,
-        rp,
-        dv,
-        vel,
-    } = *particle;
+    let SplatParticle { xp, yp, zp, rp, dv, vel } = *particle;
     let nx = k.grid.nx;
     let Some((i_lo, i_hi)) = k.node_span(xp, rp, cols.0, cols.1.min(nx - 1)) else {
         return;
@@ -206,18 +189,8 @@ fn splat_particle<L: Lane>(
     };
     let (vx, vy, vz) = (L::splat(vel[0]), L::splat(vel[1]), L::splat(vel[2]));
     let (h, rp2) = (k.spacing, rp * rp);
-    let (lx, lzp, lrz, ld) = (
-        L::splat(xp),
-        L::splat(zp),
-        L::splat(k.radius_z),
-        L::splat(dv),
-    );
-    let (lh, lrp2, one, lhi) = (
-        L::splat(h),
-        L::splat(rp2),
-        L::splat(1.0),
-        L::splat(i_hi as f32),
-    );
+    let (lx, lzp, lrz, ld) = (L::splat(xp), L::splat(zp), L::splat(k.radius_z), L::splat(dv));
+    let (lh, lrp2, one, lhi) = (L::splat(h), L::splat(rp2), L::splat(1.0), L::splat(i_hi as f32));
     for j in j_lo..=j_hi {
         let dy = j as f32 * h - yp;
         let dy2 = dy * dy;

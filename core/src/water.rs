@@ -43,15 +43,7 @@ pub struct WaterView<'a> {
 impl<'a> WaterView<'a> {
     /// Bundles the columns; every column must have the length of `x`.
     pub fn new(pos: [&'a [f32]; 3], vel: [&'a [f32]; 3], accel: AccelSource<'a>) -> Result<Self> {
-        let v = Self {
-            x: pos[0],
-            y: pos[1],
-            z: pos[2],
-            vx: vel[0],
-            vy: vel[1],
-            vz: vel[2],
-            accel,
-        };
+        let v = Self { x: pos[0], y: pos[1], z: pos[2], vx: vel[0], vy: vel[1], vz: vel[2], accel };
         v.check()?;
         Ok(v)
     }
@@ -81,11 +73,7 @@ impl<'a> WaterView<'a> {
         }
         for (column, got) in cols {
             if got != n {
-                return Err(Error::LengthMismatch {
-                    column,
-                    expected: n,
-                    got,
-                });
+                return Err(Error::LengthMismatch { column, expected: n, got });
             }
         }
         Ok(())
@@ -111,32 +99,14 @@ mod tests {
         let a = [0.0f32; 3];
         let b = [0.0f32; 2];
         let e = WaterView::new([&a, &a, &a], [&a, &b, &a], AccelSource::Magnitude(&a)).unwrap_err();
-        assert_eq!(
-            e,
-            Error::LengthMismatch {
-                column: "vy",
-                expected: 3,
-                got: 2
-            }
-        );
+        assert_eq!(e, Error::LengthMismatch { column: "vy", expected: 3, got: 2 });
         let e = WaterView::new(
             [&a, &a, &a],
             [&a, &a, &a],
-            AccelSource::PrevVelocity {
-                vx: &a,
-                vy: &a,
-                vz: &b,
-            },
+            AccelSource::PrevVelocity { vx: &a, vy: &a, vz: &b },
         )
         .unwrap_err();
-        assert_eq!(
-            e,
-            Error::LengthMismatch {
-                column: "prev_vz",
-                expected: 3,
-                got: 2
-            }
-        );
+        assert_eq!(e, Error::LengthMismatch { column: "prev_vz", expected: 3, got: 2 });
         assert!(WaterView::new([&a, &a, &a], [&a, &a, &a], AccelSource::Magnitude(&a)).is_ok());
     }
 }

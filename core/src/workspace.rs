@@ -3,14 +3,24 @@
 //! grid and capacities need, and [`Workspace::from_bytes`] (or [`Workspace::from_pod`] for any
 //! `bytemuck::Pod` slice) carves it. Every region starts on a 64-byte boundary.
 //!
-//! The frame-to-frame state (how many particles were projected, and later the foam pool's
-//! length and id counter) lives in a small header region inside the block, not in the
-//! [`Workspace`] value, so a caller that keeps the block can drop the view and carve it again
-//! each frame with [`Workspace::resume`] at no cost.
+//! The frame-to-frame state (how many particles were projected, how many triangles were made,
+//! the foam pool's length and id counter) lives in a small header region inside the block, not
+//! in the [`Workspace`] value, so a caller that keeps the block can drop the view and carve it
+//! again each frame with [`Workspace::resume`] (which checks the live foam, O(foam)).
 
+use crate::camera::Camera;
+use crate::curvature::{CurvatureMut, CurvatureStats};
 use crate::error::{Error, Result};
+use crate::foam::{FoamColumns, FoamPool, FoamView};
 use crate::grid::{Maps, MapsMut, ScreenGrid};
-use crate::params::Capacities;
+use crate::params::{Capacities, Params};
+use crate::project::ProjectStats;
+use crate::source::{
+    CandidateMut, Candidates, SourceInput, SourceStats, TRIANGLE_F32_COLUMNS, Triangles,
+    TrianglesMut,
+};
+use crate::splat::SplatStats;
+use crate::water::WaterView;
 use bytemuck::Pod;
 
 /// Alignment of every region (a cache line; also the widest SIMD load).
@@ -22,6 +32,9 @@ const MAGIC: u64 = u64::from_le_bytes(*b"froth\0ws");
 const H_MAGIC: usize = 0;
 const H_FINGERPRINT: usize = 1;
 const H_PROJECTED: usize = 2;
+const H_TRIANGLES: usize = 3;
+const H_FOAM_LEN: usize = 4;
+const H_FOAM_NEXT_ID: usize = 5;
 
 /// Sizes of the workspace regions for one grid and set of capacities.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -43,19 +56,45 @@ pub struct Region {
     pub elem: usize,
 }
 
-const PROJECTED_F32: [&str; 5] = [
-    "projected.xp",
-    "projected.yp",
-    "projected.zp",
-    "projected.rp",
-    "projected.dv",
-];
-const MAP_F32: [&str; 5] = [
-    "maps.depth",
-    "maps.accel",
-    "maps.vel_x",
-    "maps.vel_y",
-    "maps.vel_z",
+/// What a region's length counts.
+#[derive(Clone, Copy)]
+enum Count {
+    Header,
+    Water,
+    Nodes,
+    TileWords,
+    Triangles,
+    Foam,
+}
+
+/// Every region in carving order: name, length unit, elements per unit, bytes per element.
+const REGIONS: [(&str, Count, usize, usize); 26] = [
+    ("header", Count::Header, 1, 8),
+    ("projected.xp", Count::Water, 1, 4),
+    ("projected.yp", Count::Water, 1, 4),
+    ("projected.zp", Count::Water, 1, 4),
+    ("projected.rp", Count::Water, 1, 4),
+    ("projected.dv", Count::Water, 1, 4),
+    ("projected.src", Count::Water, 1, 4),
+    ("maps.depth", Count::Nodes, 1, 4),
+    ("maps.accel", Count::Nodes, 1, 4),
+    ("maps.vel_x", Count::Nodes, 1, 4),
+    ("maps.vel_y", Count::Nodes, 1, 4),
+    ("maps.vel_z", Count::Nodes, 1, 4),
+    ("maps.tiles", Count::TileWords, 1, 8),
+    ("curvature.h", Count::Nodes, 1, 4),
+    ("curvature.normal_x", Count::Nodes, 1, 4),
+    ("curvature.normal_y", Count::Nodes, 1, 4),
+    ("curvature.normal_z", Count::Nodes, 1, 4),
+    ("curvature.written", Count::TileWords, 1, 8),
+    ("candidates.mask", Count::Nodes, 1, 1),
+    ("candidates.tiles", Count::TileWords, 1, 8),
+    ("triangles.f32", Count::Triangles, TRIANGLE_F32_COLUMNS, 4),
+    ("triangles.id", Count::Triangles, 1, 4),
+    ("foam.f32", Count::Foam, 8, 4),
+    ("foam.kind", Count::Foam, 1, 1),
+    ("foam.id", Count::Foam, 1, 4),
+    ("end", Count::Header, 0, 1),
 ];
 
 impl Layout {
@@ -66,31 +105,17 @@ impl Layout {
 
     /// The regions in carving order.
     pub fn regions(&self) -> impl Iterator<Item = Region> + '_ {
-        let w = self.capacities.water;
-        let n = self.grid.nodes();
-        let f32_region = move |name, len| Region { name, len, elem: 4 };
-        [Region {
-            name: "header",
-            len: HEADER_WORDS,
-            elem: 8,
-        }]
-        .into_iter()
-        .chain(
-            PROJECTED_F32
-                .into_iter()
-                .map(move |name| f32_region(name, w)),
-        )
-        .chain([Region {
-            name: "projected.src",
-            len: w,
-            elem: 4,
-        }])
-        .chain(MAP_F32.into_iter().map(move |name| f32_region(name, n)))
-        .chain([Region {
-            name: "maps.tiles",
-            len: self.grid.tile_words(),
-            elem: 8,
-        }])
+        REGIONS.iter().map(move |&(name, count, per, elem)| {
+            let unit = match count {
+                Count::Header => HEADER_WORDS,
+                Count::Water => self.capacities.water,
+                Count::Nodes => self.grid.nodes(),
+                Count::TileWords => self.grid.tile_words(),
+                Count::Triangles => self.capacities.triangles,
+                Count::Foam => self.capacities.foam,
+            };
+            Region { name, len: unit * per, elem }
+        })
     }
 
     /// A fingerprint of the layout, stored in the header so [`Workspace::resume`] can tell a
@@ -104,19 +129,16 @@ impl Layout {
             g.nx as u64,
             g.ny as u64,
             self.capacities.water as u64,
+            self.capacities.triangles as u64,
+            self.capacities.foam as u64,
         ];
-        words.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, w| {
-            (h ^ w).wrapping_mul(0x0100_0000_01b3)
-        })
+        words.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, w| (h ^ w).wrapping_mul(0x0100_0000_01b3))
     }
 
     /// Bytes a block must have to be carved into this layout, whatever its alignment.
     pub fn bytes(&self) -> usize {
         REGION_ALIGN
-            + self
-                .regions()
-                .map(|r| (r.len * r.elem).next_multiple_of(REGION_ALIGN))
-                .sum::<usize>()
+            + self.regions().map(|r| (r.len * r.elem).next_multiple_of(REGION_ALIGN)).sum::<usize>()
     }
 }
 
@@ -233,22 +255,8 @@ impl<'a> ProjectedMut<'a> {
         let (dv0, dv1) = self.dv.split_at_mut(mid);
         let (s0, s1) = self.src.split_at_mut(mid);
         (
-            ProjectedMut {
-                xp: xp0,
-                yp: yp0,
-                zp: zp0,
-                rp: rp0,
-                dv: dv0,
-                src: s0,
-            },
-            ProjectedMut {
-                xp: xp1,
-                yp: yp1,
-                zp: zp1,
-                rp: rp1,
-                dv: dv1,
-                src: s1,
-            },
+            ProjectedMut { xp: xp0, yp: yp0, zp: zp0, rp: rp0, dv: dv0, src: s0 },
+            ProjectedMut { xp: xp1, yp: yp1, zp: zp1, rp: rp1, dv: dv1, src: s1 },
         )
     }
 
@@ -284,90 +292,41 @@ pub struct Workspace<'a> {
     header: &'a mut [u64],
     projected: ProjectedMut<'a>,
     maps: MapsMut<'a>,
+    curvature: CurvatureMut<'a>,
+    candidates: CandidateMut<'a>,
+    triangles: TrianglesMut<'a>,
+    foam: FoamPool<'a>,
 }
 
 impl<'a> Workspace<'a> {
-    /// Carves a workspace for `layout` out of `bytes` and initialises the maps to empty.
-    /// Errors with [`Error::BufferTooSmall`] naming the first region that does not fit, the
-    /// bytes needed ([`Layout::bytes`]) and the bytes given.
+    /// Carves a workspace for `layout` out of `bytes` and initialises every region to empty.
+    /// Errors with [`Error::BufferTooSmall`] when `bytes` is shorter than [`Layout::bytes`].
     pub fn from_bytes(layout: Layout, bytes: &'a mut [u8]) -> Result<Self> {
-        let mut ws = Self::carve(layout, bytes)?;
+        check_len(&layout, bytes.len())?;
+        bytes.fill(0);
+        let mut ws = Self::carve(layout, bytes, |h| {
+            h[H_MAGIC] = MAGIC;
+            h[H_FINGERPRINT] = layout.fingerprint();
+            Ok(())
+        })?;
         ws.maps.clear_all();
-        ws.header.fill(0);
-        ws.header[H_MAGIC] = MAGIC;
-        ws.header[H_FINGERPRINT] = layout.fingerprint();
         Ok(ws)
     }
 
     /// Carves a block that [`Workspace::from_bytes`] initialised earlier for the same layout,
-    /// keeping its contents (maps, projected particles, header state), so an owner of the block
-    /// can re-create the view every frame. Errors with [`Error::WorkspaceMismatch`] when the
-    /// header does not carry this layout's fingerprint.
+    /// keeping its contents (maps, projected particles, triangles, foam), so an owner of the
+    /// block can re-create the view every frame. Errors with [`Error::WorkspaceMismatch`] when
+    /// the header does not carry this layout's fingerprint, and when the live foam holds a
+    /// non-finite value or an unknown kind (memory written by someone else).
     pub fn resume(layout: Layout, bytes: &'a mut [u8]) -> Result<Self> {
-        let ws = Self::carve(layout, bytes)?;
-        if ws.header[H_MAGIC] != MAGIC || ws.header[H_FINGERPRINT] != layout.fingerprint() {
-            return Err(Error::WorkspaceMismatch {
-                what: "layout (block was not initialised for it)",
-            });
-        }
-        Ok(ws)
-    }
-
-    fn carve(layout: Layout, bytes: &'a mut [u8]) -> Result<Self> {
-        let total = bytes.len();
-        // Whether a short block fits would otherwise depend on where it starts.
-        if total < layout.bytes() {
-            return Err(Error::BufferTooSmall {
-                buffer: "workspace",
-                needed: layout.bytes(),
-                got: total,
-            });
-        }
-        let mut c = Carver {
-            rest: bytes,
-            total,
-            needed: layout.bytes(),
-        };
-        let mut regions = layout.regions();
-        let mut next = || regions.next().expect("layout lists every region");
-        let header = c.take::<u64>(next())?;
-        let mut f32s = |c: &mut Carver<'a>| c.take::<f32>(next());
-        let xp = f32s(&mut c)?;
-        let yp = f32s(&mut c)?;
-        let zp = f32s(&mut c)?;
-        let rp = f32s(&mut c)?;
-        let dv = f32s(&mut c)?;
-        let src = c.take::<u32>(next())?;
-        let depth = c.take::<f32>(next())?;
-        let accel = c.take::<f32>(next())?;
-        let vel_x = c.take::<f32>(next())?;
-        let vel_y = c.take::<f32>(next())?;
-        let vel_z = c.take::<f32>(next())?;
-        let tiles = c.take::<u64>(next())?;
-        let grid = layout.grid;
-        let maps = MapsMut {
-            grid,
-            row0: 0,
-            rows: grid.ny,
-            depth,
-            accel,
-            vel_x,
-            vel_y,
-            vel_z,
-            tiles,
-        };
-        Ok(Self {
-            layout,
-            header,
-            projected: ProjectedMut {
-                xp,
-                yp,
-                zp,
-                rp,
-                dv,
-                src,
-            },
-            maps,
+        check_len(&layout, bytes.len())?;
+        Self::carve(layout, bytes, |h| {
+            if h[H_MAGIC] != MAGIC || h[H_FINGERPRINT] != layout.fingerprint() {
+                return Err(Error::WorkspaceMismatch {
+                    what: "layout (block was not initialised for it)",
+                });
+            }
+            Ok(())
         })
     }
 
@@ -375,6 +334,75 @@ impl<'a> Workspace<'a> {
     /// `&mut [u64]` from an engine allocator).
     pub fn from_pod<T: Pod>(layout: Layout, memory: &'a mut [T]) -> Result<Self> {
         Self::from_bytes(layout, bytemuck::cast_slice_mut(memory))
+    }
+
+    fn carve(
+        layout: Layout,
+        bytes: &'a mut [u8],
+        header_ok: impl FnOnce(&mut [u64]) -> Result<()>,
+    ) -> Result<Self> {
+        let mut c = Carver { rest: bytes, total: 0, needed: layout.bytes() };
+        c.total = c.rest.len();
+        let mut regions = layout.regions();
+        let mut next = || regions.next().expect("layout lists every region");
+        let header = c.take::<u64>(next())?;
+        header_ok(header)?;
+        let mut f = |c: &mut Carver<'a>| c.take::<f32>(next());
+        let (xp, yp, zp, rp, dv) = (f(&mut c)?, f(&mut c)?, f(&mut c)?, f(&mut c)?, f(&mut c)?);
+        let src = c.take::<u32>(next())?;
+        let mut f = |c: &mut Carver<'a>| c.take::<f32>(next());
+        let (depth, accel, vel_x, vel_y, vel_z) =
+            (f(&mut c)?, f(&mut c)?, f(&mut c)?, f(&mut c)?, f(&mut c)?);
+        let tiles = c.take::<u64>(next())?;
+        let mut f = |c: &mut Carver<'a>| c.take::<f32>(next());
+        let (h, nx, ny, nz) = (f(&mut c)?, f(&mut c)?, f(&mut c)?, f(&mut c)?);
+        let written = c.take::<u64>(next())?;
+        let mask = c.take::<u8>(next())?;
+        let mask_tiles = c.take::<u64>(next())?;
+        let tri_f32 = c.take::<f32>(next())?;
+        let tri_id = c.take::<u32>(next())?;
+        let foam_f32 = c.take::<f32>(next())?;
+        let foam_kind = c.take::<u8>(next())?;
+        let foam_id = c.take::<u32>(next())?;
+        debug_assert_eq!(next().name, "end");
+        let grid = layout.grid;
+        let (n_tri, n_foam, next_id) = (
+            header[H_TRIANGLES] as usize,
+            header[H_FOAM_LEN] as usize,
+            header[H_FOAM_NEXT_ID] as u32,
+        );
+        let foam = FoamPool::with_state(
+            FoamColumns::carve(foam_f32, foam_kind, foam_id)?,
+            n_foam,
+            next_id,
+        )
+        .map_err(|_| Error::WorkspaceMismatch { what: "foam pool (live foam is not valid)" })?;
+        Ok(Self {
+            layout,
+            header,
+            projected: ProjectedMut { xp, yp, zp, rp, dv, src },
+            maps: MapsMut {
+                grid,
+                row0: 0,
+                rows: grid.ny,
+                depth,
+                accel,
+                vel_x,
+                vel_y,
+                vel_z,
+                tiles,
+            },
+            curvature: CurvatureMut {
+                curvature: h,
+                normal_x: nx,
+                normal_y: ny,
+                normal_z: nz,
+                written,
+            },
+            candidates: CandidateMut::resume(grid, mask, mask_tiles)?,
+            triangles: TrianglesMut::resume(tri_f32, tri_id, n_tri)?,
+            foam,
+        })
     }
 
     /// The layout this workspace was carved for.
@@ -392,7 +420,38 @@ impl<'a> Workspace<'a> {
         self.projected.view(self.header[H_PROJECTED] as usize)
     }
 
-    /// Every region at once (for parallel drivers).
+    /// Mean curvature H of the last [`Workspace::sources`] run that computed it (0 elsewhere).
+    pub fn curvature(&self) -> &[f32] {
+        self.curvature.curvature
+    }
+
+    /// View-space normals of the depth map, `[x, y, z]`, next to [`Workspace::curvature`].
+    pub fn normals(&self) -> [&[f32]; 3] {
+        [self.curvature.normal_x, self.curvature.normal_y, self.curvature.normal_z]
+    }
+
+    /// The candidate mask of the last [`Workspace::sources`] run.
+    pub fn candidates(&self) -> Candidates<'_> {
+        self.candidates.view()
+    }
+
+    /// The triangles of the last [`Workspace::sources`] run.
+    pub fn triangles(&self) -> Triangles<'_> {
+        self.triangles.view()
+    }
+
+    /// The live foam.
+    pub fn foam(&self) -> FoamView<'_> {
+        self.foam.view()
+    }
+
+    /// Removes every foam particle (ids keep counting).
+    pub fn clear_foam(&mut self) {
+        self.foam.clear();
+        self.header[H_FOAM_LEN] = 0;
+    }
+
+    /// Every region the threaded drivers write directly.
     pub fn parts_mut(&mut self) -> WorkspaceParts<'_> {
         WorkspaceParts {
             projected: self.projected.reborrow(),
@@ -404,39 +463,78 @@ impl<'a> Workspace<'a> {
     /// Errors unless this workspace fits `grid` and `particles` water particles.
     pub fn check(&self, grid: &ScreenGrid, particles: usize) -> Result<()> {
         if *grid != self.layout.grid {
-            return Err(Error::WorkspaceMismatch {
-                what: "screen grid (camera size or spacing)",
-            });
+            return Err(Error::WorkspaceMismatch { what: "screen grid (camera size or spacing)" });
         }
         let capacity = self.layout.capacities.water;
         if particles > capacity {
-            return Err(Error::TooManyParticles {
-                count: particles,
-                capacity,
-            });
+            return Err(Error::TooManyParticles { count: particles, capacity });
         }
         Ok(())
     }
-}
 
-impl Workspace<'_> {
     /// Runs projection then splat over the whole screen on this thread with the fast path
     /// (METHOD §1); the std adapter's threaded driver gives bit-identical maps.
     pub fn project_and_splat(
         &mut self,
-        camera: &crate::Camera,
-        params: &crate::Params,
-        water: &crate::WaterView,
-    ) -> Result<(crate::ProjectStats, crate::SplatStats)> {
+        camera: &Camera,
+        params: &Params,
+        water: &WaterView,
+    ) -> Result<(ProjectStats, SplatStats)> {
         self.check(&camera.grid(), water.len())?;
-        let parts = self.parts_mut();
-        let mut projected = parts.projected;
-        let ps = crate::project::project(camera, params, water, &mut projected)?;
-        *parts.projected_len = ps.kept as u64;
-        let mut maps = parts.maps;
-        let ss = crate::splat::splat(camera, params, &projected.view(ps.kept), water, &mut maps)?;
+        let ps = crate::project::project(camera, params, water, &mut self.projected)?;
+        self.header[H_PROJECTED] = ps.kept as u64;
+        let view = self.projected.view(ps.kept);
+        let ss = crate::splat::splat(camera, params, &view, water, &mut self.maps)?;
         Ok((ps, ss))
     }
+
+    /// Runs the source stages of METHOD §2–6 on the maps of the last splat: the curvature map
+    /// when the candidate mask reads it (`curvature_threshold` > 0) or `want_curvature` asks
+    /// for it, then the candidate mask, marching squares, back-projection and emission of
+    /// frame `frame` into the foam pool. `control` is the optional user mask M of METHOD §13.
+    pub fn sources(
+        &mut self,
+        camera: &Camera,
+        params: &Params,
+        frame: u64,
+        control: Option<&[f32]>,
+        want_curvature: bool,
+    ) -> Result<(Option<CurvatureStats>, SourceStats)> {
+        self.check(&camera.grid(), 0)?;
+        let maps = self.maps.as_maps();
+        let use_curvature = params.curvature_threshold > 0.0;
+        let cs = if use_curvature || want_curvature {
+            Some(crate::curvature::curvature(camera, params, &maps, &mut self.curvature)?)
+        } else {
+            None
+        };
+        let input = SourceInput {
+            maps,
+            curvature: use_curvature.then_some(&*self.curvature.curvature),
+            control,
+        };
+        let result = crate::source::sources(
+            camera,
+            params,
+            frame,
+            &input,
+            &mut self.candidates,
+            &mut self.triangles,
+            &mut self.foam,
+        );
+        self.header[H_TRIANGLES] = self.triangles.len() as u64;
+        self.header[H_FOAM_LEN] = self.foam.len() as u64;
+        self.header[H_FOAM_NEXT_ID] = self.foam.next_id() as u64;
+        Ok((cs, result?))
+    }
+}
+
+fn check_len(layout: &Layout, got: usize) -> Result<()> {
+    // Whether a short block fits would otherwise depend on where it starts.
+    if got < layout.bytes() {
+        return Err(Error::BufferTooSmall { buffer: "workspace", needed: layout.bytes(), got });
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -444,14 +542,8 @@ mod tests {
     use super::*;
 
     fn layout() -> Layout {
-        let grid = ScreenGrid {
-            width: 64.0,
-            height: 40.0,
-            spacing: 2.0,
-            nx: 33,
-            ny: 21,
-        };
-        Layout::new(grid, Capacities { water: 10 })
+        let grid = ScreenGrid { width: 64.0, height: 40.0, spacing: 2.0, nx: 33, ny: 21 };
+        Layout::new(grid, Capacities::water_only(10))
     }
 
     #[test]
@@ -471,7 +563,7 @@ mod tests {
         let ws = Workspace::resume(l, bytemuck::cast_slice_mut(&mut *block)).unwrap();
         assert_eq!(ws.projected().len(), 3);
         assert_eq!(ws.maps().depth[5], 1.5);
-        let other = Layout::new(l.grid, Capacities { water: 11 });
+        let other = Layout::new(l.grid, Capacities::water_only(11));
         assert!(Workspace::resume(other, bytemuck::cast_slice_mut(&mut *block)).is_err());
     }
 }

@@ -106,15 +106,8 @@ fn run_fast(
 ) -> CurvatureStats {
     let g = cam.grid();
     let zeros = vec![0.0f32; g.nodes()];
-    let maps = Maps {
-        grid: g,
-        depth,
-        accel: &zeros,
-        vel_x: &zeros,
-        vel_y: &zeros,
-        vel_z: &zeros,
-        tiles,
-    };
+    let maps =
+        Maps { grid: g, depth, accel: &zeros, vel_x: &zeros, vel_y: &zeros, vel_z: &zeros, tiles };
     curvature(cam, params, &maps, &mut out.view()).unwrap()
 }
 
@@ -156,14 +149,8 @@ fn camera_of_kind(
             Mat4::look_at_rh(eye, target, Vec3::Y),
             Mat4::perspective_rh_gl(fov, aspect, 0.1, 50.0),
         ),
-        1 => (
-            Mat4::look_at_rh(eye, target, Vec3::Y),
-            Mat4::perspective_rh(fov, aspect, 0.1, 50.0),
-        ),
-        2 => (
-            Mat4::look_at_lh(eye, target, Vec3::Y),
-            Mat4::perspective_lh(fov, aspect, 0.1, 50.0),
-        ),
+        1 => (Mat4::look_at_rh(eye, target, Vec3::Y), Mat4::perspective_rh(fov, aspect, 0.1, 50.0)),
+        2 => (Mat4::look_at_lh(eye, target, Vec3::Y), Mat4::perspective_lh(fov, aspect, 0.1, 50.0)),
         3 => (
             Mat4::look_at_rh(eye, target, Vec3::Y),
             Mat4::orthographic_rh_gl(-3.0 * aspect, 3.0 * aspect, -3.0, 3.0, 0.1, 50.0),
@@ -212,10 +199,7 @@ fn render_sphere(cam: &Camera, centre_world: Vec3, radius: f64) -> Rendered {
 /// its open side) half of a sphere; the normal is the one facing the camera.
 fn render_sphere_side(cam: &Camera, centre_world: Vec3, radius: f64, inside: bool) -> Rendered {
     let g = cam.grid();
-    let c = cam
-        .view()
-        .as_dmat4()
-        .transform_point3(centre_world.as_dvec3());
+    let c = cam.view().as_dmat4().transform_point3(centre_world.as_dvec3());
     let mut depth = vec![f32::INFINITY; g.nodes()];
     let mut hit = vec![None; g.nodes()];
     for j in 0..g.ny {
@@ -227,18 +211,10 @@ fn render_sphere_side(cam: &Camera, centre_world: Vec3, radius: f64, inside: boo
             if disc < 0.0 {
                 continue;
             }
-            let t = if inside {
-                -b + disc.sqrt()
-            } else {
-                -b - disc.sqrt()
-            };
+            let t = if inside { -b + disc.sqrt() } else { -b - disc.sqrt() };
             let e = o + t * d;
             let rho = (oc - b * d).length() / radius;
-            let facing = if inside {
-                (c - e) / radius
-            } else {
-                (e - c) / radius
-            };
+            let facing = if inside { (c - e) / radius } else { (e - c) / radius };
             depth[j * g.nx + i] = depth_of_eye_point(cam, e) as f32;
             hit[j * g.nx + i] = Some((e, facing, rho));
         }
@@ -275,11 +251,7 @@ fn render_plane(cam: &Camera, point: Vec3, normal: Vec3) -> (Vec<f32>, Vec<Optio
 }
 
 fn angle_deg(a: DVec3, b: DVec3) -> f64 {
-    a.normalize()
-        .dot(b.normalize())
-        .clamp(-1.0, 1.0)
-        .acos()
-        .to_degrees()
+    a.normalize().dot(b.normalize()).clamp(-1.0, 1.0).acos().to_degrees()
 }
 
 /// Direction from an eye-space point toward the camera, for any projection: toward decreasing
@@ -319,11 +291,8 @@ fn random_depth(g: &ScreenGrid, seed: u64, rough: bool, huge: bool, cam: &Camera
     // Eye depth 2..8 in front of the camera, converted to z'.
     let toward = if k.inv_a < 0.0 { -1.0 } else { 1.0 };
     let base = 2.0 + 6.0 * r.unit() as f64;
-    let (ax, ay, q) = (
-        r.unit() as f64 - 0.5,
-        r.unit() as f64 - 0.5,
-        (r.unit() as f64 - 0.5) * 0.02,
-    );
+    let (ax, ay, q) =
+        (r.unit() as f64 - 0.5, r.unit() as f64 - 0.5, (r.unit() as f64 - 0.5) * 0.02);
     let noise_scale = [0.0, 1e-4, 1e-2, 0.1, 1.0][(r.next() % 5) as usize];
     let hole_rate = [0.0, 0.02, 0.2][(r.next() % 3) as usize];
     let mut d = vec![0.0f32; g.nodes()];
@@ -360,16 +329,11 @@ fn random_depth(g: &ScreenGrid, seed: u64, rough: bool, huge: bool, cam: &Camera
 
 fn grid_dims() -> impl Strategy<Value = (u32, u32)> {
     // Node rows nx = W + 1: 2..=18 covers every lane tail, the rest several tiles.
-    (
-        prop_oneof![1u32..=17, 18u32..=110],
-        prop_oneof![1u32..=12, 13u32..=75],
-    )
+    (prop_oneof![1u32..=17, 18u32..=110], prop_oneof![1u32..=12, 13u32..=75])
 }
 
 fn same_bits(a: &[f32], b: &[f32]) -> Option<usize> {
-    a.iter()
-        .zip(b)
-        .position(|(x, y)| x.to_bits() != y.to_bits())
+    a.iter().zip(b).position(|(x, y)| x.to_bits() != y.to_bits())
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -390,10 +354,7 @@ fn eye_depth_inverts_row_three_of_p_for_every_supported_camera() {
             let zp = cam.p().as_dmat4() * x.as_dvec3().extend(1.0);
             let ze = view.transform_point3(x.as_dvec3()).z;
             let got = k.eye_depth(zp.z);
-            assert!(
-                (got - ze).abs() <= 1e-5 * (1.0 + ze.abs()),
-                "kind {kind}: {got} vs {ze}"
-            );
+            assert!((got - ze).abs() <= 1e-5 * (1.0 + ze.abs()), "kind {kind}: {got} vs {ze}");
             // And w = s·z_e + t.
             assert!((k.w_slope * ze + k.w_offset - zp.w).abs() <= 1e-5 * (1.0 + zp.w.abs()));
         }
@@ -409,36 +370,15 @@ fn unsupported_projections_are_typed_errors() {
     let cam = Camera::new(view, proj, 64, 64, 1.0).unwrap();
     let e = CurvatureConsts::<f32>::new(&cam, &Params::default()).unwrap_err();
     assert!(
-        matches!(
-            e,
-            froth_core::Error::InvalidParam {
-                name: "camera.projection[2][0]",
-                ..
-            }
-        ),
+        matches!(e, froth_core::Error::InvalidParam { name: "camera.projection[2][0]", .. }),
         "{e}"
     );
     let mut view2 = view;
     view2.x_axis.w = 0.1;
-    let cam = Camera::new(
-        view2,
-        Mat4::perspective_rh_gl(1.0, 1.0, 0.1, 10.0),
-        64,
-        64,
-        1.0,
-    )
-    .unwrap();
+    let cam =
+        Camera::new(view2, Mat4::perspective_rh_gl(1.0, 1.0, 0.1, 10.0), 64, 64, 1.0).unwrap();
     let e = CurvatureConsts::<f32>::new(&cam, &Params::default()).unwrap_err();
-    assert!(
-        matches!(
-            e,
-            froth_core::Error::InvalidParam {
-                name: "camera.view[3]",
-                ..
-            }
-        ),
-        "{e}"
-    );
+    assert!(matches!(e, froth_core::Error::InvalidParam { name: "camera.view[3]", .. }), "{e}");
 }
 
 #[test]
@@ -460,23 +400,11 @@ fn wrong_buffers_are_typed_errors() {
     let mut out = Out::new(&g);
     out.nz.pop();
     let e = curvature(&cam, &Params::default(), &maps, &mut out.view()).unwrap_err();
-    assert!(
-        matches!(
-            e,
-            froth_core::Error::BufferTooSmall {
-                buffer: "normal_z",
-                ..
-            }
-        ),
-        "{e}"
-    );
+    assert!(matches!(e, froth_core::Error::BufferTooSmall { buffer: "normal_z", .. }), "{e}");
     let k = CurvatureConsts::<f32>::new(&cam, &Params::default()).unwrap();
     let mut out = Out::new(&g);
     let e = curvature_band(&k, &maps, 5, &mut out.view()).unwrap_err();
-    assert!(
-        matches!(e, froth_core::Error::InvalidParam { name: "row0", .. }),
-        "{e}"
-    );
+    assert!(matches!(e, froth_core::Error::InvalidParam { name: "row0", .. }), "{e}");
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -492,10 +420,7 @@ fn check_against_f32(
 ) {
     let cam = camera_of_kind(kind, w, h, 1.0, Vec3::new(0.3, 0.4, 6.0), Vec3::ZERO);
     let g = cam.grid();
-    let params = Params {
-        depth_jump: [0.05, 0.3, 2.0][(seed % 3) as usize],
-        ..Params::default()
-    };
+    let params = Params { depth_jump: [0.05, 0.3, 2.0][(seed % 3) as usize], ..Params::default() };
     let mut depth = random_depth(&g, seed, true, true, &cam);
     // Blank whole tiles (bit t % 64 of `blank`), so tiles that held values become empty.
     for (n, z) in depth.iter_mut().enumerate() {
@@ -566,10 +491,7 @@ proptest! {
 fn check_against_f64(kind: u8, (w, h): (u32, u32), seed: u64) {
     let cam = camera_of_kind(kind, w, h, 1.0, Vec3::new(0.3, 0.4, 6.0), Vec3::ZERO);
     let g = cam.grid();
-    let params = Params {
-        depth_jump: [0.05, 0.3, 2.0][(seed % 3) as usize],
-        ..Params::default()
-    };
+    let params = Params { depth_jump: [0.05, 0.3, 2.0][(seed % 3) as usize], ..Params::default() };
     let depth = random_depth(&g, seed, seed.is_multiple_of(2), false, &cam);
     let mut out = Out::new(&g);
     run_fast(&cam, &params, &depth, &occupancy(&g, &depth), &mut out);
@@ -583,16 +505,7 @@ fn check_against_f64(kind: u8, (w, h): (u32, u32), seed: u64) {
                 depth[(j as isize + dj) as usize * g.nx + (i as isize + di) as usize] as f64
             };
             // Skip nodes whose jump decisions sit within rounding of z_max.
-            let pairs = [
-                (1, 0),
-                (-1, 0),
-                (0, 1),
-                (0, -1),
-                (1, 1),
-                (-1, 1),
-                (1, -1),
-                (-1, -1),
-            ];
+            let pairs = [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (-1, 1), (1, -1), (-1, -1)];
             let near = pairs.iter().any(|&(di, dj)| {
                 let (a, b) = (z(di, dj), z(0, 0));
                 ((a - b).abs() - zmax).abs() <= 2f64.powi(-20) * (a.abs() + b.abs())
@@ -616,15 +529,8 @@ fn check_against_f64(kind: u8, (w, h): (u32, u32), seed: u64) {
                 out.h[n],
                 r.h[n]
             );
-            for (a, b) in [
-                (out.nx[n], r.nx[n]),
-                (out.ny[n], r.ny[n]),
-                (out.nz[n], r.nz[n]),
-            ] {
-                assert!(
-                    (a as f64 - b).abs() <= 2f64.powi(-19),
-                    "normal at ({i}, {j}): {a} vs {b}"
-                );
+            for (a, b) in [(out.nx[n], r.nx[n]), (out.ny[n], r.ny[n]), (out.nz[n], r.nz[n])] {
+                assert!((a as f64 - b).abs() <= 2f64.powi(-19), "normal at ({i}, {j}): {a} vs {b}");
             }
         }
     }
@@ -661,10 +567,7 @@ fn sphere_side_errors(
     inside: bool,
 ) -> (f64, f64, usize) {
     let g = cam.grid();
-    let params = Params {
-        depth_jump: 100.0,
-        ..Params::for_radius(0.05)
-    };
+    let params = Params { depth_jump: 100.0, ..Params::for_radius(0.05) };
     let s = render_sphere_side(cam, centre, radius, inside);
     let sign = if inside { -1.0 } else { 1.0 };
     let mut out = Out::new(&g);
@@ -686,10 +589,7 @@ fn sphere_side_errors(
         worst_h = worst_h.max((sign * h * radius - 1.0).abs());
         let got = out.normal(n);
         assert!((got.length() - 1.0).abs() < 1e-5, "normal not unit: {got}");
-        assert!(
-            got.dot(toward_camera(cam, e)) > 0.0,
-            "normal {got} does not face the camera"
-        );
+        assert!(got.dot(toward_camera(cam, e)) > 0.0, "normal {got} does not face the camera");
         worst_angle = worst_angle.max(angle_deg(got, normal));
     }
     (worst_h, worst_angle, count)
@@ -729,38 +629,22 @@ fn off_centre_and_orthographic_spheres() {
     assert!(count > 4000 && h <= 0.05 && angle <= 0.5, "{h} {angle}");
     for kind in [1, 2, 4] {
         let cam = camera_of_kind(kind, 256, 256, 1.0, Vec3::new(0.0, 0.0, 6.0), Vec3::ZERO);
-        let centre = if kind == 4 {
-            Vec3::new(0.4, 0.1, 0.0)
-        } else {
-            Vec3::ZERO
-        };
+        let centre = if kind == 4 { Vec3::new(0.4, 0.1, 0.0) } else { Vec3::ZERO };
         let (h, angle, count) = sphere_errors(&cam, centre, 1.0, 0.9);
         eprintln!(
             "camera kind {kind}: H rel err {h:.4}, normal angle {angle:.3} deg over {count} nodes"
         );
-        assert!(
-            count > 1000 && h <= 0.10 && angle <= 0.5,
-            "kind {kind}: {h} {angle}"
-        );
+        assert!(count > 1000 && h <= 0.10 && angle <= 0.5, "kind {kind}: {h} {angle}");
     }
 }
 
 #[test]
 fn planes_have_near_zero_curvature_and_analytic_normals() {
     // z_max large: this test is about the formula, not the silhouette rule.
-    let params = Params {
-        depth_jump: 100.0,
-        ..Params::for_radius(0.05)
-    };
-    for (tilt_deg, kind) in [
-        (0.0f32, 0u8),
-        (30.0, 0),
-        (60.0, 0),
-        (75.0, 0),
-        (45.0, 3),
-        (60.0, 1),
-        (50.0, 4),
-    ] {
+    let params = Params { depth_jump: 100.0, ..Params::for_radius(0.05) };
+    for (tilt_deg, kind) in
+        [(0.0f32, 0u8), (30.0, 0), (60.0, 0), (75.0, 0), (45.0, 3), (60.0, 1), (50.0, 4)]
+    {
         let cam = camera_of_kind(kind, 256, 256, 1.0, Vec3::new(0.0, 0.0, 6.0), Vec3::ZERO);
         let g = cam.grid();
         let t = tilt_deg.to_radians();
@@ -768,11 +652,7 @@ fn planes_have_near_zero_curvature_and_analytic_normals() {
         let (depth, hit) = render_plane(&cam, Vec3::ZERO, normal);
         let mut out = Out::new(&g);
         run_fast(&cam, &params, &depth, &occupancy(&g, &depth), &mut out);
-        let n_eye = cam
-            .view()
-            .as_dmat4()
-            .transform_vector3(normal.as_dvec3())
-            .normalize();
+        let n_eye = cam.view().as_dmat4().transform_vector3(normal.as_dvec3()).normalize();
         let (mut worst_h, mut worst_angle, mut count) = (0.0f64, 0.0f64, 0);
         for (n, e) in hit.iter().enumerate() {
             let Some(e) = *e else { continue };
@@ -781,11 +661,7 @@ fn planes_have_near_zero_curvature_and_analytic_normals() {
             }
             count += 1;
             worst_h = worst_h.max((out.h[n] as f64).abs());
-            let facing = if n_eye.dot(toward_camera(&cam, e)) > 0.0 {
-                n_eye
-            } else {
-                -n_eye
-            };
+            let facing = if n_eye.dot(toward_camera(&cam, e)) > 0.0 { n_eye } else { -n_eye };
             worst_angle = worst_angle.max(angle_deg(out.normal(n), facing));
         }
         eprintln!(
@@ -794,19 +670,10 @@ fn planes_have_near_zero_curvature_and_analytic_normals() {
         assert!(count > 10_000, "{count}");
         // The f32 rounding of z' (≈ 6e-8·z') over the squared node pitch: ≪ 1/R = 1 of the
         // sphere tests.
-        assert!(
-            worst_h <= 0.01,
-            "tilt {tilt_deg} camera {kind}: |H| = {worst_h}"
-        );
-        assert!(
-            worst_angle <= 0.05,
-            "tilt {tilt_deg} camera {kind}: normal angle {worst_angle}"
-        );
+        assert!(worst_h <= 0.01, "tilt {tilt_deg} camera {kind}: |H| = {worst_h}");
+        assert!(worst_angle <= 0.05, "tilt {tilt_deg} camera {kind}: normal angle {worst_angle}");
         if tilt_deg == 0.0 && kind == 0 {
-            assert_eq!(
-                worst_h, 0.0,
-                "a fronto-parallel plane has z_x = z_xx = 0 exactly"
-            );
+            assert_eq!(worst_h, 0.0, "a fronto-parallel plane has z_x = z_xx = 0 exactly");
         }
     }
 }
@@ -823,41 +690,20 @@ fn empty_tiles_are_skipped_and_stale_tiles_cleared() {
     let left = render_sphere(&cam, Vec3::new(-1.5, 0.0, 0.0), 0.6);
     let right = render_sphere(&cam, Vec3::new(1.5, 0.0, 0.0), 0.6);
     let mut out = Out::new(&g);
-    let s1 = run_fast(
-        &cam,
-        &params,
-        &left.depth,
-        &occupancy(&g, &left.depth),
-        &mut out,
-    );
+    let s1 = run_fast(&cam, &params, &left.depth, &occupancy(&g, &left.depth), &mut out);
     assert!(s1.nodes_defined > 100 && s1.tiles_skipped > 0 && s1.tiles_cleared == 0);
     // An untouched empty tile keeps whatever it holds: the stage does not touch it at all.
     let far_tile = (g.tiles_x() - 1, g.tiles_y() - 1);
     assert!(!occupancy(&g, &right.depth).is_empty());
     let sentinel = g.nx * (g.ny - 1) + g.nx - 1;
     out.h[sentinel] = 42.0;
-    let s2 = run_fast(
-        &cam,
-        &params,
-        &right.depth,
-        &occupancy(&g, &right.depth),
-        &mut out,
-    );
-    assert_eq!(
-        out.h[sentinel], 42.0,
-        "tile {far_tile:?} was written although empty and clean"
-    );
+    let s2 = run_fast(&cam, &params, &right.depth, &occupancy(&g, &right.depth), &mut out);
+    assert_eq!(out.h[sentinel], 42.0, "tile {far_tile:?} was written although empty and clean");
     out.h[sentinel] = 0.0;
     assert!(s2.tiles_cleared > 0, "{s2:?}");
     // The result equals a fresh run: no stale value survives.
     let mut fresh = Out::new(&g);
-    run_fast(
-        &cam,
-        &params,
-        &right.depth,
-        &occupancy(&g, &right.depth),
-        &mut fresh,
-    );
+    run_fast(&cam, &params, &right.depth, &occupancy(&g, &right.depth), &mut fresh);
     assert_eq!(same_bits(&out.h, &fresh.h), None);
     assert_eq!(same_bits(&out.nz, &fresh.nz), None);
     assert_eq!(out.written, fresh.written);
@@ -865,14 +711,7 @@ fn empty_tiles_are_skipped_and_stale_tiles_cleared() {
     let empty = vec![f32::INFINITY; g.nodes()];
     let s3 = run_fast(&cam, &params, &empty, &occupancy(&g, &empty), &mut out);
     assert_eq!(s3.tiles_computed, 0);
-    assert!(
-        out.h
-            .iter()
-            .chain(&out.nx)
-            .chain(&out.ny)
-            .chain(&out.nz)
-            .all(|&v| v == 0.0)
-    );
+    assert!(out.h.iter().chain(&out.nx).chain(&out.ny).chain(&out.nz).all(|&v| v == 0.0));
     assert!(out.written.iter().all(|&w| w == 0));
 }
 
@@ -936,16 +775,9 @@ fn nodes_next_to_holes_and_on_the_border_are_undefined() {
             let border = i == 0 || j == 0 || i + 1 == g.nx || j + 1 == g.ny;
             let by_hole = i.abs_diff(30) <= 1 && j.abs_diff(30) <= 1;
             if border || by_hole {
-                assert_eq!(
-                    (out.h[n], out.normal(n)),
-                    (0.0, DVec3::ZERO),
-                    "node ({i}, {j})"
-                );
+                assert_eq!((out.h[n], out.normal(n)), (0.0, DVec3::ZERO), "node ({i}, {j})");
             } else {
-                assert!(
-                    (out.normal(n).length() - 1.0).abs() < 1e-5,
-                    "node ({i}, {j}) undefined"
-                );
+                assert!((out.normal(n).length() - 1.0).abs() < 1e-5, "node ({i}, {j}) undefined");
                 assert!(out.h[n] != 0.0, "node ({i}, {j})");
             }
         }
@@ -957,10 +789,7 @@ fn nodes_next_to_holes_and_on_the_border_are_undefined() {
 fn depth_jumps_larger_than_z_max_zero_the_derivative() {
     let cam = gl_camera(64, 64, 1.0, Vec3::new(0.0, 0.0, 6.0), Vec3::ZERO, 45.0);
     let g = cam.grid();
-    let params = Params {
-        depth_jump: 0.1,
-        ..Params::for_radius(0.05)
-    };
+    let params = Params { depth_jump: 0.1, ..Params::for_radius(0.05) };
     let at = |i: usize, j: usize| j * g.nx + i;
     // A fronto-parallel step at i = 32: left 6.0, right 6.0 + step.
     for (step, zeroed) in [(0.5f32, true), (0.05, false)] {
@@ -996,13 +825,9 @@ fn curvature_of_splatted_maps() {
     let params = Params::for_radius(0.4);
     let (x, y, z) = ([0.0f32, 0.3], [0.0f32, 0.1], [0.0f32, -0.2]);
     let zero = [0.0f32; 2];
-    let water = WaterView::new(
-        [&x, &y, &z],
-        [&zero, &zero, &zero],
-        AccelSource::Magnitude(&zero),
-    )
-    .unwrap();
-    let layout = Layout::new(g, Capacities { water: 2 });
+    let water =
+        WaterView::new([&x, &y, &z], [&zero, &zero, &zero], AccelSource::Magnitude(&zero)).unwrap();
+    let layout = Layout::new(g, Capacities::water_only(2));
     let mut block = vec![0u64; layout.bytes().div_ceil(8)];
     let mut ws = Workspace::from_pod(layout, &mut block).unwrap();
     ws.project_and_splat(&cam, &params, &water).unwrap();
@@ -1016,11 +841,7 @@ fn curvature_of_splatted_maps() {
     let centre = cam.project_point(Vec3::ZERO).unwrap();
     let n =
         (centre.y / g.spacing).round() as usize * g.nx + (centre.x / g.spacing).round() as usize;
-    assert!(
-        out.h[n] > 0.0,
-        "splatted bump should read H > 0, got {}",
-        out.h[n]
-    );
+    assert!(out.h[n] > 0.0, "splatted bump should read H > 0, got {}", out.h[n]);
 }
 
 /// With W' = 0 and s = 0 (symmetric orthographic camera, w ≡ 1) froth's H is METHOD §2's
@@ -1029,22 +850,13 @@ fn curvature_of_splatted_maps() {
 fn method_formula_is_the_orthographic_case() {
     let cam = camera_of_kind(3, 120, 90, 1.0, Vec3::new(0.3, 0.4, 6.0), Vec3::ZERO);
     let g = cam.grid();
-    let params = Params {
-        depth_jump: 1e6,
-        ..Params::default()
-    };
+    let params = Params { depth_jump: 1e6, ..Params::default() };
     let proj = cam.projection().as_dmat4();
     let (a, b) = (proj.z_axis.z, proj.w_axis.z);
     let (fx, fy) = (proj.x_axis.x, proj.y_axis.y);
-    let (vx, vy) = (
-        g.width as f64 / g.spacing as f64,
-        g.height as f64 / g.spacing as f64,
-    );
+    let (vx, vy) = (g.width as f64 / g.spacing as f64, g.height as f64 / g.spacing as f64);
     let (cx, cy) = (2.0 / (vx * fx), 2.0 / (vy * fy));
-    assert!(
-        (cx - cy).abs() < 1e-6 * cx,
-        "square nodes (up to the f32 projection entries)"
-    );
+    assert!((cx - cy).abs() < 1e-6 * cx, "square nodes (up to the f32 projection entries)");
     let mut checked = 0;
     for seed in 0..20 {
         let depth = random_depth(&g, seed, false, false, &cam);
@@ -1076,11 +888,7 @@ fn method_formula_is_the_orthographic_case() {
                     (expected - h_method / (cx * w)).abs() <= 1e-5 * (expected.abs() + 1.0 / cx)
                 );
                 let tol = 1e-9 * (expected.abs() + 1.0 / cx);
-                assert!(
-                    (r.h[n] - expected).abs() <= tol,
-                    "({i}, {j}): {} vs {expected}",
-                    r.h[n]
-                );
+                assert!((r.h[n] - expected).abs() <= tol, "({i}, {j}): {} vs {expected}", r.h[n]);
                 checked += 1;
             }
         }

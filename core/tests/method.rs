@@ -69,11 +69,7 @@ fn frustum_point(cam: &TestCamera, u: f64, v: f64, s: f64, depth_cap: f64) -> Ve
     let (n, f) = (cam.spec.near as f64, cam.spec.far as f64);
     let (lo, hi) = (1.5 * n, (0.9 * f).min(depth_cap * n));
     let d = lo * (hi / lo).powf(s);
-    let place = Place::Frustum {
-        u,
-        v,
-        depth: depth_fraction(&cam.spec, d),
-    };
+    let place = Place::Frustum { u, v, depth: depth_fraction(&cam.spec, d) };
     Vec3::from(world_position(cam, &Params::default(), &place))
 }
 
@@ -123,12 +119,9 @@ proptest! {
 #[test]
 fn round_trip_is_exact_on_the_pixel_camera() {
     let cam = pixel_camera(64, 32, 2.0);
-    for (x, y, z) in [
-        (0.0, 0.0, -1.5),
-        (64.0, 32.0, -99.0),
-        (17.25, 3.5, -10.0),
-        (-3.0, 40.0, -50.0),
-    ] {
+    for (x, y, z) in
+        [(0.0, 0.0, -1.5), (64.0, 32.0, -99.0), (17.25, 3.5, -10.0), (-3.0, 40.0, -50.0)]
+    {
         let s = cam.camera.project_point(Vec3::new(x, y, z)).unwrap();
         assert_eq!((s.x, s.y), (x, y));
         let back = cam.camera.unproject_point(s).unwrap();
@@ -200,11 +193,7 @@ fn radius_for_rp(cam: &froth_core::Camera, half: bool, x: Vec3, rp: f64) -> f32 
 fn splat_rounding(zp: f64, rz: f64, t: f64) -> f64 {
     let e = EPS32;
     let dt = 8.0 * e;
-    let dh = if t > dt {
-        dt / (t.sqrt() + (t - dt).sqrt())
-    } else {
-        (t.max(0.0) + dt).sqrt()
-    };
+    let dh = if t > dt { dt / (t.sqrt() + (t - dt).sqrt()) } else { (t.max(0.0) + dt).sqrt() };
     let z = zp - rz * t.max(0.0).sqrt();
     2.0 * (e * zp.abs() + 8.0 * e * rz + rz * dh + e * z.abs())
 }
@@ -213,12 +202,7 @@ fn splat_rounding(zp: f64, rz: f64, t: f64) -> f64 {
 fn check_hemisphere(cam: &froth_core::Camera, params: &Params, scene: &Scene, f: &FastFrame) {
     assert_eq!(f.project.kept, 1, "the particle is kept: {:?}", f.project);
     let g = cam.grid();
-    let (xp, yp, zp, rp) = (
-        f.xp[0] as f64,
-        f.yp[0] as f64,
-        f.zp[0] as f64,
-        f.rp[0] as f64,
-    );
+    let (xp, yp, zp, rp) = (f.xp[0] as f64, f.yp[0] as f64, f.zp[0] as f64, f.rp[0] as f64);
     // Eq. 3 from the entries of P, in f64.
     let (radius_x, rz) = radii_f64(cam, params);
     let p = cam.p().as_dmat4();
@@ -236,11 +220,8 @@ fn check_hemisphere(cam: &froth_core::Camera, params: &Params, scene: &Scene, f:
     assert_approx_eq!(rz32, rz, rel = 8.0 * EPS32, abs = 0.0, "rz, eq. 3");
     // d of the particle.
     let d = if scene.prev {
-        let dv = [
-            scene.vx[0] - scene.pvx[0],
-            scene.vy[0] - scene.pvy[0],
-            scene.vz[0] - scene.pvz[0],
-        ];
+        let dv =
+            [scene.vx[0] - scene.pvx[0], scene.vy[0] - scene.pvy[0], scene.vz[0] - scene.pvz[0]];
         (dv.iter().map(|c| (*c as f64).powi(2)).sum::<f64>()).sqrt()
     } else {
         scene.mag[0] as f64
@@ -262,11 +243,7 @@ fn check_hemisphere(cam: &froth_core::Camera, params: &Params, scene: &Scene, f:
         }
         if z.is_finite() {
             written += 1;
-            assert_eq!(
-                f.maps.accel[n].to_bits(),
-                f.dv[0].to_bits(),
-                "D = d at ({ih}, {jh})"
-            );
+            assert_eq!(f.maps.accel[n].to_bits(), f.dv[0].to_bits(), "D = d at ({ih}, {jh})");
             let v = [f.maps.vel_x[n], f.maps.vel_y[n], f.maps.vel_z[n]];
             assert_eq!(
                 bits(&v),
@@ -290,15 +267,9 @@ fn check_hemisphere(cam: &froth_core::Camera, params: &Params, scene: &Scene, f:
         );
     }
     assert_eq!(written, f.splat.node_writes);
-    assert_eq!(
-        f.splat.node_hits, f.splat.node_writes,
-        "one particle wins every node it hits"
-    );
+    assert_eq!(f.splat.node_hits, f.splat.node_writes, "one particle wins every node it hits");
     let deepest = f.maps.depth.iter().fold(f32::INFINITY, |m, z| m.min(*z)) as f64;
-    assert!(
-        deepest >= zp - rz - splat_rounding(zp, rz, 1.0),
-        "no node dips deeper than rz"
-    );
+    assert!(deepest >= zp - rz - splat_rounding(zp, rz, 1.0), "no node dips deeper than rz");
 }
 
 proptest! {
@@ -333,12 +304,9 @@ proptest! {
 /// symmetric about it bit for bit, and the centre is the deepest point.
 #[test]
 fn particle_on_a_node_dips_exactly_rz_at_the_centre() {
-    for (spacing, r, half) in [
-        (1.0, 3.0, true),
-        (2.0, 5.0, true),
-        (2.5, 7.5, false),
-        (0.75, 2.0, true),
-    ] {
+    for (spacing, r, half) in
+        [(1.0, 3.0, true), (2.0, 5.0, true), (2.5, 7.5, false), (0.75, 2.0, true)]
+    {
         let cam = pixel_camera(64, 48, spacing);
         let params = with_radius(r, half);
         let (ci, cj) = (12usize, 9usize);
@@ -346,34 +314,22 @@ fn particle_on_a_node_dips_exactly_rz_at_the_centre() {
         let mut scene = Scene::default();
         scene.push([cx, cy, -30.0], [0.5, -1.0, 2.0], [0.0; 3], 0.125);
         let f = frame(&cam.camera, &params, &scene);
-        assert_eq!(
-            (f.xp[0], f.yp[0]),
-            (cx, cy),
-            "the pixel camera projects exactly"
-        );
+        assert_eq!((f.xp[0], f.yp[0]), (cx, cy), "the pixel camera projects exactly");
         check_hemisphere(&cam.camera, &params, &scene, &f);
         let g = cam.camera.grid();
-        let rz = SplatConsts::<f32>::new(&cam.camera, &params)
-            .unwrap()
-            .radius_z;
+        let rz = SplatConsts::<f32>::new(&cam.camera, &params).unwrap().radius_z;
         let centre = cj * g.nx + ci;
         assert_eq!(
             f.maps.depth[centre].to_bits(),
             (f.zp[0] - rz).to_bits(),
             "Z = zp − rz at the centre"
         );
-        assert_eq!(
-            f.maps.depth.iter().fold(f32::INFINITY, |m, z| m.min(*z)),
-            f.zp[0] - rz
-        );
+        assert_eq!(f.maps.depth.iter().fold(f32::INFINITY, |m, z| m.min(*z)), f.zp[0] - rz);
         let reach = (f.rp[0] / spacing) as usize + 2;
         for dj in 0..=reach {
             for di in 0..=reach {
                 let at = |si: isize, sj: isize| {
-                    let (i, j) = (
-                        ci as isize + si * di as isize,
-                        cj as isize + sj * dj as isize,
-                    );
+                    let (i, j) = (ci as isize + si * di as isize, cj as isize + sj * dj as isize);
                     f.maps.depth[j as usize * g.nx + i as usize].to_bits()
                 };
                 let z = at(1, 1);
@@ -419,10 +375,7 @@ fn particle_on_the_axis_of_a_perspective_camera_dips_rz_at_the_centre() {
     )
     .unwrap();
     let params = with_radius(0.4, true);
-    let mut scene = Scene {
-        prev: true,
-        ..Scene::default()
-    };
+    let mut scene = Scene { prev: true, ..Scene::default() };
     scene.push([0.0, 0.0, 0.0], [1.0, 2.0, 2.0], [0.0, 0.0, 0.0], 0.0);
     let f = frame(&cam, &params, &scene);
     assert_eq!((f.xp[0], f.yp[0]), (48.0, 32.0));
@@ -430,11 +383,7 @@ fn particle_on_the_axis_of_a_perspective_camera_dips_rz_at_the_centre() {
     check_hemisphere(&cam, &params, &scene, &f);
     let rz = SplatConsts::<f32>::new(&cam, &params).unwrap().radius_z;
     assert_eq!(f.maps.depth[16 * cam.grid().nx + 24], f.zp[0] - rz);
-    assert!(
-        f.rp[0] > 4.0,
-        "footprint spans several nodes: rp = {}",
-        f.rp[0]
-    );
+    assert!(f.rp[0] > 4.0, "footprint spans several nodes: rp = {}", f.rp[0]);
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -457,16 +406,8 @@ fn inside(f: &FastFrame, k: usize, ih: f64, jh: f64) -> Option<bool> {
 
 /// Asserts the values at node `n` are particle `k`'s (of `scene`).
 fn assert_owner(f: &FastFrame, scene: &Scene, n: usize, k: usize, what: &str) {
-    let src = f
-        .src
-        .iter()
-        .position(|s| *s as usize == k)
-        .expect("particle kept");
-    assert_eq!(
-        f.maps.accel[n].to_bits(),
-        f.dv[src].to_bits(),
-        "D of {what} at node {n}"
-    );
+    let src = f.src.iter().position(|s| *s as usize == k).expect("particle kept");
+    assert_eq!(f.maps.accel[n].to_bits(), f.dv[src].to_bits(), "D of {what} at node {n}");
     let v = [f.maps.vel_x[n], f.maps.vel_y[n], f.maps.vel_z[n]];
     assert_eq!(
         bits(&v),
@@ -624,10 +565,7 @@ fn equal_depths_go_to_the_lower_index() {
             }
         }
         assert!(ties >= 5, "the column x = 32 has {ties} tied nodes");
-        assert!(
-            f.splat.node_hits > f.splat.node_writes,
-            "ties do not rewrite"
-        );
+        assert!(f.splat.node_hits > f.splat.node_writes, "ties do not rewrite");
     }
     let mut same = Scene::default();
     same.push([20.0, 20.0, -10.0], [1.0, 0.0, 0.0], [0.0; 3], 0.5);

@@ -60,11 +60,7 @@ fn check_fast_against_reference(cam: &TestCamera, params: &Params, scene: &Scene
     assert_bit_identical(&fast, &r);
     let s = fast.project;
     assert_eq!(s.input, scene.len());
-    assert_eq!(
-        s.input,
-        s.kept + s.culled(),
-        "every particle is kept or counted as culled"
-    );
+    assert_eq!(s.input, s.kept + s.culled(), "every particle is kept or counted as culled");
     let g = cam.camera.grid();
     assert_tiles_exact(&g, &fast.maps.depth, &fast.tiles, fast.splat.tiles_occupied);
     let m = &fast.maps;
@@ -240,12 +236,7 @@ fn check_drivers(
     assert_eq!(maps_bits(&maps), maps_bits(&whole.maps), "banded maps");
     assert_eq!(tiles, whole.tiles, "banded tiles");
     assert_eq!(
-        (
-            total.node_hits,
-            total.node_writes,
-            total.tiles_occupied,
-            total.particles
-        ),
+        (total.node_hits, total.node_writes, total.tiles_occupied, total.particles),
         (
             whole.splat.node_hits,
             whole.splat.node_writes,
@@ -256,13 +247,7 @@ fn check_drivers(
 }
 
 fn maps_bits(m: &OwnedMaps<f32>) -> [Vec<u32>; 5] {
-    [
-        bits(&m.depth),
-        bits(&m.accel),
-        bits(&m.vel_x),
-        bits(&m.vel_y),
-        bits(&m.vel_z),
-    ]
+    [bits(&m.depth), bits(&m.accel), bits(&m.vel_x), bits(&m.vel_y), bits(&m.vel_z)]
 }
 
 proptest! {
@@ -347,37 +332,22 @@ fn tiles_a_frame_covered_are_cleared_by_the_next() {
     let mut a = Scene::default();
     for j in 0..=12 {
         for i in 0..=20 {
-            a.push(
-                [i as f32 * 8.0, j as f32 * 8.0, -10.0],
-                [1.0, 2.0, 3.0],
-                [0.0; 3],
-                0.5,
-            );
+            a.push([i as f32 * 8.0, j as f32 * 8.0, -10.0], [1.0, 2.0, 3.0], [0.0; 3], 0.5);
         }
     }
     let mut b = Scene::default();
     b.push([2.0, 2.0, -20.0], [4.0, 5.0, 6.0], [0.0; 3], 0.25);
     let (layout, mut block) = block_for(&cam.camera, a.len());
     let mut ws = Workspace::from_bytes(layout, &mut block).unwrap();
-    let (_, sa) = ws
-        .project_and_splat(&cam.camera, &params, &a.view())
-        .unwrap();
-    assert_eq!(
-        sa.tiles_occupied,
-        cam.camera.grid().tiles_x() * cam.camera.grid().tiles_y()
-    );
-    let (pb, sb) = ws
-        .project_and_splat(&cam.camera, &params, &b.view())
-        .unwrap();
+    let (_, sa) = ws.project_and_splat(&cam.camera, &params, &a.view()).unwrap();
+    assert_eq!(sa.tiles_occupied, cam.camera.grid().tiles_x() * cam.camera.grid().tiles_y());
+    let (pb, sb) = ws.project_and_splat(&cam.camera, &params, &b.view()).unwrap();
     assert_eq!(sb.tiles_occupied, 1);
     let after = snapshot(&ws, pb, sb);
     let fresh = run_fast(&cam.camera, &params, &b);
     assert_eq!(maps_bits(&after.maps), maps_bits(&fresh.maps));
     assert_eq!(after.tiles, fresh.tiles);
-    assert_eq!(
-        after.maps.depth.iter().filter(|z| z.is_finite()).count(),
-        sb.node_writes
-    );
+    assert_eq!(after.maps.depth.iter().filter(|z| z.is_finite()).count(), sb.node_writes);
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -429,20 +399,11 @@ fn node_error(b: &Bound, ih: f64, jh: f64) -> NodeError {
     let dt = (dq2 + rho * drp2) / (rp2 - drp2).max(f64::MIN_POSITIVE) + 2.0 * e;
     let t = 1.0 - rho;
     let h = t.max(0.0).sqrt();
-    let dh = if t > dt {
-        dt / (t.sqrt() + (t - dt).sqrt())
-    } else {
-        (t.max(0.0) + dt).sqrt()
-    } + e * h;
+    let dh =
+        if t > dt { dt / (t.sqrt() + (t - dt).sqrt()) } else { (t.max(0.0) + dt).sqrt() } + e * h;
     let z = b.zp - b.rz * h;
     let dz = b.dzp + b.drz * h + b.rz * dh + e * (b.rz * h + z.abs());
-    NodeError {
-        beta,
-        z,
-        dz,
-        q2,
-        rp2,
-    }
+    NodeError { beta, z, dz, q2, rp2 }
 }
 
 /// Eq. 1–3 in f64 (the same operations as `reference::<f64>`) with the bounds of the module
@@ -453,11 +414,8 @@ fn bound(cam: &Camera, params: &Params, scene: &Scene, k: usize) -> Option<Bound
     let pos = [scene.x[k] as f64, scene.y[k] as f64, scene.z[k] as f64];
     let v = [scene.vx[k] as f64, scene.vy[k] as f64, scene.vz[k] as f64];
     let d = if scene.prev {
-        let dd = [
-            v[0] - scene.pvx[k] as f64,
-            v[1] - scene.pvy[k] as f64,
-            v[2] - scene.pvz[k] as f64,
-        ];
+        let dd =
+            [v[0] - scene.pvx[k] as f64, v[1] - scene.pvy[k] as f64, v[2] - scene.pvz[k] as f64];
         (dd[0] * dd[0] + dd[1] * dd[1] + dd[2] * dd[2]).sqrt()
     } else {
         scene.mag[k] as f64
@@ -554,10 +512,7 @@ fn check_against_f64(cam: &TestCamera, params: &Params, scene: &Scene) -> Widths
         }
     }
     let (s32, s64) = (r32.project, r64.project);
-    assert_eq!(
-        s32.invalid, s64.invalid,
-        "validity is decided on the same values"
-    );
+    assert_eq!(s32.invalid, s64.invalid, "validity is decided on the same values");
     assert_eq!(s32.input, s64.input);
     for p in &r32.projected {
         let Some(q) = r64.projected.iter().find(|q| q.src == p.src) else {
@@ -647,10 +602,7 @@ fn check_against_f64(cam: &TestCamera, params: &Params, scene: &Scene) -> Widths
                 .chain(r64.projected.iter().map(|p| p.src))
                 .filter_map(|k| bounds[k as usize])
                 .map(|b| {
-                    (
-                        (((ih - b.xp).powi(2) + (jh - b.yp).powi(2)).sqrt() - b.rp).abs(),
-                        b.kappa,
-                    )
+                    ((((ih - b.xp).powi(2) + (jh - b.yp).powi(2)).sqrt() - b.rp).abs(), b.kappa)
                 })
                 .fold((f64::INFINITY, 0.0), |m, x| if x.0 < m.0 { x } else { m });
             if kappa > 1e3 {
@@ -668,10 +620,7 @@ fn check_against_f64(cam: &TestCamera, params: &Params, scene: &Scene) -> Widths
         widths.compared += 1;
         let ctx = format!("node {node} ({ih}, {jh}): f32 winner {a} {ba:?}, f64 winner {b} {bb:?}");
         assert_approx_eq!(z32, z64, rel = 0.0, abs = 2.0 * ea.dz.max(eb.dz), "{ctx}");
-        assert_eq!(
-            m64.accel[node], bb.d,
-            "the f64 map holds its winner's d: {ctx}"
-        );
+        assert_eq!(m64.accel[node], bb.d, "the f64 map holds its winner's d: {ctx}");
         if a == b {
             assert_approx_eq!(
                 m32.accel[node],
@@ -683,13 +632,7 @@ fn check_against_f64(cam: &TestCamera, params: &Params, scene: &Scene) -> Widths
             assert_eq!(m32.vel_y[node] as f64, m64.vel_y[node], "{ctx}");
             assert_eq!(m32.vel_z[node] as f64, m64.vel_z[node], "{ctx}");
         } else {
-            assert_approx_eq!(
-                ea.z,
-                eb.z,
-                rel = 0.0,
-                abs = 2.0 * (ea.dz + eb.dz),
-                "tie: {ctx}"
-            );
+            assert_approx_eq!(ea.z, eb.z, rel = 0.0, abs = 2.0 * (ea.dz + eb.dz), "tie: {ctx}");
         }
     }
     widths

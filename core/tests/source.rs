@@ -75,13 +75,7 @@ impl OwnedMaps {
     }
 
     fn uniform(grid: ScreenGrid, depth: f32, accel: f32) -> Self {
-        let node = Node {
-            depth,
-            accel,
-            vel: [0.5, 0.0, 0.0],
-            control: 1.0,
-            curvature: 0.0,
-        };
+        let node = Node { depth, accel, vel: [0.5, 0.0, 0.0], control: 1.0, curvature: 0.0 };
         Self::new(grid, &vec![node; grid.nodes()], 0)
     }
 
@@ -114,10 +108,7 @@ struct TriMem {
 
 impl TriMem {
     fn new(cap: usize) -> Self {
-        Self {
-            f: vec![0.0; froth_core::source::TRIANGLE_F32_COLUMNS * cap],
-            id: vec![0; cap],
-        }
+        Self { f: vec![0.0; froth_core::source::TRIANGLE_F32_COLUMNS * cap], id: vec![0; cap] }
     }
     fn carve(&mut self) -> TrianglesMut<'_> {
         TrianglesMut::carve(&mut self.f, &mut self.id).unwrap()
@@ -133,11 +124,7 @@ struct FoamMem {
 
 impl FoamMem {
     fn new(cap: usize) -> Self {
-        Self {
-            f: vec![0.0; 8 * cap],
-            kind: vec![0; cap],
-            id: vec![0; cap],
-        }
+        Self { f: vec![0.0; 8 * cap], kind: vec![0; cap], id: vec![0; cap] }
     }
     fn pool(&mut self) -> FoamPool<'_> {
         FoamPool::new(FoamColumns::carve(&mut self.f, &mut self.kind, &mut self.id).unwrap())
@@ -556,11 +543,7 @@ fn uniform_block_gives_2ab_full_cell_triangles_plus_the_rim() {
         // At the grid corner the rim exists only on the top and right sides.
         let m = block(g, 0, 0, a, b, 0.01);
         let (_, tris, _) = fast_march(&Params::default(), &m.input(false, false), 100_000);
-        assert_eq!(
-            tris.len(),
-            2 * a * b + 2 * (a + b) + 1,
-            "{a}×{b} at the corner"
-        );
+        assert_eq!(tris.len(), 2 * a * b + 2 * (a + b) + 1, "{a}×{b} at the corner");
     }
     // The whole grid: exactly 2ab.
     let m = OwnedMaps::uniform(g, 0.7, 0.01);
@@ -572,10 +555,9 @@ fn uniform_block_gives_2ab_full_cell_triangles_plus_the_rim() {
 fn saddles_join_by_the_cell_centre_sum() {
     let g = grid(2, 2, 2.0);
     // Corners c0 = node 0, c1 = node 1, c2 = node 3, c3 = node 2.
-    for (inside, joined_d, split_d) in [
-        ([0, 3], 3.0 * DELTA, 1.5 * DELTA),
-        ([1, 2], 3.0 * DELTA, 1.5 * DELTA),
-    ] {
+    for (inside, joined_d, split_d) in
+        [([0, 3], 3.0 * DELTA, 1.5 * DELTA), ([1, 2], 3.0 * DELTA, 1.5 * DELTA)]
+    {
         for (d, want) in [(joined_d, 4), (split_d, 2)] {
             let mut m = OwnedMaps::uniform(g, 0.7, 0.0);
             for n in inside {
@@ -615,10 +597,7 @@ fn depth_jumps_are_rejected_and_holes_are_not_candidates() {
     assert_eq!(s.depth_rejected, 2 * 39);
     for t in &tris {
         let z: Vec<f32> = t.screen.iter().map(|v| v[2]).collect();
-        assert!(
-            z.iter()
-                .all(|&a| z.iter().all(|&b| (a - b).abs() <= params.depth_jump))
-        );
+        assert!(z.iter().all(|&a| z.iter().all(|&b| (a - b).abs() <= params.depth_jump)));
     }
 }
 
@@ -635,20 +614,11 @@ fn control_mask_raises_the_threshold_and_scales_the_count() {
     assert!((0..g.nodes()).all(|n| (mask[n] == 1) == (n % 40 < 20)));
     assert!(tris.iter().all(|t| t.control == 1.0));
     // δ_κ > 0 needs a curvature map.
-    let p = Params {
-        curvature_threshold: 0.1,
-        ..params
-    };
+    let p = Params { curvature_threshold: 0.1, ..params };
     let (mut cm, mut ct) = (vec![0u8; g.nodes()], vec![0u64; g.tile_words()]);
     let mut cand = CandidateMut::new(g, &mut cm, &mut ct).unwrap();
     let e = candidate_mask(&p, &m.input(true, false), &mut cand).unwrap_err();
-    assert!(matches!(
-        e,
-        Error::InvalidParam {
-            name: "curvature_threshold",
-            ..
-        }
-    ));
+    assert!(matches!(e, Error::InvalidParam { name: "curvature_threshold", .. }));
 }
 
 #[test]
@@ -713,10 +683,7 @@ fn mean_emitted_count_equals_gamma_d_area_over_reference_area() {
         }
         let got = total as f64 / frames as f64;
         let se = (var / frames as f64).sqrt();
-        assert!(
-            (got - mean).abs() <= 4.0 * se,
-            "d = {d}: mean {got} vs {mean} ± {se}"
-        );
+        assert!((got - mean).abs() <= 4.0 * se, "d = {d}: mean {got} vs {mean} ± {se}");
     }
 }
 
@@ -762,7 +729,7 @@ fn back_projected_vertices_reproject_to_their_screen_vertices() {
     let n = x.len();
     let (vx, vy, vz) = (vec![1.5f32; n], vec![0.0f32; n], vec![0.2f32; n]);
     let water = WaterView::new([&x, &y, &z], [&vx, &vy, &vz], AccelSource::Magnitude(&dv)).unwrap();
-    let layout = Layout::new(cam.grid(), Capacities { water: n });
+    let layout = Layout::new(cam.grid(), Capacities::water_only(n));
     let mut block = vec![0u64; layout.bytes().div_ceil(8)];
     let mut ws = Workspace::from_pod(layout, &mut block).unwrap();
     ws.project_and_splat(&cam, &params, &water).unwrap();
@@ -787,9 +754,7 @@ fn back_projected_vertices_reproject_to_their_screen_vertices() {
     for i in 0..v.len() {
         let t = v.get(i);
         for k in 0..3 {
-            let back = cam
-                .project_point(Vec3::from(t.world[k]))
-                .expect("in front of the camera");
+            let back = cam.project_point(Vec3::from(t.world[k])).expect("in front of the camera");
             let s = Vec3::from(t.screen[k]);
             worst[0] = worst[0].max((back.x - s.x).abs().max((back.y - s.y).abs()));
             worst[1] = worst[1].max((back.z - s.z).abs() / s.z.abs().max(1.0));
@@ -842,16 +807,8 @@ fn stress_4k_all_candidates_tiny_capacities_counts_stay_exact() {
     let mut tris = tmem.carve();
     let mut fmem = FoamMem::new(3);
     let mut pool = fmem.pool();
-    let s = sources(
-        &cam,
-        &params,
-        0,
-        &m.input(false, false),
-        &mut cand,
-        &mut tris,
-        &mut pool,
-    )
-    .unwrap();
+    let s =
+        sources(&cam, &params, 0, &m.input(false, false), &mut cand, &mut tris, &mut pool).unwrap();
     check_consistent(&s, 0, pool.len());
     assert_eq!(s.candidates.candidates, g.nodes());
     assert_eq!((s.march.made, s.march.stored), (2 * 1920 * 1080, 7));
@@ -860,16 +817,8 @@ fn stress_4k_all_candidates_tiny_capacities_counts_stay_exact() {
     assert_eq!(s.emit.dropped_capacity, s.emit.requested - 3);
     // The next frame with a full pool drops everything.
     let mut tris = tmem.carve();
-    let s2 = sources(
-        &cam,
-        &params,
-        1,
-        &m.input(false, false),
-        &mut cand,
-        &mut tris,
-        &mut pool,
-    )
-    .unwrap();
+    let s2 =
+        sources(&cam, &params, 1, &m.input(false, false), &mut cand, &mut tris, &mut pool).unwrap();
     check_consistent(&s2, 3, pool.len());
     assert_eq!(s2.emit.emitted, 0);
 }
@@ -887,27 +836,14 @@ fn stress_4k_thinning_is_uniform_over_the_screen() {
     let cap = 20_000;
     let mut fmem = FoamMem::new(cap);
     let mut pool = fmem.pool();
-    let s = sources(
-        &cam,
-        &params,
-        0,
-        &m.input(false, false),
-        &mut cand,
-        &mut tris,
-        &mut pool,
-    )
-    .unwrap();
+    let s =
+        sources(&cam, &params, 0, &m.input(false, false), &mut cand, &mut tris, &mut pool).unwrap();
     check_consistent(&s, 0, pool.len());
     assert_eq!((s.march.stored, pool.len()), (100_000, cap));
     // Stored triangles are spread evenly (deterministic subsample): halves within 0.5%.
     let v = tris.view();
-    let top_tris = (0..v.len())
-        .filter(|&i| v.get(i).screen[0][1] >= 1080.0)
-        .count();
-    assert!(
-        (top_tris as f64 / v.len() as f64 - 0.5).abs() < 5e-3,
-        "{top_tris}"
-    );
+    let top_tris = (0..v.len()).filter(|&i| v.get(i).screen[0][1] >= 1080.0).count();
+    assert!((top_tris as f64 / v.len() as f64 - 0.5).abs() < 5e-3, "{top_tris}");
     // Foam: top and bottom halves of the screen hold the same share. Both are ≈ 10 000; the
     // systematic thinning is tighter than Poisson, so 4·sqrt(N) ≈ 570 is a loose bound.
     let f = pool.view();
@@ -974,22 +910,12 @@ fn stress_holes_jumps_nan_and_inf() {
     for frame in 0..3 {
         let before = pool.len();
         let mut tris = tmem.carve();
-        let s = sources(
-            &cam,
-            &params,
-            frame,
-            &m.input(false, false),
-            &mut cand,
-            &mut tris,
-            &mut pool,
-        )
-        .unwrap();
+        let s =
+            sources(&cam, &params, frame, &m.input(false, false), &mut cand, &mut tris, &mut pool)
+                .unwrap();
         check_consistent(&s, before, pool.len());
         assert!(s.march.depth_rejected > 0 && s.emit.emitted > 0, "{s:?}");
-        assert!(
-            s.emit.dropped_non_finite > 0,
-            "NaN velocities must be dropped: {s:?}"
-        );
+        assert!(s.emit.dropped_non_finite > 0, "NaN velocities must be dropped: {s:?}");
         for n in 0..g.nodes() {
             if !(m.accel[n].is_finite() && m.depth[n].is_finite()) {
                 assert_eq!(cand.mask[n], 0);

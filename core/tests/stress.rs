@@ -27,25 +27,13 @@ fn check(camera: &Camera, params: &froth_core::Params, scene: &Scene) -> FastFra
     assert_bit_identical(&fast, &r);
     let s = fast.project;
     assert_eq!(s.input, scene.len());
-    assert_eq!(
-        s.input,
-        s.kept + s.culled(),
-        "every particle is kept or counted: {s:?}"
-    );
-    assert_tiles_exact(
-        &camera.grid(),
-        &fast.maps.depth,
-        &fast.tiles,
-        fast.splat.tiles_occupied,
-    );
+    assert_eq!(s.input, s.kept + s.culled(), "every particle is kept or counted: {s:?}");
+    assert_tiles_exact(&camera.grid(), &fast.maps.depth, &fast.tiles, fast.splat.tiles_occupied);
     let m = &fast.maps;
     assert_maps_sane(&m.depth, &m.accel, [&m.vel_x, &m.vel_y, &m.vel_z]);
     for k in 0..s.kept {
         for v in [fast.xp[k], fast.yp[k], fast.zp[k], fast.rp[k], fast.dv[k]] {
-            assert!(
-                v.is_finite(),
-                "kept particle {k} has a non-finite projected value {v}"
-            );
+            assert!(v.is_finite(), "kept particle {k} has a non-finite projected value {v}");
         }
         assert!(fast.rp[k] > 0.0 && fast.dv[k] >= 0.0);
     }
@@ -101,11 +89,7 @@ fn near_plane_and_the_space_before_it() {
     assert_eq!(f.project.kept + f.project.behind, 1);
     let f = check(&cam, &params, &one(at(0.1001)));
     assert_eq!(f.project.kept, 1);
-    assert!(
-        f.rp[0] > 5.0 && f.splat.node_writes > 10,
-        "rp = {}",
-        f.rp[0]
-    );
+    assert!(f.rp[0] > 5.0 && f.splat.node_writes > 10, "rp = {}", f.rp[0]);
     // Beyond the far plane: froth has no far clip; the particle is kept, small.
     let f = check(&cam, &params, &one(at(25.0)));
     assert_eq!(f.project.kept, 1);
@@ -127,18 +111,11 @@ fn w_tending_to_zero_in_front_of_a_tiny_near_plane() {
     assert_eq!(f.splat.tiles_occupied, grid.tiles_x() * grid.tiles_y());
     // A mix over every lane position: all counted, nothing non-finite written.
     let mut s = Scene::default();
-    for (k, d) in [
-        1e-19f32, 1e-17, 1e-12, 1e-6, 1e-3, 0.5, 2.0, -1e-19, 0.0, 3.0, 1e-18, 1e-16,
-    ]
-    .iter()
-    .enumerate()
+    for (k, d) in [1e-19f32, 1e-17, 1e-12, 1e-6, 1e-3, 0.5, 2.0, -1e-19, 0.0, 3.0, 1e-18, 1e-16]
+        .iter()
+        .enumerate()
     {
-        s.push(
-            [0.01 * k as f32 * d, -0.005 * d, -d],
-            [k as f32, 1.0, 2.0],
-            [0.0; 3],
-            0.25,
-        );
+        s.push([0.01 * k as f32 * d, -0.005 * d, -d], [k as f32, 1.0, 2.0], [0.0; 3], 0.25);
     }
     let f = check(&cam, &params, &s);
     assert!(
@@ -156,12 +133,7 @@ fn everything_behind_the_camera_leaves_the_maps_empty() {
     for k in 0..37 {
         // Mirror points of the view volume through the eye (0, 1.5, 5): z > 5.
         let t = k as f32 / 37.0;
-        s.push(
-            [t - 0.5, 1.5 + 0.3 * t, 5.5 + 10.0 * t],
-            [1.0; 3],
-            [0.0; 3],
-            0.5,
-        );
+        s.push([t - 0.5, 1.5 + 0.3 * t, 5.5 + 10.0 * t], [1.0; 3], [0.0; 3], 0.5);
     }
     let f = check(&cam, &params, &s);
     assert_eq!((f.project.behind, f.project.kept), (37, 0));
@@ -189,21 +161,14 @@ fn huge_coordinates_are_culled_not_splatted() {
         let f = check(&cam, &params, &s);
         // A point 1e20 or farther is either off the view volume, or in it with rp² underflowing.
         assert_eq!(f.project.kept, 0, "{:?}", f.project);
-        assert_eq!(
-            f.project.invalid, 0,
-            "finite inputs are valid: {:?}",
-            f.project
-        );
+        assert_eq!(f.project.invalid, 0, "finite inputs are valid: {:?}", f.project);
     }
 }
 
 /// 17 valid particles in view of the dam-break camera (every lane position, plus the tail),
 /// tagged by vy = 100 + index.
 fn seventeen(prev: bool) -> Scene {
-    let mut s = Scene {
-        prev,
-        ..Scene::default()
-    };
+    let mut s = Scene { prev, ..Scene::default() };
     for i in 0..17 {
         // Spread along the view of the dam-break camera, tagged by vy = 100 + i.
         let t = i as f32 / 16.0;
@@ -228,14 +193,9 @@ fn poisoned(prev: bool, c: usize, k: usize, v: f32) -> Scene {
 fn nan_and_infinity_in_every_column_are_counted_as_invalid_and_never_written() {
     let cam = dambreak(80, 45, 2.0);
     let params = with_radius(0.05, true);
-    let baselines = [
-        check(&cam, &params, &seventeen(false)),
-        check(&cam, &params, &seventeen(true)),
-    ];
-    assert_eq!(
-        (baselines[0].project.kept, baselines[1].project.kept),
-        (17, 17)
-    );
+    let baselines =
+        [check(&cam, &params, &seventeen(false)), check(&cam, &params, &seventeen(true))];
+    assert_eq!((baselines[0].project.kept, baselines[1].project.kept), (17, 17));
     let mut values = non_finite();
     // Finite inputs whose |Δv| overflows: (3e38 − (−3e38)) and 1e20² overflow to +∞.
     values.extend([3e38f32, -3e38, 1e20]);
@@ -266,16 +226,8 @@ fn nan_and_infinity_in_every_column_are_counted_as_invalid_and_never_written() {
                     }
                     if !read {
                         let base = &baselines[prev as usize].maps;
-                        assert_eq!(
-                            first_bit_difference(&f.maps.depth, &base.depth),
-                            None,
-                            "{ctx}"
-                        );
-                        assert_eq!(
-                            first_bit_difference(&f.maps.accel, &base.accel),
-                            None,
-                            "{ctx}"
-                        );
+                        assert_eq!(first_bit_difference(&f.maps.depth, &base.depth), None, "{ctx}");
+                        assert_eq!(first_bit_difference(&f.maps.accel, &base.accel), None, "{ctx}");
                     }
                 }
             }
@@ -302,11 +254,7 @@ fn negative_magnitudes_are_invalid_and_signed_zero_is_kept() {
         assert_eq!(f.project.invalid, (!valid) as usize, "|Δv| = {m}");
         if valid {
             let at = f.src.iter().position(|&i| i == 3).unwrap();
-            assert_eq!(
-                f.dv[at].to_bits(),
-                m.to_bits(),
-                "d is passed through unchanged"
-            );
+            assert_eq!(f.dv[at].to_bits(), m.to_bits(), "d is passed through unchanged");
         }
     }
 }
@@ -345,36 +293,14 @@ fn zero_negative_and_non_finite_radii_are_typed_errors_before_any_work() {
     let (p0, s0) = ws.project_and_splat(&cam, &good, &scene.view()).unwrap();
     let before = snapshot(&ws, p0, s0);
     assert!(before.splat.node_writes > 0);
-    for r in [
-        0.0f32,
-        -0.0,
-        -1.0,
-        f32::NAN,
-        f32::INFINITY,
-        f32::NEG_INFINITY,
-    ] {
+    for r in [0.0f32, -0.0, -1.0, f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
         let bad = with_radius(r, true);
-        let expect = |e: Error| {
-            matches!(
-                e,
-                Error::InvalidParam {
-                    name: "particle_radius",
-                    ..
-                }
-            )
-        };
+        let expect = |e: Error| matches!(e, Error::InvalidParam { name: "particle_radius", .. });
         let e = ws.project_and_splat(&cam, &bad, &scene.view()).unwrap_err();
         assert!(expect(e), "r = {r}: {e:?}");
         assert!(e.to_string().contains("particle_radius"), "{e}");
         let mut out = vec![
-            RefProjected {
-                xp: 0.0f32,
-                yp: 0.0,
-                zp: 0.0,
-                rp: 0.0,
-                dv: 0.0,
-                src: 0
-            };
+            RefProjected { xp: 0.0f32, yp: 0.0, zp: 0.0, rp: 0.0, dv: 0.0, src: 0 };
             scene.len()
         ];
         assert!(expect(
@@ -386,14 +312,7 @@ fn zero_negative_and_non_finite_radii_are_typed_errors_before_any_work() {
                 &bad,
                 &scene.view(),
                 &mut vec![
-                    RefProjected {
-                        xp: 0.0f64,
-                        yp: 0.0,
-                        zp: 0.0,
-                        rp: 0.0,
-                        dv: 0.0,
-                        src: 0
-                    };
+                    RefProjected { xp: 0.0f64, yp: 0.0, zp: 0.0, rp: 0.0, dv: 0.0, src: 0 };
                     scene.len()
                 ]
             )
@@ -416,20 +335,12 @@ fn zero_negative_and_non_finite_radii_are_typed_errors_before_any_work() {
 /// Orthographic, 179°, 1e-3 rad, straight-down and rolled cameras with random edge scenes.
 fn special_camera() -> impl Strategy<Value = TestCamera> {
     let lens = prop_oneof![
-        Just(Lens::Perspective {
-            fov_y: 179f32.to_radians()
-        }),
+        Just(Lens::Perspective { fov_y: 179f32.to_radians() }),
         Just(Lens::Perspective { fov_y: 1e-3 }),
         (0.5f32..20.0).prop_map(|half_height| Lens::Orthographic { half_height }),
     ];
     (camera_spec(), lens, any::<bool>()).prop_filter_map("valid", |(spec, lens, down)| {
-        CameraSpec {
-            lens,
-            straight_down: down,
-            ..spec
-        }
-        .build()
-        .ok()
+        CameraSpec { lens, straight_down: down, ..spec }.build().ok()
     })
 }
 
@@ -468,25 +379,16 @@ fn a_179_degree_camera_still_splats_what_is_in_front() {
     s.push([60.0, 0.0, -1.0], [2.0; 3], [0.0; 3], 0.5);
     s.push([0.0, 0.0, 1.0], [3.0; 3], [0.0; 3], 0.5);
     let f = check(&cam, &params, &s);
-    assert_eq!(
-        (f.project.kept, f.project.behind),
-        (2, 1),
-        "{:?}",
-        f.project
-    );
+    assert_eq!((f.project.kept, f.project.behind), (2, 1), "{:?}", f.project);
     assert!(f.splat.node_writes > 0);
 }
 
 #[test]
 fn a_one_pixel_screen_works() {
     let params = with_radius(1.0, true);
-    for (w, h, spacing) in [
-        (1u32, 1u32, 1.0f32),
-        (1, 1, 0.5),
-        (2, 1, 1.0),
-        (1, 3, 1.0),
-        (9, 1, 1.0),
-    ] {
+    for (w, h, spacing) in
+        [(1u32, 1u32, 1.0f32), (1, 1, 0.5), (2, 1, 1.0), (1, 3, 1.0), (9, 1, 1.0)]
+    {
         let spec = CameraSpec {
             lens: Lens::PixelOrtho,
             eye: [0.0; 3],
@@ -504,10 +406,7 @@ fn a_one_pixel_screen_works() {
         let g = cam.grid();
         assert_eq!(
             (g.nx, g.ny),
-            (
-                (w as f32 / spacing) as usize + 1,
-                (h as f32 / spacing) as usize + 1
-            )
+            ((w as f32 / spacing) as usize + 1, (h as f32 / spacing) as usize + 1)
         );
         let mut s = Scene::default();
         let (wf, hf) = (w as f32, h as f32);
@@ -517,12 +416,7 @@ fn a_one_pixel_screen_works() {
             }
         }
         let f = check(&cam, &params, &s);
-        assert_eq!(
-            (f.project.kept, f.project.outside),
-            (9, 16),
-            "{w}×{h}: {:?}",
-            f.project
-        );
+        assert_eq!((f.project.kept, f.project.outside), (9, 16), "{w}×{h}: {:?}", f.project);
         assert_eq!(f.splat.tiles_occupied, 1);
     }
     // The perspective variant: 1×1 px, h = 1.
@@ -540,12 +434,7 @@ fn a_one_pixel_screen_works() {
     .unwrap();
     // rp = r·W·½·cot(½)/3 ≈ 0.92 px > √2/2: the centred particle covers all four corners.
     let f = check(&cam, &with_radius(3.0, true), &one([0.0, 0.0, 0.0]));
-    assert_eq!(
-        (f.project.kept, f.splat.node_writes),
-        (1, 4),
-        "rp = {:?}",
-        f.rp
-    );
+    assert_eq!((f.project.kept, f.splat.node_writes), (1, 4), "rp = {:?}", f.rp);
 }
 
 #[test]
@@ -554,20 +443,13 @@ fn grids_too_large_and_bad_screens_are_typed_errors() {
     let p = Mat4::orthographic_rh_gl(-1.0, 1.0, -1.0, 1.0, 0.1, 10.0);
     assert_eq!(
         Camera::new(v, p, 20_000, 20_000, 1.0).unwrap_err(),
-        Error::GridTooLarge {
-            nodes: 20_001 * 20_001
-        }
+        Error::GridTooLarge { nodes: 20_001 * 20_001 }
     );
-    let e = Camera::new(v, p, 20_000, 20_000, 1.0)
-        .unwrap_err()
-        .to_string();
+    let e = Camera::new(v, p, 20_000, 20_000, 1.0).unwrap_err().to_string();
     assert!(e.contains("400040001") && e.contains("spacing"), "{e}");
     // A tiny spacing: W/h overflows any integer; still GridTooLarge, never an overflow panic.
     for h in [1e-9f32, 1e-20, 1e-45] {
-        assert!(
-            matches!(Camera::new(v, p, 8, 8, h), Err(Error::GridTooLarge { .. })),
-            "h = {h}"
-        );
+        assert!(matches!(Camera::new(v, p, 8, 8, h), Err(Error::GridTooLarge { .. })), "h = {h}");
     }
     // A row of more than 2²⁴ nodes (node indices would not be exact in f32) within the node
     // budget: rejected, naming the dimension.
@@ -585,20 +467,11 @@ fn grids_too_large_and_bad_screens_are_typed_errors() {
     // Spacing larger than the screen, zero, NaN, ∞; zero sizes.
     for h in [2.0f32, 0.0, -1.0, f32::NAN, f32::INFINITY] {
         assert!(
-            matches!(
-                Camera::new(v, p, 1, 1, h),
-                Err(Error::InvalidParam {
-                    name: "spacing",
-                    ..
-                })
-            ),
+            matches!(Camera::new(v, p, 1, 1, h), Err(Error::InvalidParam { name: "spacing", .. })),
             "h = {h}"
         );
     }
-    assert!(matches!(
-        Camera::new(v, p, 0, 1, 1.0),
-        Err(Error::InvalidParam { name: "width", .. })
-    ));
+    assert!(matches!(Camera::new(v, p, 0, 1, 1.0), Err(Error::InvalidParam { name: "width", .. })));
     assert!(matches!(
         Camera::new(v, p, 1, 0, 1.0),
         Err(Error::InvalidParam { name: "height", .. })
@@ -608,39 +481,18 @@ fn grids_too_large_and_bad_screens_are_typed_errors() {
 #[test]
 fn degenerate_matrices_are_typed_errors() {
     let singular = |view: Mat4, proj: Mat4| {
-        matches!(
-            Camera::new(view, proj, 16, 16, 1.0),
-            Err(Error::SingularCamera { .. })
-        )
+        matches!(Camera::new(view, proj, 16, 16, 1.0), Err(Error::SingularCamera { .. }))
     };
     let proj = Mat4::perspective_rh_gl(1.0, 1.0, 0.1, 10.0);
     assert!(singular(Mat4::ZERO, proj));
-    assert!(singular(
-        Mat4::IDENTITY,
-        Mat4::from_cols(Vec4::X, Vec4::Y, Vec4::ZERO, Vec4::W)
-    ));
-    assert!(singular(
-        Mat4::IDENTITY,
-        Mat4::from_diagonal(Vec4::new(1.0, f32::INFINITY, 1.0, 1.0))
-    ));
+    assert!(singular(Mat4::IDENTITY, Mat4::from_cols(Vec4::X, Vec4::Y, Vec4::ZERO, Vec4::W)));
+    assert!(singular(Mat4::IDENTITY, Mat4::from_diagonal(Vec4::new(1.0, f32::INFINITY, 1.0, 1.0))));
     // Up vector parallel to the viewing direction: look_at gives NaN.
-    assert!(singular(
-        Mat4::look_at_rh(Vec3::ZERO, Vec3::new(0.0, -1.0, 0.0), Vec3::Y),
-        proj
-    ));
+    assert!(singular(Mat4::look_at_rh(Vec3::ZERO, Vec3::new(0.0, -1.0, 0.0), Vec3::Y), proj));
     // Zero field of view, near = far, eye = target.
-    assert!(singular(
-        Mat4::IDENTITY,
-        Mat4::perspective_rh_gl(0.0, 1.0, 0.1, 10.0)
-    ));
-    assert!(singular(
-        Mat4::IDENTITY,
-        Mat4::perspective_rh_gl(1.0, 1.0, 1.0, 1.0)
-    ));
-    assert!(singular(
-        Mat4::look_at_rh(Vec3::ONE, Vec3::ONE, Vec3::Y),
-        proj
-    ));
+    assert!(singular(Mat4::IDENTITY, Mat4::perspective_rh_gl(0.0, 1.0, 0.1, 10.0)));
+    assert!(singular(Mat4::IDENTITY, Mat4::perspective_rh_gl(1.0, 1.0, 1.0, 1.0)));
+    assert!(singular(Mat4::look_at_rh(Vec3::ONE, Vec3::ONE, Vec3::Y), proj));
     // Looking straight down with a non-parallel up vector is fine.
     let down = Mat4::look_at_rh(Vec3::new(0.0, 5.0, 0.0), Vec3::ZERO, Vec3::Z);
     let cam = Camera::new(down, proj, 32, 32, 1.0).unwrap();
@@ -658,7 +510,7 @@ fn exactly_layout_bytes_works_at_every_alignment() {
     let params = with_radius(0.05, true);
     let expected = run_fast(&cam, &params, &scene);
     for capacity in [17usize, 40] {
-        let layout = Layout::new(cam.grid(), Capacities { water: capacity });
+        let layout = Layout::new(cam.grid(), Capacities::water_only(capacity));
         let need = layout.bytes();
         let mut big = vec![0xA5u8; need + 64];
         for offset in 0..64 {
@@ -669,11 +521,7 @@ fn exactly_layout_bytes_works_at_every_alignment() {
             assert!(ws.maps().tiles.iter().all(|w| *w == 0));
             let (p, s) = ws.project_and_splat(&cam, &params, &scene.view()).unwrap();
             let f = snapshot(&ws, p, s);
-            assert_eq!(
-                bits(&f.maps.depth),
-                bits(&expected.maps.depth),
-                "offset {offset}"
-            );
+            assert_eq!(bits(&f.maps.depth), bits(&expected.maps.depth), "offset {offset}");
             assert_eq!(f.tiles, expected.tiles, "offset {offset}");
         }
     }
@@ -682,7 +530,7 @@ fn exactly_layout_bytes_works_at_every_alignment() {
 #[test]
 fn buffers_well_short_of_the_layout_are_rejected_at_every_alignment() {
     let cam = dambreak(70, 40, 2.0);
-    let layout = Layout::new(cam.grid(), Capacities { water: 17 });
+    let layout = Layout::new(cam.grid(), Capacities::water_only(17));
     let need = layout.bytes();
     let mut big = vec![0u8; need + 64];
     for offset in 0..64 {
@@ -697,10 +545,7 @@ fn buffers_well_short_of_the_layout_are_rejected_at_every_alignment() {
     }
     // Typed memory too.
     let mut words = vec![0u64; need / 8 - 17];
-    assert!(matches!(
-        Workspace::from_pod(layout, &mut words),
-        Err(Error::BufferTooSmall { .. })
-    ));
+    assert!(matches!(Workspace::from_pod(layout, &mut words), Err(Error::BufferTooSmall { .. })));
 }
 
 /// `layout.bytes()` is "the bytes a block must have", and `BufferTooSmall` reports it as
@@ -712,7 +557,7 @@ fn buffers_well_short_of_the_layout_are_rejected_at_every_alignment() {
 #[test]
 fn one_byte_short_of_layout_bytes_is_rejected_at_every_alignment() {
     let cam = dambreak(70, 40, 2.0);
-    let layout = Layout::new(cam.grid(), Capacities { water: 17 });
+    let layout = Layout::new(cam.grid(), Capacities::water_only(17));
     let need = layout.bytes();
     let mut big = vec![0u8; need + 64];
     for offset in 0..64 {
@@ -732,55 +577,23 @@ fn too_many_particles_and_mismatched_inputs_are_typed_errors() {
     let (layout, mut block) = block_for(&cam, 16);
     let mut ws = Workspace::from_bytes(layout, &mut block).unwrap();
     assert_eq!(
-        ws.project_and_splat(&cam, &params, &scene.view())
-            .unwrap_err(),
-        Error::TooManyParticles {
-            count: 17,
-            capacity: 16
-        }
+        ws.project_and_splat(&cam, &params, &scene.view()).unwrap_err(),
+        Error::TooManyParticles { count: 17, capacity: 16 }
     );
     // The stage functions check their output capacity too.
-    let mut cols = [
-        vec![0.0f32; 16],
-        vec![0.0; 16],
-        vec![0.0; 16],
-        vec![0.0; 16],
-        vec![0.0; 16],
-    ];
+    let mut cols = [vec![0.0f32; 16], vec![0.0; 16], vec![0.0; 16], vec![0.0; 16], vec![0.0; 16]];
     let mut src = vec![0u32; 16];
     let [xp, yp, zp, rp, dv] = &mut cols;
-    let mut out = ProjectedMut {
-        xp,
-        yp,
-        zp,
-        rp,
-        dv,
-        src: &mut src,
-    };
+    let mut out = ProjectedMut { xp, yp, zp, rp, dv, src: &mut src };
     assert_eq!(
         froth_core::project::project(&cam, &params, &scene.view(), &mut out).unwrap_err(),
-        Error::TooManyParticles {
-            count: 17,
-            capacity: 16
-        }
+        Error::TooManyParticles { count: 17, capacity: 16 }
     );
-    let mut short = vec![
-        RefProjected {
-            xp: 0.0f32,
-            yp: 0.0,
-            zp: 0.0,
-            rp: 0.0,
-            dv: 0.0,
-            src: 0
-        };
-        16
-    ];
+    let mut short =
+        vec![RefProjected { xp: 0.0f32, yp: 0.0, zp: 0.0, rp: 0.0, dv: 0.0, src: 0 }; 16];
     assert!(matches!(
         froth_core::reference::project::<f32>(&cam, &params, &scene.view(), &mut short),
-        Err(Error::TooManyParticles {
-            count: 17,
-            capacity: 16
-        })
+        Err(Error::TooManyParticles { count: 17, capacity: 16 })
     ));
     // Another camera grid.
     let other = dambreak(66, 36, 2.0);
@@ -803,27 +616,16 @@ fn too_many_particles_and_mismatched_inputs_are_typed_errors() {
     };
     assert_eq!(
         ws.project_and_splat(&cam, &params, &water).unwrap_err(),
-        Error::LengthMismatch {
-            column: "z",
-            expected: 17,
-            got: 16
-        }
+        Error::LengthMismatch { column: "z", expected: 17, got: 16 }
     );
     let water = WaterView {
-        accel: AccelSource::PrevVelocity {
-            vx: &s.pvx,
-            vy: &s.pvy[..3],
-            vz: &s.pvz,
-        },
+        accel: AccelSource::PrevVelocity { vx: &s.pvx, vy: &s.pvy[..3], vz: &s.pvz },
         ..water
     };
     let water = WaterView { z: &s.z, ..water };
     assert!(matches!(
         ws.project_and_splat(&cam, &params, &water),
-        Err(Error::LengthMismatch {
-            column: "prev_vy",
-            ..
-        })
+        Err(Error::LengthMismatch { column: "prev_vy", .. })
     ));
 }
 
@@ -848,33 +650,17 @@ fn a_long_run_in_one_workspace_matches_fresh_frames() {
     for frame in 0..60 {
         let n = (frame * 37) % 300;
         let params = with_radius(0.01 + 0.1 * next(), frame % 2 == 0);
-        let mut s = Scene {
-            prev: frame % 3 != 0,
-            ..Scene::default()
-        };
+        let mut s = Scene { prev: frame % 3 != 0, ..Scene::default() };
         for _ in 0..n {
             let p = [4.0 * next() - 2.0, 2.0 * next(), 6.0 * next() - 3.0];
-            s.push(
-                p,
-                [next(), next(), next()],
-                [next(), next(), next()],
-                next(),
-            );
+            s.push(p, [next(), next(), next()], [next(), next(), next()], next());
         }
         let (p, sp) = ws.project_and_splat(&cam, &params, &s.view()).unwrap();
         total = total.merge(p);
         let f = snapshot(&ws, p, sp);
         let fresh = run_fast(&cam, &params, &s);
-        assert_eq!(
-            bits(&f.maps.depth),
-            bits(&fresh.maps.depth),
-            "frame {frame}"
-        );
-        assert_eq!(
-            bits(&f.maps.accel),
-            bits(&fresh.maps.accel),
-            "frame {frame}"
-        );
+        assert_eq!(bits(&f.maps.depth), bits(&fresh.maps.depth), "frame {frame}");
+        assert_eq!(bits(&f.maps.accel), bits(&fresh.maps.accel), "frame {frame}");
         assert_eq!(f.tiles, fresh.tiles, "frame {frame}");
     }
     assert_eq!(total.input, total.kept + total.culled());

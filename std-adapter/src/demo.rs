@@ -5,9 +5,10 @@ use crate::par::{ProjectSplat, StageTimes};
 use crate::picture;
 use crate::scene::{Scene, SceneConfig};
 use crate::{OwnedWorkspace, WaterFrame};
-use froth_core::{Capacities, Params, ProjectStats, SplatStats};
+use froth_core::{Capacities, Params, ProjectStats, SourceStats, SplatStats};
 use std::io::Write;
 use std::path::PathBuf;
+use std::time::{Duration, Instant};
 
 /// Settings of a demo run.
 #[derive(Clone, Debug)]
@@ -45,6 +46,31 @@ impl Default for DemoOptions {
     }
 }
 
+/// Wall time of one frame's stages.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct FrameTimes {
+    /// Projection, binning and splat (threaded).
+    pub project_splat: StageTimes,
+    /// Curvature (on picture frames) and the source stages: mask, marching squares,
+    /// back-projection, emission.
+    pub sources: Duration,
+}
+
+impl FrameTimes {
+    /// Sum of every stage.
+    pub fn total(&self) -> Duration {
+        let p = &self.project_splat;
+        p.project + p.bin + p.splat + self.sources
+    }
+
+    fn add(&mut self, o: &FrameTimes) {
+        self.project_splat.project += o.project_splat.project;
+        self.project_splat.bin += o.project_splat.bin;
+        self.project_splat.splat += o.project_splat.splat;
+        self.sources += o.sources;
+    }
+}
+
 /// What one frame did.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FrameReport {
@@ -54,24 +80,33 @@ pub struct FrameReport {
     pub project: ProjectStats,
     /// Splat counts.
     pub splat: SplatStats,
+    /// Source counts: candidates, triangles, emitted foam.
+    pub sources: SourceStats,
     /// Wall time per stage.
-    pub times: StageTimes,
+    pub times: FrameTimes,
 }
 
 impl FrameReport {
-    /// One line: particles in, culled, nodes touched, ms per stage.
+    /// One line: particles in, culled, nodes touched, candidates, triangles, foam, ms per stage.
     pub fn summary(&self) -> String {
-        let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
+        let ms = |d: Duration| d.as_secs_f64() * 1e3;
+        let (s, t) = (&self.sources, &self.times.project_splat);
         format!(
-            "frame {:4}: {} in, {} culled, {} nodes touched in {} tiles, project {:.2} ms, bin {:.2} ms, splat {:.2} ms",
+            "frame {:4}: {} in, {} culled, {} nodes touched in {} tiles, {} candidates, {} triangles, \
+             {} foam emitted ({} dropped); project {:.2} ms, bin {:.2} ms, splat {:.2} ms, sources {:.2} ms",
             self.frame,
             self.project.input,
             self.project.culled(),
             self.splat.node_hits,
             self.splat.tiles_occupied,
-            ms(self.times.project),
-            ms(self.times.bin),
-            ms(self.times.splat),
+            s.candidates.candidates,
+            s.march.stored,
+            s.emit.emitted,
+            s.emit.dropped(),
+            ms(t.project),
+            ms(t.bin),
+            ms(t.splat),
+            ms(self.times.sources),
         )
     }
 }
@@ -83,71 +118,74 @@ pub struct DemoSummary {
     pub frames: u32,
     /// Pictures written.
     pub pictures: usize,
+    /// Foam files written.
+    pub foam_files: usize,
+    /// Foam particles emitted over the run.
+    pub emitted: usize,
     /// Bytes of the workspace.
     pub workspace_bytes: usize,
     /// Summed stage times.
-    pub times: StageTimes,
+    pub times: FrameTimes,
 }
 
-/// Runs the built-in scene for `opts.frames` frames, writing per frame `depth_NNNN.png` and
-/// `accel_NNNN.png` (every `picture_every` frames) and one `stats.csv` row; `on_frame` sees
-/// each frame's report (the CLI prints it and advances its progress bar).
+/// Triangles the demo's workspace holds per frame.
+pub const DEMO_TRIANGLES: usize = 1 << 19;
+/// Foam particles the demo's workspace holds.
+pub const DEMO_FOAM: usize = 1 << 20;
+
+/// Runs the built-in scene for `opts.frames` frames. Every frame it projects and splats the
+/// water (threaded), then runs the source stages (METHOD §2–6) and writes one `stats.csv`
+/// row; every `picture_every` frames it writes `depth_NNNN.png` (with the frame's foam drawn
+/// on it), `accel_NNNN.png`, `sources_NNNN.png` (candidates coloured by curvature) and the
+/// frame's foam as `foam_NNNN.ply`. `on_frame` sees each frame's report (the CLI prints it and
+/// advances its progress bar). Until lifetime and advection land, foam lives for the frame it
+/// is born in: the pool is emptied at the start of every frame.
 pub fn run_demo(opts: &DemoOptions, mut on_frame: impl FnMut(&FrameReport)) -> Result<DemoSummary> {
     if opts.frames == 0 {
-        return Err(Error::Setting {
-            name: "frames",
-            message: "must be at least 1".into(),
-        });
+        return Err(Error::Setting { name: "frames", message: "must be at least 1".into() });
     }
     std::fs::create_dir_all(&opts.out).map_err(|e| Error::io(&opts.out, e))?;
-    let config = SceneConfig {
-        particles: opts.particles,
-        ..SceneConfig::default()
-    };
-    let scene = Scene::try_new(config)?;
+    let scene =
+        Scene::try_new(SceneConfig { particles: opts.particles, ..SceneConfig::default() })?;
     let params = Params::for_radius(scene.config().particle_radius());
     let camera = scene.default_camera(opts.width, opts.height, opts.spacing)?;
-    let mut owned = OwnedWorkspace::for_camera(
-        &camera,
-        Capacities {
-            water: opts.particles,
-        },
-    )?;
+    let caps = Capacities { water: opts.particles, triangles: DEMO_TRIANGLES, foam: DEMO_FOAM };
+    let mut owned = OwnedWorkspace::for_camera(&camera, caps)?;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(opts.threads)
         .build()
-        .map_err(|e| Error::Setting {
-            name: "threads",
-            message: e.to_string(),
-        })?;
+        .map_err(|e| Error::Setting { name: "threads", message: e.to_string() })?;
     let csv_path = opts.out.join("stats.csv");
     let mut csv = std::io::BufWriter::new(
         std::fs::File::create(&csv_path).map_err(|e| Error::io(&csv_path, e))?,
     );
     let io = |e| Error::io(&csv_path, e);
-    writeln!(csv, "frame,particles,kept,invalid,behind,degenerate,outside,node_hits,node_writes,tiles_occupied,project_ms,bin_ms,splat_ms").map_err(io)?;
+    writeln!(
+        csv,
+        "frame,particles,kept,invalid,behind,degenerate,outside,node_hits,node_writes,tiles_occupied,\
+         candidates,triangles,triangles_rejected,triangles_overflowed,foam_requested,foam_emitted,foam_dropped,\
+         project_ms,bin_ms,splat_ms,sources_ms"
+    )
+    .map_err(io)?;
     let mut driver = ProjectSplat::new();
     let mut water = WaterFrame::default();
-    let mut summary = DemoSummary {
-        workspace_bytes: owned.bytes(),
-        ..DemoSummary::default()
-    };
+    let mut summary = DemoSummary { workspace_bytes: owned.bytes(), ..DemoSummary::default() };
     for frame in 1..=opts.frames {
+        let pictures = opts.picture_every > 0 && (frame - 1) % opts.picture_every == 0;
         scene.frame(frame, &mut water);
         let mut ws = owned.workspace();
         let view = water.view()?;
         let (project, splat) = pool.install(|| driver.run(&mut ws, &camera, &params, &view))?;
-        let report = FrameReport {
-            frame,
-            project,
-            splat,
-            times: driver.times,
-        };
-        let p = &project;
-        let t = &report.times;
+        let t0 = Instant::now();
+        ws.clear_foam();
+        let (_, sources) = ws.sources(&camera, &params, frame as u64, None, pictures)?;
+        let times = FrameTimes { project_splat: driver.times, sources: t0.elapsed() };
+        let report = FrameReport { frame, project, splat, sources, times };
+        let (p, t, s) = (&project, &times.project_splat, &sources);
+        let ms = |d: Duration| d.as_secs_f64() * 1e3;
         writeln!(
             csv,
-            "{frame},{},{},{},{},{},{},{},{},{},{:.4},{:.4},{:.4}",
+            "{frame},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.4},{:.4},{:.4},{:.4}",
             p.input,
             p.kept,
             p.invalid,
@@ -157,24 +195,41 @@ pub fn run_demo(opts: &DemoOptions, mut on_frame: impl FnMut(&FrameReport)) -> R
             splat.node_hits,
             splat.node_writes,
             splat.tiles_occupied,
-            t.project.as_secs_f64() * 1e3,
-            t.bin.as_secs_f64() * 1e3,
-            t.splat.as_secs_f64() * 1e3
+            s.candidates.candidates,
+            s.march.stored,
+            s.march.depth_rejected,
+            s.march.overflowed,
+            s.emit.requested,
+            s.emit.emitted,
+            s.emit.dropped(),
+            ms(t.project),
+            ms(t.bin),
+            ms(t.splat),
+            ms(times.sources),
         )
         .map_err(io)?;
-        summary.times.project += t.project;
-        summary.times.bin += t.bin;
-        summary.times.splat += t.splat;
-        if opts.picture_every > 0 && (frame - 1) % opts.picture_every == 0 {
+        summary.times.add(&times);
+        summary.emitted += s.emit.emitted;
+        if pictures {
             let maps = ws.maps();
+            let foam = ws.foam();
+            let mut depth = picture::depth_image(&maps);
+            picture::overlay_foam(&mut depth, &camera, &foam);
+            let kappa_ref = 1.0 / (4.0 * params.particle_radius);
+            let sources_img =
+                picture::sources_image(&maps, &ws.candidates(), Some(ws.curvature()), kappa_ref);
             for (name, img) in [
-                ("depth", picture::depth_image(&maps)),
+                ("depth", depth),
                 ("accel", picture::accel_image(&maps, params.accel_threshold)),
+                ("sources", sources_img),
             ] {
                 let path = opts.out.join(format!("{name}_{frame:04}.png"));
                 img.write_png(&path).map_err(|e| Error::io(&path, e))?;
                 summary.pictures += 1;
             }
+            let path = opts.out.join(format!("foam_{frame:04}.ply"));
+            crate::ply::write_foam(&path, &foam)?;
+            summary.foam_files += 1;
         }
         summary.frames = frame;
         on_frame(&report);

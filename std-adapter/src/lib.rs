@@ -11,6 +11,7 @@ pub mod error;
 pub mod owned;
 pub mod par;
 pub mod picture;
+pub mod ply;
 pub mod scene;
 pub mod water;
 

@@ -7,11 +7,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(
-    name = "froth",
-    version,
-    about = "Screen-space foam for particle water (Kim, KCGS 2017)"
-)]
+#[command(name = "froth", version, about = "Screen-space foam for particle water (Kim, KCGS 2017)")]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -19,7 +15,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Run the built-in breaking-wave scene and write the screen maps of every frame as PNG.
+    /// Run the built-in breaking-wave scene: screen maps, foam sources and emitted foam of every
+    /// frame as PNG pictures and PLY foam files, plus stats.csv.
     Demo {
         /// Output directory.
         #[arg(long, default_value = "out")]
@@ -63,31 +60,19 @@ fn main() -> ExitCode {
         picture_every,
         quiet,
     } = Cli::parse().command;
-    let opts = DemoOptions {
-        out,
-        frames,
-        particles,
-        width,
-        height,
-        spacing,
-        threads,
-        picture_every,
-    };
+    let opts =
+        DemoOptions { out, frames, particles, width, height, spacing, threads, picture_every };
     let bar = ProgressBar::new(frames as u64);
     bar.set_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} frames, {msg} [{elapsed_precise}]")
             .expect("valid progress template"),
     );
     let result = run_demo(&opts, |r| {
-        let ms = (r.times.project + r.times.bin + r.times.splat).as_secs_f64() * 1e3;
+        let ms = r.times.total().as_secs_f64() * 1e3;
         bar.set_message(format!("{ms:.1} ms/frame"));
         if !quiet {
             // A hidden bar (stderr is not a terminal) prints nothing, so print directly.
-            if bar.is_hidden() {
-                println!("{}", r.summary())
-            } else {
-                bar.println(r.summary())
-            }
+            if bar.is_hidden() { println!("{}", r.summary()) } else { bar.println(r.summary()) }
         }
         bar.inc(1);
     });
@@ -95,15 +80,20 @@ fn main() -> ExitCode {
     match result {
         Ok(s) => {
             let per = |d: std::time::Duration| d.as_secs_f64() * 1e3 / s.frames as f64;
+            let t = &s.times.project_splat;
             println!(
-                "{} frames, {} pictures in {}, workspace {:.1} MiB, mean project {:.2} ms, bin {:.2} ms, splat {:.2} ms",
+                "{} frames, {} foam emitted, {} pictures and {} foam files in {}, workspace {:.1} MiB; \
+                 mean per frame: project {:.2} ms, bin {:.2} ms, splat {:.2} ms, sources {:.2} ms",
                 s.frames,
+                s.emitted,
                 s.pictures,
+                s.foam_files,
                 opts.out.display(),
                 s.workspace_bytes as f64 / (1 << 20) as f64,
-                per(s.times.project),
-                per(s.times.bin),
-                per(s.times.splat)
+                per(t.project),
+                per(t.bin),
+                per(t.splat),
+                per(s.times.sources)
             );
             ExitCode::SUCCESS
         }

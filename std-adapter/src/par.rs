@@ -83,11 +83,7 @@ impl ProjectSplat {
         let tiles_y = sk.grid.tiles_y();
         let mut ss = splat_bands(&sk, parts.maps, 0..tiles_y, &self.bins);
         ss.particles = view.len();
-        self.times = StageTimes {
-            project: t1 - t0,
-            bin: t2 - t1,
-            splat: t2.elapsed(),
-        };
+        self.times = StageTimes { project: t1 - t0, bin: t2 - t1, splat: t2.elapsed() };
         Ok((ps, ss))
     }
 
@@ -117,26 +113,12 @@ impl ProjectSplat {
             .map(|(c, (((((xp, yp), zp), rp), dv), src))| {
                 let start = c * CHUNK;
                 let range = start..start + xp.len();
-                project_range(
-                    k,
-                    water,
-                    range,
-                    &mut ProjectedMut {
-                        xp,
-                        yp,
-                        zp,
-                        rp,
-                        dv,
-                        src,
-                    },
-                )
+                project_range(k, water, range, &mut ProjectedMut { xp, yp, zp, rp, dv, src })
             })
             .collect_into_vec(&mut self.chunk_stats);
         // Close the gaps left by culled particles, one column per task.
         let stats = &self.chunk_stats;
-        let total = stats
-            .iter()
-            .fold(ProjectStats::default(), |a, s| a.merge(*s));
+        let total = stats.iter().fold(ProjectStats::default(), |a, s| a.merge(*s));
         let compact = |col: &mut [f32]| compact_column(col, stats);
         let o = out.reborrow();
         rayon::join(
@@ -200,8 +182,7 @@ fn bin_chunk(
     bins.cursor.clear();
     bins.cursor.extend_from_slice(&bins.start[..tiles]);
     bins.order.clear();
-    bins.order
-        .resize(bins.start[tiles] as usize, SplatParticle::default());
+    bins.order.resize(bins.start[tiles] as usize, SplatParticle::default());
     for i in range {
         if let Some((tx0, tx1, ty0, ty1)) = tile_rect(k, p, i) {
             let particle = SplatParticle::gather(p, velocity, i);

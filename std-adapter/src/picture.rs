@@ -1,7 +1,8 @@
 //! Pictures of the screen maps as PNG (readable colour maps, row 0 of the grid at the bottom
 //! of the image, as yp grows upward in METHOD eq. 2).
 
-use froth_core::Maps;
+use froth_core::source::Candidates;
+use froth_core::{Camera, FoamKind, FoamView, Maps};
 use std::io;
 use std::path::Path;
 
@@ -19,11 +20,7 @@ pub struct Image {
 impl Image {
     /// A black image.
     pub fn new(width: usize, height: usize) -> Self {
-        Self {
-            width,
-            height,
-            rgb: vec![0; width * height * 3],
-        }
+        Self { width, height, rgb: vec![0; width * height * 3] }
     }
 
     /// Sets pixel (x, y) with y counted from the top.
@@ -91,6 +88,17 @@ impl ColorMap {
     }
 }
 
+/// Diverging blue–white–red, for signed curvature (concave blue, convex red).
+pub const DIVERGING: ColorMap = ColorMap(&[
+    [33, 102, 172],
+    [103, 169, 207],
+    [209, 229, 240],
+    [247, 247, 247],
+    [253, 219, 199],
+    [239, 138, 98],
+    [178, 24, 43],
+]);
+
 /// Colour of nodes no water covers.
 pub const EMPTY: [u8; 3] = [12, 12, 16];
 
@@ -100,11 +108,7 @@ fn node_image(maps: &Maps, mut colour: impl FnMut(usize) -> [u8; 3]) -> Image {
     for j in 0..g.ny {
         for i in 0..g.nx {
             let n = j * g.nx + i;
-            let c = if maps.depth[n].is_finite() {
-                colour(n)
-            } else {
-                EMPTY
-            };
+            let c = if maps.depth[n].is_finite() { colour(n) } else { EMPTY };
             img.put(i, g.ny - 1 - j, c);
         }
     }
@@ -117,9 +121,7 @@ pub fn depth_image(maps: &Maps) -> Image {
         .depth
         .iter()
         .filter(|z| z.is_finite())
-        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &z| {
-            (a.min(z), b.max(z))
-        });
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &z| (a.min(z), b.max(z)));
     let range = (hi - lo).max(f32::MIN_POSITIVE);
     node_image(maps, |n| VIRIDIS.at(1.0 - (maps.depth[n] - lo) / range))
 }
@@ -128,16 +130,8 @@ pub fn depth_image(maps: &Maps) -> Image {
 /// maximum (inferno); covered nodes at or below δ are drawn dark blue, so the candidate
 /// region of eq. 6 is exactly the warm part.
 pub fn accel_image(maps: &Maps, threshold: f32) -> Image {
-    let hi = maps
-        .accel
-        .iter()
-        .copied()
-        .filter(|d| d.is_finite())
-        .fold(threshold, f32::max);
-    let (l0, l1) = (
-        threshold.max(f32::MIN_POSITIVE).ln(),
-        hi.max(f32::MIN_POSITIVE).ln(),
-    );
+    let hi = maps.accel.iter().copied().filter(|d| d.is_finite()).fold(threshold, f32::max);
+    let (l0, l1) = (threshold.max(f32::MIN_POSITIVE).ln(), hi.max(f32::MIN_POSITIVE).ln());
     node_image(maps, |n| {
         let d = maps.accel[n];
         if d > threshold {
@@ -146,6 +140,50 @@ pub fn accel_image(maps: &Maps, threshold: f32) -> Image {
             [20, 40, 90]
         }
     })
+}
+
+/// The foam sources of METHOD §2–3: candidate nodes (eq. 6) coloured by mean curvature H on
+/// a diverging scale clamped at ±`kappa_ref` (or orange when no curvature is given), other
+/// covered nodes in grey.
+pub fn sources_image(
+    maps: &Maps,
+    candidates: &Candidates,
+    curvature: Option<&[f32]>,
+    kappa_ref: f32,
+) -> Image {
+    node_image(maps, |n| match (candidates.mask[n] != 0, curvature) {
+        (false, _) => [70, 70, 78],
+        (true, Some(h)) => DIVERGING.at(0.5 + 0.5 * h[n] / kappa_ref),
+        (true, None) => [249, 140, 10],
+    })
+}
+
+/// Colour of a foam particle of `kind` in the pictures: wave foam white, surface foam cyan,
+/// spray yellow.
+pub fn foam_colour(kind: u8) -> [u8; 3] {
+    match kind {
+        k if k == FoamKind::Wave as u8 => [255, 255, 255],
+        k if k == FoamKind::Surface as u8 => [120, 230, 255],
+        _ => [255, 230, 80],
+    }
+}
+
+/// Draws every foam particle as one pixel of its kind's colour onto `img`, a picture of the
+/// node grid (one pixel per node, row 0 at the bottom). Returns how many landed on the image.
+pub fn overlay_foam(img: &mut Image, camera: &Camera, foam: &FoamView) -> usize {
+    let h = camera.grid().spacing;
+    let mut drawn = 0;
+    for k in 0..foam.len() {
+        let Some(s) = camera.project_point(glam::Vec3::new(foam.x[k], foam.y[k], foam.z[k])) else {
+            continue;
+        };
+        let (i, j) = ((s.x / h).round(), (s.y / h).round());
+        if i >= 0.0 && j >= 0.0 && (i as usize) < img.width && (j as usize) < img.height {
+            img.put(i as usize, img.height - 1 - j as usize, foam_colour(foam.kind[k]));
+            drawn += 1;
+        }
+    }
+    drawn
 }
 
 #[cfg(test)]

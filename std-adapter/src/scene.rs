@@ -199,12 +199,7 @@ impl Default for SceneConfig {
                     phase: 4.1,
                 },
             ],
-            zone: WaveZone {
-                rise_start: -4.0,
-                full: -0.5,
-                breaking_end: 5.5,
-                calm: 2e-5,
-            },
+            zone: WaveZone { rise_start: -4.0, full: -0.5, breaking_end: 5.5, calm: 2e-5 },
             splash_fraction: 0.05,
             splash: Splash {
                 period: 0.55,
@@ -246,11 +241,7 @@ impl SceneConfig {
         let splash = share(self.splash_fraction).min(n);
         let vortex = share(self.vortex.fraction).min(n - splash);
         let water = n - splash - vortex;
-        Populations {
-            water: 0..water,
-            vortex: water..water + vortex,
-            splash: water + vortex..n,
-        }
+        Populations { water: 0..water, vortex: water..water + vortex, splash: water + vortex..n }
     }
 
     /// Rest spacing of the slab particles, the cube root of slab volume per slab particle
@@ -269,39 +260,19 @@ impl SceneConfig {
     /// Checks every field; the error names the first field out of range.
     pub fn validate(&self) -> Result<()> {
         let bad = |name: &'static str, value: f64, expected: &'static str| {
-            Err(Error::InvalidParam {
-                name,
-                value,
-                expected,
-            })
+            Err(Error::InvalidParam { name, value, expected })
         };
         let positive = |name, v: f32| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                bad(name, v as f64, "finite and > 0")
-            }
+            if v.is_finite() && v > 0.0 { Ok(()) } else { bad(name, v as f64, "finite and > 0") }
         };
         let unit = |name, v: f32| {
-            if (0.0..=1.0).contains(&v) {
-                Ok(())
-            } else {
-                bad(name, v as f64, "in [0, 1]")
-            }
+            if (0.0..=1.0).contains(&v) { Ok(()) } else { bad(name, v as f64, "in [0, 1]") }
         };
         let non_negative = |name, v: f32| {
-            if v.is_finite() && v >= 0.0 {
-                Ok(())
-            } else {
-                bad(name, v as f64, "finite and >= 0")
-            }
+            if v.is_finite() && v >= 0.0 { Ok(()) } else { bad(name, v as f64, "finite and >= 0") }
         };
         let finite = |name, v: f32| {
-            if v.is_finite() {
-                Ok(())
-            } else {
-                bad(name, v as f64, "finite")
-            }
+            if v.is_finite() { Ok(()) } else { bad(name, v as f64, "finite") }
         };
         if self.particles == 0 || self.particles > u32::MAX as usize {
             return bad("particles", self.particles as f64, "in 1 ..= u32::MAX");
@@ -310,11 +281,7 @@ impl SceneConfig {
         positive("domain[1]", self.domain[1])?;
         positive("depth", self.depth)?;
         if self.waves.is_empty() || self.waves.len() > MAX_WAVES {
-            return bad(
-                "waves",
-                self.waves.len() as f64,
-                "1 to MAX_WAVES components",
-            );
+            return bad("waves", self.waves.len() as f64, "1 to MAX_WAVES components");
         }
         let mut q_sum = 0.0f32;
         for w in &self.waves {
@@ -326,11 +293,7 @@ impl SceneConfig {
             q_sum += w.steepness;
         }
         if q_sum > 1.0 + 1e-6 {
-            return bad(
-                "waves[].steepness (sum)",
-                q_sum as f64,
-                "at most 1 summed over the waves",
-            );
+            return bad("waves[].steepness (sum)", q_sum as f64, "at most 1 summed over the waves");
         }
         let z = &self.zone;
         finite("zone.rise_start", z.rise_start)?;
@@ -340,20 +303,15 @@ impl SceneConfig {
             return bad("zone.full", z.full as f64, "greater than zone.rise_start");
         }
         if z.breaking_end <= z.full {
-            return bad(
-                "zone.breaking_end",
-                z.breaking_end as f64,
-                "greater than zone.full",
-            );
+            return bad("zone.breaking_end", z.breaking_end as f64, "greater than zone.full");
         }
         unit("zone.calm", z.calm)?;
         unit("splash_fraction", self.splash_fraction)?;
         let s = &self.splash;
         positive("splash.period", s.period)?;
-        for (name, r) in [
-            ("splash.up_speed", s.up_speed),
-            ("splash.forward_speed", s.forward_speed),
-        ] {
+        for (name, r) in
+            [("splash.up_speed", s.up_speed), ("splash.forward_speed", s.forward_speed)]
+        {
             finite(name, r[0])?;
             finite(name, r[1])?;
             if r[1] < r[0] {
@@ -517,28 +475,16 @@ impl Scene {
         let mut wave_factor = vec![0.0; nb * n_waves];
         let ramp_inv = 1.0 / (config.zone.full - config.zone.rise_start);
         let cells = (dims[0] * dims[1] * dims[2]) as u128;
-        let cell = [
-            lx / dims[0] as f32,
-            config.depth / dims[1] as f32,
-            lz / dims[2] as f32,
-        ];
+        let cell = [lx / dims[0] as f32, config.depth / dims[1] as f32, lz / dims[2] as f32];
         for i in 0..nb {
             let c = (i as u128 * cells / nb as u128) as usize;
-            let (cx, cz, cy) = (
-                c % dims[0],
-                (c / dims[0]) % dims[2],
-                c / (dims[0] * dims[2]),
-            );
+            let (cx, cz, cy) = (c % dims[0], (c / dims[0]) % dims[2], c / (dims[0] * dims[2]));
             let u = uniforms::<3>(key(config.seed, STREAM_LATTICE, i as u64, 0));
             let at = |ci: usize, u: f32, size: f32| (ci as f32 + 0.5 + JITTER * (u - 0.5)) * size;
             rest_x[i] = -0.5 * lx + at(cx, u[0], cell[0]);
             rest_y[i] = -config.depth + at(cy, u[1], cell[1]);
             rest_z[i] = -0.5 * lz + at(cz, u[2], cell[2]);
-            let (e, _) = envelope(
-                &config.zone,
-                ramp_inv,
-                d0[0] * rest_x[i] + d0[1] * rest_z[i],
-            );
+            let (e, _) = envelope(&config.zone, ramp_inv, d0[0] * rest_x[i] + d0[1] * rest_z[i]);
             for (iw, w) in waves[..n_waves].iter().enumerate() {
                 wave_factor[iw * nb + i] = e * exp64(w.k as f64 * rest_y[i] as f64) as f32;
             }
@@ -685,18 +631,7 @@ impl Scene {
         out.resize(self.len());
         let now = self.clock(t);
         let prev = self.clock(t_prev);
-        let WaterFrame {
-            x,
-            y,
-            z,
-            vx,
-            vy,
-            vz,
-            prev_vx,
-            prev_vy,
-            prev_vz,
-            id,
-        } = out;
+        let WaterFrame { x, y, z, vx, vy, vz, prev_vx, prev_vy, prev_vz, id } = out;
         (
             x.par_chunks_mut(CHUNK),
             y.par_chunks_mut(CHUNK),
@@ -734,9 +669,8 @@ impl Scene {
                     } else {
                         self.splash(i, now.t, prev.t)
                     };
-                    for (col, value) in cols
-                        .iter_mut()
-                        .zip([p.x, p.y, p.z, v.x, v.y, v.z, pv.x, pv.y, pv.z])
+                    for (col, value) in
+                        cols.iter_mut().zip([p.x, p.y, p.z, v.x, v.y, v.z, pv.x, pv.y, pv.z])
                     {
                         col[l] = value;
                     }
@@ -777,11 +711,7 @@ impl Scene {
                 _ => core::array::from_fn(|l| if l < m { col[i0 + l] } else { 0.0 }),
             }
         };
-        let a = [
-            lanes(&self.rest_x, i0),
-            lanes(&self.rest_y, i0),
-            lanes(&self.rest_z, i0),
-        ];
+        let a = [lanes(&self.rest_x, i0), lanes(&self.rest_y, i0), lanes(&self.rest_z, i0)];
         let mut out = [[0.0f32; LANES]; 9];
         for (iw, wk) in self.waves[..self.n_waves].iter().enumerate() {
             let f = lanes(&self.wave_factor, iw * nb + i0);
@@ -815,11 +745,8 @@ impl Scene {
     /// and its total time derivative ∂/∂t + (ȧ·∇).
     #[inline]
     fn surface(&self, a: Vec3, a_dot: Vec3, tau: &[f32; MAX_WAVES]) -> (Vec3, Vec3) {
-        let (e, de) = envelope(
-            &self.config.zone,
-            self.ramp_inv,
-            self.dir[0] * a.x + self.dir[1] * a.z,
-        );
+        let (e, de) =
+            envelope(&self.config.zone, self.ramp_inv, self.dir[0] * a.x + self.dir[1] * a.z);
         let e_dot = de * (self.dir[0] * a_dot.x + self.dir[1] * a_dot.z);
         let (mut d, mut dd) = (Vec3::ZERO, Vec3::ZERO);
         for (wk, &tau) in self.waves[..self.n_waves].iter().zip(tau) {
@@ -838,13 +765,8 @@ impl Scene {
     /// Roller particle `i` at clock `c`.
     fn roller(&self, i: usize, c: &Clock) -> (Vec3, Vec3) {
         let v = &self.config.vortex;
-        let RollerRest {
-            crest_offset,
-            eta,
-            r,
-            phi0,
-            omega,
-        } = self.rollers[i - self.pops.vortex.start];
+        let RollerRest { crest_offset, eta, r, phi0, omega } =
+            self.rollers[i - self.pops.vortex.start];
         let xi = c.crest + crest_offset;
         let fwd = Vec3::new(self.dir[0], 0.0, self.dir[1]);
         let side = Vec3::new(self.perp[0], 0.0, self.perp[1]);
@@ -874,12 +796,7 @@ impl Scene {
         let s = &cfg.splash;
         let [u0] = uniforms::<1>(key(cfg.seed, STREAM_SPLASH_PHASE, i as u64, 0));
         let launch = self.clock((cycle - u0 as f64) * s.period as f64);
-        let u = uniforms::<7>(key(
-            cfg.seed,
-            STREAM_SPLASH_LAUNCH,
-            i as u64,
-            cycle as i64 as u64,
-        ));
+        let u = uniforms::<7>(key(cfg.seed, STREAM_SPLASH_LAUNCH, i as u64, cycle as i64 as u64));
         let j = ((u[0] * self.crests as f32) as u32).min(self.crests - 1);
         let xi = launch.crest + j as f32 * cfg.waves[0].wavelength + 0.25 * u[2];
         let eta = (2.0 * u[1] - 1.0) * self.half_perp;
@@ -902,16 +819,8 @@ impl Scene {
         let (cycle, since) = self.splash_cycle(i, now);
         let (p0, v0) = self.splash_launch(i, cycle);
         let (cycle_prev, since_prev) = self.splash_cycle(i, prev);
-        let v0_prev = if cycle_prev == cycle {
-            v0
-        } else {
-            self.splash_launch(i, cycle_prev).1
-        };
-        (
-            p0 + v0 * since + g * (0.5 * since * since),
-            v0 + g * since,
-            v0_prev + g * since_prev,
-        )
+        let v0_prev = if cycle_prev == cycle { v0 } else { self.splash_launch(i, cycle_prev).1 };
+        (p0 + v0 * since + g * (0.5 * since * since), v0 + g * since, v0_prev + g * since_prev)
     }
 }
 
@@ -1067,11 +976,7 @@ fn cbrt64(v: f64) -> f64 {
 /// Ω(r)/Ω(0) of the Lamb–Oseen vortex at ρ = r/r_c: (1 − e^{−ρ²})/ρ².
 fn lamb_oseen_ratio(rho: f64) -> f64 {
     let x = rho * rho;
-    if x < 1e-6 {
-        1.0 - 0.5 * x
-    } else {
-        (1.0 - exp64(-x)) / x
-    }
+    if x < 1e-6 { 1.0 - 0.5 * x } else { (1.0 - exp64(-x)) / x }
 }
 
 /// Peak of v_θ(r)/(Ω(0)·r_c) = (1 − e^{−ρ²})/ρ, at ρ² = 1.256 431 (≈ 0.638 17).
@@ -1087,22 +992,17 @@ mod tests {
 
     /// Every column of a frame as raw bits.
     fn bits(f: &WaterFrame) -> Vec<Vec<u32>> {
-        let mut cols: Vec<Vec<u32>> = [
-            &f.x, &f.y, &f.z, &f.vx, &f.vy, &f.vz, &f.prev_vx, &f.prev_vy, &f.prev_vz,
-        ]
-        .iter()
-        .map(|c| c.iter().map(|v| v.to_bits()).collect())
-        .collect();
+        let mut cols: Vec<Vec<u32>> =
+            [&f.x, &f.y, &f.z, &f.vx, &f.vy, &f.vz, &f.prev_vx, &f.prev_vy, &f.prev_vz]
+                .iter()
+                .map(|c| c.iter().map(|v| v.to_bits()).collect())
+                .collect();
         cols.push(f.id.clone());
         cols
     }
 
     fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap()
-            .install(f)
+        rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(f)
     }
 
     #[test]
@@ -1112,9 +1012,7 @@ mod tests {
             let x = i as f32 * 1e-4 * 3.7;
             let (s, c) = sin_cos(x);
             let (s64, c64) = (x as f64).sin_cos();
-            worst = worst
-                .max((s as f64 - s64).abs())
-                .max((c as f64 - c64).abs());
+            worst = worst.max((s as f64 - s64).abs()).max((c as f64 - c64).abs());
         }
         assert!(worst < 3e-7, "sin_cos error {worst}");
         for i in 0..10_000 {
@@ -1141,10 +1039,7 @@ mod tests {
             in_pool(1, || a.frame(k, &mut fa));
             let ptr = fb.x.as_ptr();
             in_pool(3, || b.frame(k, &mut fb));
-            assert!(
-                k == 0 || fb.x.as_ptr() == ptr,
-                "frame {k} reallocated a column"
-            );
+            assert!(k == 0 || fb.x.as_ptr() == ptr, "frame {k} reallocated a column");
             assert_eq!(bits(&fa), bits(&fb), "frame {k}");
         }
         assert!(fa.id.iter().enumerate().all(|(i, &id)| id == i as u32));
@@ -1154,16 +1049,9 @@ mod tests {
         b.frame(124, &mut fb);
         let same = |p: &[f32], q: &[f32]| p.iter().zip(q).all(|(p, q)| p.to_bits() == q.to_bits());
         assert!(same(&fb.prev_vx, &vx) && same(&fb.prev_vy, &vy) && same(&fb.prev_vz, &vz));
-        let other = Scene::new(SceneConfig {
-            seed: 7,
-            ..SceneConfig::default()
-        });
+        let other = Scene::new(SceneConfig { seed: 7, ..SceneConfig::default() });
         other.frame(124, &mut fa);
-        assert_ne!(
-            bits(&fa)[0],
-            bits(&fb)[0],
-            "the seed must change the rest positions"
-        );
+        assert_ne!(bits(&fa)[0], bits(&fb)[0], "the seed must change the rest positions");
     }
 
     /// The velocity is the time derivative of the position map: a central difference of
@@ -1178,19 +1066,13 @@ mod tests {
         let pops = scene.populations().clone();
         let dt = scene.config().frame_dt as f64;
         let eps = 2e-3;
-        let (mut mid, mut lo, mut hi) = (
-            WaterFrame::default(),
-            WaterFrame::default(),
-            WaterFrame::default(),
-        );
+        let (mut mid, mut lo, mut hi) =
+            (WaterFrame::default(), WaterFrame::default(), WaterFrame::default());
         let mut worst = [0.0f32; 3];
         for k in [0u32, 1, 57, 250, 499] {
             let t = k as f64 * dt;
             let (c_lo, c_hi) = (scene.clock(t - eps).crest, scene.clock(t + eps).crest);
-            assert!(
-                c_hi > c_lo,
-                "test time {t} straddles a roller jump; pick another"
-            );
+            assert!(c_hi > c_lo, "test time {t} straddles a roller jump; pick another");
             scene.fill(t, t - dt, &mut mid);
             scene.fill(t - eps, t - eps - dt, &mut lo);
             scene.fill(t + eps, t + eps - dt, &mut hi);
@@ -1219,10 +1101,7 @@ mod tests {
                     "particle {i} (kind {kind}) at t = {t}: v {v} vs {fd}"
                 );
             }
-            assert!(
-                skipped <= pops.splash.len() / 50,
-                "{skipped} splash relaunches within ±ε"
-            );
+            assert!(skipped <= pops.splash.len() / 50, "{skipped} splash relaunches within ±ε");
         }
         println!("worst |v − FD| (slab, roller, splash): {worst:?}");
         // The previous velocity is the velocity one frame earlier.
@@ -1251,39 +1130,22 @@ mod tests {
                 ("prev_vy", &f.prev_vy),
                 ("prev_vz", &f.prev_vz),
             ] {
-                assert!(
-                    col.iter().all(|v| v.is_finite()),
-                    "frame {k}: non-finite {name}"
-                );
+                assert!(col.iter().all(|v| v.is_finite()), "frame {k}: non-finite {name}");
             }
-            assert!(
-                f.x.iter().all(|x| x.abs() < reach[0]),
-                "frame {k}: x out of the domain"
-            );
-            assert!(
-                f.z.iter().all(|z| z.abs() < reach[1]),
-                "frame {k}: z out of the domain"
-            );
+            assert!(f.x.iter().all(|x| x.abs() < reach[0]), "frame {k}: x out of the domain");
+            assert!(f.z.iter().all(|z| z.abs() < reach[1]), "frame {k}: z out of the domain");
             assert!(
                 f.y.iter().all(|&y| y > -cfg.depth - 1.0 && y < 2.0),
                 "frame {k}: y out of range"
             );
             let speed = |i: usize| Vec3::new(f.vx[i], f.vy[i], f.vz[i]).length();
-            assert!(
-                (0..f.len()).all(|i| speed(i) < 15.0),
-                "frame {k}: a speed over 15 m/s"
-            );
+            assert!((0..f.len()).all(|i| speed(i) < 15.0), "frame {k}: a speed over 15 m/s");
         }
     }
 
     /// |Δv| per slab particle of a frame, split by the wave zone.
     fn accel(f: &WaterFrame, i: usize) -> f32 {
-        Vec3::new(
-            f.vx[i] - f.prev_vx[i],
-            f.vy[i] - f.prev_vy[i],
-            f.vz[i] - f.prev_vz[i],
-        )
-        .length()
+        Vec3::new(f.vx[i] - f.prev_vx[i], f.vy[i] - f.prev_vy[i], f.vz[i] - f.prev_vz[i]).length()
     }
 
     fn percentile(sorted: &[f32], p: f64) -> f32 {
@@ -1312,10 +1174,7 @@ mod tests {
             .map(|i| accel(&f, i))
             .collect();
         let still_max = still.iter().fold(0.0f32, |m, &d| m.max(d));
-        assert!(
-            !still.is_empty() && still_max < delta,
-            "still water |Δv| up to {still_max}"
-        );
+        assert!(!still.is_empty() && still_max < delta, "still water |Δv| up to {still_max}");
         let top = -2.0 * cfg.spacing();
         let mut breaking: Vec<f32> = pops
             .water
@@ -1350,27 +1209,17 @@ mod tests {
         // Through the camera.
         let cam = scene.default_camera(480, 270, 2.0).unwrap();
         let params = Params::for_radius(cfg.particle_radius());
-        let layout = Layout::new(cam.grid(), Capacities { water: f.len() });
+        let layout = Layout::new(cam.grid(), Capacities::water_only(f.len()));
         let mut memory = vec![0u64; layout.bytes().div_ceil(8)];
         let mut ws = Workspace::from_pod(layout, &mut memory).unwrap();
-        let (ps, _) = ws
-            .project_and_splat(&cam, &params, &f.view().unwrap())
-            .unwrap();
+        let (ps, _) = ws.project_and_splat(&cam, &params, &f.view().unwrap()).unwrap();
         assert!(ps.kept as f64 > 0.5 * ps.input as f64, "{ps:?}");
-        let kept_splash = ws
-            .projected()
-            .src
-            .iter()
-            .filter(|&&s| pops.splash.contains(&(s as usize)))
-            .count();
-        assert!(
-            kept_splash as f64 > 0.9 * pops.splash.len() as f64,
-            "splash off screen"
-        );
+        let kept_splash =
+            ws.projected().src.iter().filter(|&&s| pops.splash.contains(&(s as usize))).count();
+        assert!(kept_splash as f64 > 0.9 * pops.splash.len() as f64, "splash off screen");
         let maps = ws.maps();
-        let covered: Vec<usize> = (0..maps.depth.len())
-            .filter(|&n| maps.depth[n].is_finite())
-            .collect();
+        let covered: Vec<usize> =
+            (0..maps.depth.len()).filter(|&n| maps.depth[n].is_finite()).collect();
         assert!(
             covered.len() as f64 > 0.2 * maps.depth.len() as f64,
             "the water covers little of the screen"
@@ -1392,18 +1241,9 @@ mod tests {
              speed < 1 cm/s {slow:.3}, > 1 m/s {fast:.3}",
             d.len()
         );
-        assert!(
-            below > 0.10,
-            "still water below δ on {below} of the covered nodes"
-        );
-        assert!(
-            above > 0.5,
-            "breaking water above 1000·δ on {above} of the covered nodes"
-        );
-        assert!(
-            p95 >= 10.0 * p20 && p95 > 1e3 * delta,
-            "p20 {p20}, p95 {p95}"
-        );
+        assert!(below > 0.10, "still water below δ on {below} of the covered nodes");
+        assert!(above > 0.5, "breaking water above 1000·δ on {above} of the covered nodes");
+        assert!(p95 >= 10.0 * p20 && p95 > 1e3 * delta, "p20 {p20}, p95 {p95}");
         assert!(slow > 0.10 && fast > 0.2, "slow {slow}, fast {fast}");
     }
 
@@ -1431,19 +1271,13 @@ mod tests {
                 | ((y > -0.5 * cfg.depth) as usize) << 2] += 1;
         }
         for c in octants {
-            assert!(
-                (c as f64 / (n as f64 / 8.0) - 1.0).abs() < 0.03,
-                "octants {octants:?}"
-            );
+            assert!((c as f64 / (n as f64 / 8.0) - 1.0).abs() < 0.03, "octants {octants:?}");
         }
         // Neighbours in adjacent cells of a lattice row never come closer than (1 − JITTER)
         // cells along the row, and the lattice leaves under 0.5 % of its cells empty.
         let dims = lattice_dims(&cfg, n);
         let cells = dims[0] * dims[1] * dims[2];
-        assert!(
-            cells >= n && (cells as f64) < 1.005 * n as f64,
-            "{dims:?} for {n}"
-        );
+        assert!(cells >= n && (cells as f64) < 1.005 * n as f64, "{dims:?} for {n}");
         let cell_of = |i: usize| (i as u128 * cells as u128 / n as u128) as usize;
         let cell = cfg.domain[0] / dims[0] as f32;
         let mut row_min = f32::MAX;
@@ -1453,10 +1287,7 @@ mod tests {
                 row_min = row_min.min(scene.rest_x[i] - scene.rest_x[i - 1]);
             }
         }
-        assert!(
-            row_min > (1.0 - JITTER) * cell * 0.999,
-            "{row_min} vs cell {cell}"
-        );
+        assert!(row_min > (1.0 - JITTER) * cell * 0.999, "{row_min} vs cell {cell}");
     }
 
     /// The waves live where the zone says: negligible displacement in the still part, crests
@@ -1471,11 +1302,7 @@ mod tests {
         let still_disp = water
             .clone()
             .filter(|&i| scene.rest_x[i] < cfg.zone.rise_start)
-            .map(|i| {
-                (f.x[i] - scene.rest_x[i])
-                    .abs()
-                    .max((f.y[i] - scene.rest_y[i]).abs())
-            })
+            .map(|i| (f.x[i] - scene.rest_x[i]).abs().max((f.y[i] - scene.rest_y[i]).abs()))
             .fold(0.0f32, f32::max);
         assert!(still_disp < 1e-4, "still water moved {still_disp} m");
         let top = -cfg.spacing();
@@ -1483,14 +1310,9 @@ mod tests {
             .filter(|&i| scene.rest_x[i] > cfg.zone.full && scene.rest_y[i] > top)
             .map(|i| f.y[i])
             .collect();
-        let (lo, hi) = ys
-            .iter()
-            .fold((f32::MAX, f32::MIN), |(lo, hi), &y| (lo.min(y), hi.max(y)));
+        let (lo, hi) = ys.iter().fold((f32::MAX, f32::MIN), |(lo, hi), &y| (lo.min(y), hi.max(y)));
         let a0 = cfg.waves[0].amplitude;
-        assert!(
-            hi > 0.8 * a0 && lo < -0.8 * a0,
-            "breaking zone surface spans only [{lo}, {hi}]"
-        );
+        assert!(hi > 0.8 * a0 && lo < -0.8 * a0, "breaking zone surface spans only [{lo}, {hi}]");
     }
 
     #[test]
@@ -1500,27 +1322,9 @@ mod tests {
             other => panic!("expected an InvalidParam, got {:?}", other.map(|_| ())),
         };
         let d = SceneConfig::default;
-        assert_eq!(
-            name(SceneConfig {
-                particles: 0,
-                ..d()
-            }),
-            "particles"
-        );
-        assert_eq!(
-            name(SceneConfig {
-                depth: f32::NAN,
-                ..d()
-            }),
-            "depth"
-        );
-        assert_eq!(
-            name(SceneConfig {
-                waves: vec![],
-                ..d()
-            }),
-            "waves"
-        );
+        assert_eq!(name(SceneConfig { particles: 0, ..d() }), "particles");
+        assert_eq!(name(SceneConfig { depth: f32::NAN, ..d() }), "depth");
+        assert_eq!(name(SceneConfig { waves: vec![], ..d() }), "waves");
         let mut c = d();
         c.waves[1].steepness = 0.5;
         assert_eq!(name(c), "waves[].steepness (sum)");
@@ -1530,20 +1334,8 @@ mod tests {
         let mut c = d();
         c.zone.full = c.zone.rise_start;
         assert_eq!(name(c), "zone.full");
-        assert_eq!(
-            name(SceneConfig {
-                splash_fraction: 0.99,
-                ..d()
-            }),
-            "vortex.fraction"
-        );
-        assert_eq!(
-            name(SceneConfig {
-                frame_dt: 0.0,
-                ..d()
-            }),
-            "frame_dt"
-        );
+        assert_eq!(name(SceneConfig { splash_fraction: 0.99, ..d() }), "vortex.fraction");
+        assert_eq!(name(SceneConfig { frame_dt: 0.0, ..d() }), "frame_dt");
         assert!(Scene::try_new(d()).is_ok());
     }
 
@@ -1551,21 +1343,12 @@ mod tests {
     #[test]
     fn tiny_scenes_work() {
         for n in [1, 7, 9, 40, 4099] {
-            let cfg = SceneConfig {
-                particles: n,
-                domain: [3.0, 1.0],
-                ..SceneConfig::default()
-            };
+            let cfg = SceneConfig { particles: n, domain: [3.0, 1.0], ..SceneConfig::default() };
             let scene = Scene::new(cfg);
             let mut f = WaterFrame::default();
             scene.frame(3, &mut f);
             assert_eq!(f.len(), n);
-            assert!(
-                f.x.iter()
-                    .chain(&f.vy)
-                    .chain(&f.prev_vz)
-                    .all(|v| v.is_finite())
-            );
+            assert!(f.x.iter().chain(&f.vy).chain(&f.prev_vz).all(|v| v.is_finite()));
         }
     }
 }

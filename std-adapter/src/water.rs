@@ -63,11 +63,7 @@ impl WaterFrame {
         WaterView::new(
             [&self.x, &self.y, &self.z],
             [&self.vx, &self.vy, &self.vz],
-            AccelSource::PrevVelocity {
-                vx: &self.prev_vx,
-                vy: &self.prev_vy,
-                vz: &self.prev_vz,
-            },
+            AccelSource::PrevVelocity { vx: &self.prev_vx, vy: &self.prev_vy, vz: &self.prev_vz },
         )
     }
 }

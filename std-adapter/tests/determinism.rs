@@ -70,81 +70,43 @@ fn maps_are_bit_identical_for_every_thread_count() {
     let params = Params::for_radius(0.02);
     let n = 150_000;
     let frames: Vec<WaterFrame> = (0..3).map(|f| scene(n, f)).collect();
-    let caps = Capacities { water: n };
+    let caps = Capacities::water_only(n);
 
     let mut reference = OwnedWorkspace::for_camera(&cam, caps).unwrap();
     let mut expected = Vec::new();
     for f in &frames {
         let mut ws = reference.workspace();
-        let stats = ws
-            .project_and_splat(&cam, &params, &f.view().unwrap())
-            .unwrap();
+        let stats = ws.project_and_splat(&cam, &params, &f.view().unwrap()).unwrap();
         let m = ws.maps();
         let p = ws.projected();
         expected.push((
             stats,
-            [
-                bits(m.depth),
-                bits(m.accel),
-                bits(m.vel_x),
-                bits(m.vel_y),
-                bits(m.vel_z),
-            ],
+            [bits(m.depth), bits(m.accel), bits(m.vel_x), bits(m.vel_y), bits(m.vel_z)],
             m.tiles.to_vec(),
-            (
-                bits(p.xp),
-                bits(p.yp),
-                bits(p.zp),
-                bits(p.rp),
-                bits(p.dv),
-                p.src.to_vec(),
-            ),
+            (bits(p.xp), bits(p.yp), bits(p.zp), bits(p.rp), bits(p.dv), p.src.to_vec()),
         ));
     }
-    assert!(
-        expected[0].0.0.kept > n / 2,
-        "the scene must mostly be on screen"
-    );
-    assert!(
-        expected[0].0.0.culled() > 0,
-        "the scene must exercise culling"
-    );
+    assert!(expected[0].0.0.kept > n / 2, "the scene must mostly be on screen");
+    assert!(expected[0].0.0.culled() > 0, "the scene must exercise culling");
 
     for threads in [1, 2, 8] {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .unwrap();
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
         let mut owned = OwnedWorkspace::for_camera(&cam, caps).unwrap();
         let mut driver = ProjectSplat::new();
         for (f, exp) in frames.iter().zip(&expected) {
             let mut ws = owned.workspace();
-            let (ps, ss) = pool
-                .install(|| driver.run(&mut ws, &cam, &params, &f.view().unwrap()))
-                .unwrap();
+            let (ps, ss) =
+                pool.install(|| driver.run(&mut ws, &cam, &params, &f.view().unwrap())).unwrap();
             assert_eq!(ps, exp.0.0, "{threads} threads: projection counts");
             assert_eq!(ss, exp.0.1, "{threads} threads: splat counts");
             let m = ws.maps();
-            let got = [
-                bits(m.depth),
-                bits(m.accel),
-                bits(m.vel_x),
-                bits(m.vel_y),
-                bits(m.vel_z),
-            ];
+            let got = [bits(m.depth), bits(m.accel), bits(m.vel_x), bits(m.vel_y), bits(m.vel_z)];
             for (k, (g, e)) in got.iter().zip(&exp.1).enumerate() {
                 assert!(g == e, "{threads} threads: map {k} differs");
             }
             assert_eq!(m.tiles, &exp.2[..], "{threads} threads: occupancy");
             let p = ws.projected();
-            let got = (
-                bits(p.xp),
-                bits(p.yp),
-                bits(p.zp),
-                bits(p.rp),
-                bits(p.dv),
-                p.src.to_vec(),
-            );
+            let got = (bits(p.xp), bits(p.yp), bits(p.zp), bits(p.rp), bits(p.dv), p.src.to_vec());
             assert!(got == exp.3, "{threads} threads: projected columns differ");
         }
     }

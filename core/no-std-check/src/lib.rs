@@ -31,13 +31,12 @@ pub fn project_and_splat_into(block: &mut [u64], x: &[f32], y: &[f32], z: &[f32]
     ) else {
         return 0;
     };
-    let layout = Layout::new(camera.grid(), Capacities { water: x.len() });
+    let layout = Layout::new(camera.grid(), Capacities::water_only(x.len()));
     let (Ok(mut ws), Ok(water)) = (
         Workspace::from_pod(layout, block),
         WaterView::new([x, y, z], [x, y, z], AccelSource::Magnitude(x)),
     ) else {
         return 0;
     };
-    ws.project_and_splat(&camera, &Params::default(), &water)
-        .map_or(0, |(_, s)| s.node_writes)
+    ws.project_and_splat(&camera, &Params::default(), &water).map_or(0, |(_, s)| s.node_writes)
 }

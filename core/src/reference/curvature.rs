@@ -42,17 +42,10 @@ pub fn curvature<R: Real>(
     ];
     for (buffer, got) in lens {
         if got < n {
-            return Err(Error::BufferTooSmall {
-                buffer,
-                needed: n,
-                got,
-            });
+            return Err(Error::BufferTooSmall { buffer, needed: n, got });
         }
     }
-    let mut s = CurvatureStats {
-        nodes_computed: n,
-        ..CurvatureStats::default()
-    };
+    let mut s = CurvatureStats { nodes_computed: n, ..CurvatureStats::default() };
     let (zero, zmax) = (R::ZERO, k.depth_jump);
     for j in 0..ny {
         for i in 0..nx {
@@ -69,10 +62,7 @@ pub fn curvature<R: Real>(
             };
             let (zc, zl, zr, zd, zu) = (z(0, 0), z(-1, 0), z(1, 0), z(0, -1), z(0, 1));
             let (zdl, zdr, zul, zur) = (z(-1, -1), z(1, -1), z(-1, 1), z(1, 1));
-            if ![zc, zl, zr, zd, zu, zdl, zdr, zul, zur]
-                .iter()
-                .all(|v| v.is_finite())
-            {
+            if ![zc, zl, zr, zd, zu, zdl, zdr, zul, zur].iter().all(|v| v.is_finite()) {
                 continue;
             }
             // Depth jumps, in z' units.
@@ -88,11 +78,7 @@ pub fn curvature<R: Real>(
             let zxx = if jx { zero } else { (dxp - dxm) * k.inv_a };
             let zy = if jy { zero } else { (zu - zd) * k.half_inv_a };
             let zyy = if jy { zero } else { (dyp - dym) * k.inv_a };
-            let zxy = if jxy {
-                zero
-            } else {
-                ((zur - zul) - (zdr - zdl)) * k.quarter_inv_a
-            };
+            let zxy = if jxy { zero } else { ((zur - zul) - (zdr - zdl)) * k.quarter_inv_a };
             let ze = k.eye_depth(zc);
             let w = k.w_slope * ze + k.w_offset;
             // Eye-space tangents ∂P/∂x = (C_x·w + W'_x·z_x, W'_y·z_x, z_x), ∂P/∂y likewise.

@@ -32,17 +32,11 @@ pub fn project<R: Real>(
 ) -> Result<ProjectStats> {
     water.check()?;
     if out.len() < water.len() {
-        return Err(Error::TooManyParticles {
-            count: water.len(),
-            capacity: out.len(),
-        });
+        return Err(Error::TooManyParticles { count: water.len(), capacity: out.len() });
     }
     let k = ProjectConsts::<R>::new(camera, params)?;
     let f = R::from_f32;
-    let mut s = ProjectStats {
-        input: water.len(),
-        ..ProjectStats::default()
-    };
+    let mut s = ProjectStats { input: water.len(), ..ProjectStats::default() };
     for i in 0..water.len() {
         let (x, y, z) = (f(water.x[i]), f(water.y[i]), f(water.z[i]));
         let v = [f(water.vx[i]), f(water.vy[i]), f(water.vz[i])];
@@ -53,9 +47,7 @@ pub fn project<R: Real>(
             }
             AccelSource::Magnitude(d) => f(d[i]),
         };
-        let finite = [x, y, z, v[0], v[1], v[2], dv]
-            .iter()
-            .all(|c| c.is_finite());
+        let finite = [x, y, z, v[0], v[1], v[2], dv].iter().all(|c| c.is_finite());
         if !finite || !(dv >= R::ZERO) {
             s.invalid += 1;
             continue;
@@ -89,14 +81,7 @@ pub fn project<R: Real>(
             s.outside += 1;
             continue;
         }
-        out[s.kept] = RefProjected {
-            xp,
-            yp,
-            zp: zc,
-            rp,
-            dv,
-            src: i as u32,
-        };
+        out[s.kept] = RefProjected { xp, yp, zp: zc, rp, dv, src: i as u32 };
         s.kept += 1;
     }
     Ok(s)

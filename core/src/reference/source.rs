@@ -85,12 +85,7 @@ fn threshold<R: Real>(k: &SourceConsts<R>, input: &SourceInput, n: usize) -> R {
         None => k.delta,
         Some(c) => {
             let m = clamp_control(R::from_f32(c[n]));
-            k.delta
-                / if m > k.control_epsilon {
-                    m
-                } else {
-                    k.control_epsilon
-                }
+            k.delta / if m > k.control_epsilon { m } else { k.control_epsilon }
         }
     }
 }
@@ -105,10 +100,7 @@ pub fn candidate_mask<R: Real>(
     let g = input.maps.grid;
     let k = SourceConsts::<R>::new(params, g.spacing)?;
     k.check_input(input)?;
-    let mut s = CandidateStats {
-        nodes_tested: g.nodes(),
-        ..CandidateStats::default()
-    };
+    let mut s = CandidateStats { nodes_tested: g.nodes(), ..CandidateStats::default() };
     for (n, out) in mask.iter_mut().enumerate().take(g.nodes()) {
         let z = R::from_f32(input.maps.depth[n]);
         let d = R::from_f32(input.maps.accel[n]);
@@ -197,25 +189,14 @@ fn each_triangle<R: Real>(
                     f(f32::NAN)
                 }
             };
-            let mval = |q: usize| {
-                input
-                    .control
-                    .map_or(R::ONE, |c| clamp_control(f(c[node(q)])))
-            };
+            let mval = |q: usize| input.control.map_or(R::ONE, |c| clamp_control(f(c[node(q)])));
             let corner = |q: usize| {
                 let [x, y] = pos(q);
-                Vert {
-                    p: [x, y, z(q)],
-                    corner: Some(q),
-                }
+                Vert { p: [x, y, z(q)], corner: Some(q) }
             };
             // Edge vertex of edge e (corners e and e + 1): from the candidate end a to b.
             let edge = |e: usize| {
-                let (a, b) = if inside(e) {
-                    (e, (e + 1) % 4)
-                } else {
-                    ((e + 1) % 4, e)
-                };
+                let (a, b) = if inside(e) { (e, (e + 1) % 4) } else { ((e + 1) % 4, e) };
                 let (fa, fb) = (fval(a), fval(b));
                 let mut t = f(0.5);
                 if z(b).is_finite() && fb <= R::ZERO {
@@ -335,14 +316,7 @@ pub fn back_project<R: Real>(
             kept += 1;
         }
     }
-    (
-        kept,
-        BackProjectStats {
-            input: tris.len(),
-            kept,
-            non_finite: tris.len() - kept,
-        },
-    )
+    (kept, BackProjectStats { input: tris.len(), kept, non_finite: tris.len() - kept })
 }
 
 fn count<R: Real>(k: &SourceConsts<R>, frame: u64, t: &RefTriangle<R>) -> u64 {
@@ -357,11 +331,8 @@ fn count<R: Real>(k: &SourceConsts<R>, frame: u64, t: &RefTriangle<R>) -> u64 {
                 ]
             };
             let (a, b) = (e(1), e(2));
-            let c = [
-                a[1] * b[2] - a[2] * b[1],
-                a[2] * b[0] - a[0] * b[2],
-                a[0] * b[1] - a[1] * b[0],
-            ];
+            let c =
+                [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
             R::from_f32(0.5) * (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt()
         }
     };
@@ -373,11 +344,7 @@ fn count<R: Real>(k: &SourceConsts<R>, frame: u64, t: &RefTriangle<R>) -> u64 {
     let xi = R::from_f32(rng::unit(triangle_key(k.seed, frame, t.id), 0));
     let x = (e + xi).floor();
     let cap = k.max_per_triangle;
-    if x >= R::from_f64(cap as f64) {
-        cap as u64
-    } else {
-        x.to_i64() as u64
-    }
+    if x >= R::from_f64(cap as f64) { cap as u64 } else { x.to_i64() as u64 }
 }
 
 /// Reference emission (eq. 9–10, METHOD §6) of frame `frame` into `pool`.
@@ -388,10 +355,7 @@ pub fn emit<R: Real>(
     pool: &mut RefPool<R>,
 ) -> Result<EmitStats> {
     let k = SourceConsts::<R>::new(params, 1.0)?;
-    let mut s = EmitStats {
-        triangles: tris.len(),
-        ..EmitStats::default()
-    };
+    let mut s = EmitStats { triangles: tris.len(), ..EmitStats::default() };
     let counts = |t: &RefTriangle<R>| count(&k, frame, t);
     let requested: u64 = tris.iter().map(counts).sum();
     s.capped = tris
@@ -400,20 +364,12 @@ pub fn emit<R: Real>(
         .count();
     s.requested = requested as usize;
     let free = (pool.particles.len() - pool.len) as u64;
-    let phi = if requested > free {
-        thinning_offset(k.seed, frame, requested)
-    } else {
-        0
-    };
+    let phi = if requested > free { thinning_offset(k.seed, frame, requested) } else { 0 };
     let f = R::from_f32;
     let mut cum = 0;
     for t in tris {
         let n = counts(t);
-        let keep = if requested > free {
-            thinned(cum, cum + n, free, requested, phi)
-        } else {
-            n
-        };
+        let keep = if requested > free { thinned(cum, cum + n, free, requested, phi) } else { n };
         cum += n;
         let key = triangle_key(k.seed, frame, t.id);
         let xi = |c: u64| f(rng::unit(key, c));

@@ -42,10 +42,9 @@ pub fn splat<R: Real>(
     let mut s = SplatStats::default();
     for p in particles {
         s.particles += 1;
-        let (Some((i0, i1)), Some((j0, j1))) = (
-            k.node_span(p.xp, p.rp, 0, nx - 1),
-            k.node_span(p.yp, p.rp, 0, ny - 1),
-        ) else {
+        let (Some((i0, i1)), Some((j0, j1))) =
+            (k.node_span(p.xp, p.rp, 0, nx - 1), k.node_span(p.yp, p.rp, 0, ny - 1))
+        else {
             continue;
         };
         let rp2 = p.rp * p.rp;

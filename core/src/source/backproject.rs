@@ -49,11 +49,7 @@ pub fn back_project(camera: &Camera, tris: &mut TrianglesMut) -> BackProjectStat
         i += 1;
     }
     tris.set_len(kept);
-    BackProjectStats {
-        input: n,
-        kept,
-        non_finite: n - kept,
-    }
+    BackProjectStats { input: n, kept, non_finite: n - kept }
 }
 
 /// Back-projects triangles `i..i + WIDTH` and moves the kept ones to `kept..`; returns the new
@@ -89,6 +85,16 @@ fn lanes<L: Lane>(
         }
     }
     let mut bits = L::bits(ok);
+    let all = if L::WIDTH == 32 { u32::MAX } else { (1 << L::WIDTH) - 1 };
+    if bits == all && kept == i {
+        // Nothing dropped so far: every column but the world vertices is already in place.
+        for (k, wk) in world.iter().enumerate() {
+            for (c, v) in wk.iter().enumerate() {
+                v.store(&mut t.world[k][c][i..]);
+            }
+        }
+        return kept + L::WIDTH;
+    }
     while bits != 0 {
         let lane = bits.trailing_zeros() as usize;
         bits &= bits - 1;

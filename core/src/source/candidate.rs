@@ -90,20 +90,12 @@ impl<'a> CandidateMut<'a> {
                 got: tiles.len(),
             });
         }
-        Ok(Self {
-            grid,
-            mask: &mut mask[..n],
-            tiles: &mut tiles[..w],
-        })
+        Ok(Self { grid, mask: &mut mask[..n], tiles: &mut tiles[..w] })
     }
 
     /// A shorter-lived handle on the same buffers.
     pub fn reborrow(&mut self) -> CandidateMut<'_> {
-        CandidateMut {
-            grid: self.grid,
-            mask: self.mask,
-            tiles: self.tiles,
-        }
+        CandidateMut { grid: self.grid, mask: self.mask, tiles: self.tiles }
     }
 
     /// The grid.
@@ -119,11 +111,7 @@ impl<'a> CandidateMut<'a> {
 
     /// Read-only view.
     pub fn view(&self) -> Candidates<'_> {
-        Candidates {
-            grid: self.grid,
-            mask: self.mask,
-            tiles: self.tiles,
-        }
+        Candidates { grid: self.grid, mask: self.mask, tiles: self.tiles }
     }
 }
 
@@ -153,9 +141,7 @@ pub fn candidate_mask(
     let k = SourceConsts::<f32>::new(params, g.spacing)?;
     k.check_input(input)?;
     if out.grid != g {
-        return Err(Error::WorkspaceMismatch {
-            what: "screen grid of the candidate mask",
-        });
+        return Err(Error::WorkspaceMismatch { what: "screen grid of the candidate mask" });
     }
     let mut stats = CandidateStats::default();
     let wpr = g.tile_words_per_row();

@@ -85,10 +85,7 @@ pub fn emit(
     // The spacing only matters to marching squares.
     let k = SourceConsts::<f32>::new(params, 1.0)?;
     let n = tris.len();
-    let mut stats = EmitStats {
-        triangles: n,
-        ..EmitStats::default()
-    };
+    let mut stats = EmitStats { triangles: n, ..EmitStats::default() };
     let mut requested = 0u64;
     for i in 0..n {
         let c = count(&k, frame, tris, i);
@@ -97,26 +94,14 @@ pub fn emit(
     }
     stats.requested = requested as usize;
     let free = pool.free() as u64;
-    let phi = if requested > free {
-        thinning_offset(k.seed, frame, requested)
-    } else {
-        0
-    };
+    let phi = if requested > free { thinning_offset(k.seed, frame, requested) } else { 0 };
     let mut cum = 0u64;
     for i in 0..n {
         let c = count(&k, frame, tris, i) as u64;
         let tv = [tris.vel[0][i], tris.vel[1][i], tris.vel[2][i]];
         let speed2 = tv[0] * tv[0] + tv[1] * tv[1] + tv[2] * tv[2];
-        let kind = if speed2 >= k.wave_speed2 {
-            FoamKind::Wave
-        } else {
-            FoamKind::Surface
-        };
-        let keep = if requested > free {
-            thinned(cum, cum + c, free, requested, phi)
-        } else {
-            c
-        };
+        let kind = if speed2 >= k.wave_speed2 { FoamKind::Wave } else { FoamKind::Surface };
+        let keep = if requested > free { thinned(cum, cum + c, free, requested, phi) } else { c };
         cum += c;
         stats.dropped_capacity += (c - keep) as usize;
         stats.dropped_by_kind[kind as usize] += (c - keep) as usize;
@@ -185,9 +170,5 @@ fn count(k: &SourceConsts<f32>, frame: u64, t: &Triangles, i: usize) -> u32 {
         return 0;
     }
     let x = libm::floorf(e + rng::unit(triangle_key(k.seed, frame, t.id[i]), 0));
-    if x >= k.max_per_triangle as f32 {
-        k.max_per_triangle
-    } else {
-        x as u32
-    }
+    if x >= k.max_per_triangle as f32 { k.max_per_triangle } else { x as u32 }
 }

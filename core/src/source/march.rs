@@ -112,9 +112,7 @@ pub fn march(
     let k = SourceConsts::<f32>::new(params, g.spacing)?;
     k.check_input(input)?;
     if candidates.grid != g {
-        return Err(Error::WorkspaceMismatch {
-            what: "screen grid of the candidate mask",
-        });
+        return Err(Error::WorkspaceMismatch { what: "screen grid of the candidate mask" });
     }
     if out.capacity() > u32::MAX as usize {
         return Err(Error::InvalidParam {
@@ -124,21 +122,11 @@ pub fn march(
         });
     }
     let mut stats = MarchStats::default();
-    let mut sink = Sink {
-        out,
-        made: 0,
-        stored: 0,
-        plan: None,
-    };
+    let mut sink = Sink { out, made: 0, stored: 0, plan: None };
     march_cells(&k, input, candidates, &mut sink, Some(&mut stats));
     let (made, cap) = (sink.made, sink.out.capacity());
     if made > cap {
-        sink = Sink {
-            out: sink.out,
-            made: 0,
-            stored: 0,
-            plan: Some((made as u128, cap as u128)),
-        };
+        sink = Sink { out: sink.out, made: 0, stored: 0, plan: Some((made as u128, cap as u128)) };
         march_cells(&k, input, candidates, &mut sink, None);
         debug_assert_eq!((sink.made, sink.stored), (made, cap));
     }
@@ -198,12 +186,7 @@ fn march_cell(
     mut stats: Option<&mut MarchStats>,
 ) {
     let nx = input.maps.grid.nx;
-    let idx = [
-        j * nx + i,
-        j * nx + i + 1,
-        (j + 1) * nx + i + 1,
-        (j + 1) * nx + i,
-    ];
+    let idx = [j * nx + i, j * nx + i + 1, (j + 1) * nx + i + 1, (j + 1) * nx + i];
     let case = (0..4).fold(0usize, |c, q| c | ((mask[idx[q]] != 0) as usize) << q);
     if case == 0 {
         return;
@@ -229,11 +212,7 @@ fn march_cell(
         }
         cell.z[q] = z;
         cell.d[q] = d;
-        cell.f[q] = if z.is_finite() && d.is_finite() {
-            d - thr
-        } else {
-            f32::NAN
-        };
+        cell.f[q] = if z.is_finite() && d.is_finite() { d - thr } else { f32::NAN };
         cell.v[q] = [m.vel_x[n], m.vel_y[n], m.vel_z[n]];
     }
     let inside = |q: usize| case >> q & 1 == 1;
@@ -241,17 +220,10 @@ fn march_cell(
         let s = slot as usize;
         if s < 4 {
             let [x, y] = cell.pos[s];
-            return Vert {
-                p: [x, y, cell.z[s]],
-                corner: Some(s),
-            };
+            return Vert { p: [x, y, cell.z[s]], corner: Some(s) };
         }
         let e = s - 4;
-        let (a, b) = if inside(e) {
-            (e, (e + 1) % 4)
-        } else {
-            ((e + 1) % 4, e)
-        };
+        let (a, b) = if inside(e) { (e, (e + 1) % 4) } else { ((e + 1) % 4, e) };
         edge_vertex(&cell, a, b)
     };
     let poly = &POLYGON[case];
@@ -303,15 +275,8 @@ fn edge_vertex(cell: &Cell, a: usize, b: usize) -> Vert {
     let (pa, pb) = (cell.pos[a], cell.pos[b]);
     let x = pa[0] + t * (pb[0] - pa[0]);
     let y = pa[1] + t * (pb[1] - pa[1]);
-    let z = if cell.z[b] < cell.z[a] {
-        cell.z[b]
-    } else {
-        cell.z[a]
-    };
-    Vert {
-        p: [x, y, z],
-        corner: None,
-    }
+    let z = if cell.z[b] < cell.z[a] { cell.z[b] } else { cell.z[a] };
+    Vert { p: [x, y, z], corner: None }
 }
 
 #[inline]

@@ -116,11 +116,7 @@ pub struct SourceInput<'a> {
 impl<'a> SourceInput<'a> {
     /// Maps alone: no curvature, no control mask.
     pub fn new(maps: Maps<'a>) -> Self {
-        Self {
-            maps,
-            curvature: None,
-            control: None,
-        }
+        Self { maps, curvature: None, control: None }
     }
 
     /// Errors when a grid is smaller than the node grid or the tile bitset is short.
@@ -139,11 +135,7 @@ impl<'a> SourceInput<'a> {
         ];
         for (buffer, got) in grids {
             if got < n {
-                return Err(Error::BufferTooSmall {
-                    buffer,
-                    needed: n,
-                    got,
-                });
+                return Err(Error::BufferTooSmall { buffer, needed: n, got });
             }
         }
         if m.tiles.len() < g.tile_words() {
@@ -275,10 +267,5 @@ pub fn sources(
     let m = march(params, input, &candidates.view(), triangles)?;
     let b = back_project(camera, triangles);
     let e = emit(params, frame, &triangles.view(), pool)?;
-    Ok(SourceStats {
-        candidates: c,
-        march: m,
-        back_project: b,
-        emit: e,
-    })
+    Ok(SourceStats { candidates: c, march: m, back_project: b, emit: e })
 }

@@ -64,16 +64,8 @@ pub fn config(cases: u32, seed: u64) -> Config {
     let base = Config::default();
     let from_env = |k: &str| std::env::var_os(k).is_some();
     Config {
-        cases: if from_env("PROPTEST_CASES") {
-            base.cases
-        } else {
-            cases
-        },
-        rng_seed: if from_env("PROPTEST_RNG_SEED") {
-            base.rng_seed
-        } else {
-            RngSeed::Fixed(seed)
-        },
+        cases: if from_env("PROPTEST_CASES") { base.cases } else { cases },
+        rng_seed: if from_env("PROPTEST_RNG_SEED") { base.rng_seed } else { RngSeed::Fixed(seed) },
         failure_persistence: None,
         max_shrink_iters: 2048,
         ..base
@@ -199,10 +191,7 @@ impl CameraSpec {
         }
         let eye = Vec3::from(self.eye);
         let (fwd, up0) = if self.straight_down {
-            (
-                -Vec3::Y,
-                Vec3::new(libm::cosf(self.roll), 0.0, libm::sinf(self.roll)),
-            )
+            (-Vec3::Y, Vec3::new(libm::cosf(self.roll), 0.0, libm::sinf(self.roll)))
         } else {
             let f = Vec3::from(self.dir).normalize();
             let up = if f.y.abs() > 0.9 { Vec3::Z } else { Vec3::Y };
@@ -228,17 +217,9 @@ impl CameraSpec {
 
     /// The camera, or the typed error `Camera::new` gives.
     pub fn build(&self) -> froth_core::Result<TestCamera> {
-        let camera = Camera::new(
-            self.view(),
-            self.projection(),
-            self.width,
-            self.height,
-            self.spacing,
-        )?;
-        Ok(TestCamera {
-            spec: self.clone(),
-            camera,
-        })
+        let camera =
+            Camera::new(self.view(), self.projection(), self.width, self.height, self.spacing)?;
+        Ok(TestCamera { spec: self.clone(), camera })
     }
 }
 
@@ -295,35 +276,23 @@ pub fn camera_spec() -> impl Strategy<Value = CameraSpec> {
         }),
         1 => Just((0.1f32, 20.0f32)),
     ];
-    (
-        lens,
-        eye,
-        dir,
-        any::<bool>(),
-        -3.2f32..3.2,
-        1.0f32..20.0,
-        near_far,
-        screen(),
-        spacing(),
-    )
-        .prop_map(
-            |(lens, eye, dir, down, roll, target_dist, (near, far), (width, height), h)| {
-                let spacing = h.min(width.min(height) as f32);
-                CameraSpec {
-                    lens,
-                    eye,
-                    dir,
-                    straight_down: down && lens != Lens::PixelOrtho,
-                    roll,
-                    target_dist,
-                    near,
-                    far,
-                    width,
-                    height,
-                    spacing,
-                }
-            },
-        )
+    (lens, eye, dir, any::<bool>(), -3.2f32..3.2, 1.0f32..20.0, near_far, screen(), spacing())
+        .prop_map(|(lens, eye, dir, down, roll, target_dist, (near, far), (width, height), h)| {
+            let spacing = h.min(width.min(height) as f32);
+            CameraSpec {
+                lens,
+                eye,
+                dir,
+                straight_down: down && lens != Lens::PixelOrtho,
+                roll,
+                target_dist,
+                near,
+                far,
+                width,
+                height,
+                spacing,
+            }
+        })
 }
 
 /// A valid random camera (specs `Camera::new` rejects are filtered out; they are rare).
@@ -333,9 +302,7 @@ pub fn camera() -> impl Strategy<Value = TestCamera> {
 
 /// Cameras whose screen is small enough for thousand-particle scenes.
 pub fn camera_bounded(max_nodes: usize) -> impl Strategy<Value = TestCamera> {
-    camera().prop_filter("grid small enough", move |c| {
-        c.camera.grid().nodes() <= max_nodes
-    })
+    camera().prop_filter("grid small enough", move |c| c.camera.grid().nodes() <= max_nodes)
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -363,11 +330,7 @@ pub fn params(extremes: bool) -> impl Strategy<Value = Params> {
 
 /// The default parameters with radius `r` and the given `radius_ndc_half`.
 pub fn with_radius(r: f32, radius_ndc_half: bool) -> Params {
-    Params {
-        particle_radius: r,
-        radius_ndc_half,
-        ..Params::default()
-    }
+    Params { particle_radius: r, radius_ndc_half, ..Params::default() }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -384,12 +347,7 @@ pub enum Place {
     OnNode { i: f64, j: f64, depth: f64 },
     /// On a screen edge (`side` 0..4: left, right, bottom, top), with the centre pushed
     /// `outside` × rp beyond it (0: on the edge; 1: the footprint just touches the screen).
-    Border {
-        side: u8,
-        along: f64,
-        depth: f64,
-        outside: f64,
-    },
+    Border { side: u8, along: f64, depth: f64, outside: f64 },
     /// Mirrored through the eye: behind the camera.
     Behind { u: f64, v: f64, depth: f64 },
     /// Exactly on the near plane (in exact arithmetic).
@@ -445,11 +403,7 @@ pub fn place(edges: bool) -> BoxedStrategy<Place> {
         return prop_oneof![8 => frustum, 2 => on_node, 2 => border, 1 => behind].boxed();
     }
     let near_plane = (ndc(), ndc()).prop_map(|(u, v)| Place::NearPlane { u, v });
-    let near_eye = (
-        ndc(),
-        ndc(),
-        prop::sample::select(&[0.5f64, 1e-3, 1e-7, 0.0][..]),
-    )
+    let near_eye = (ndc(), ndc(), prop::sample::select(&[0.5f64, 1e-3, 1e-7, 0.0][..]))
         .prop_map(|(u, v, frac)| Place::NearEye { u, v, frac });
     let world = [edgy(-30.0..30.0), edgy(-30.0..30.0), edgy(-30.0..30.0)].prop_map(Place::World);
     prop_oneof![
@@ -476,15 +430,8 @@ pub fn particle(edges: bool) -> impl Strategy<Value = ParticleSpec> {
     } else {
         Just(None).boxed()
     };
-    (place(edges), vel, prev, mag, poison).prop_map(|(place, vel, prev, mag, poison)| {
-        ParticleSpec {
-            place,
-            vel,
-            prev,
-            mag,
-            poison,
-        }
-    })
+    (place(edges), vel, prev, mag, poison)
+        .prop_map(|(place, vel, prev, mag, poison)| ParticleSpec { place, vel, prev, mag, poison })
 }
 
 /// A scene of `len` particles (see [`particle`]) and which acceleration source it uses.
@@ -492,10 +439,7 @@ pub fn particles(
     len: impl Into<proptest::collection::SizeRange>,
     edges: bool,
 ) -> impl Strategy<Value = (Vec<ParticleSpec>, bool)> {
-    (
-        proptest::collection::vec(particle(edges), len),
-        any::<bool>(),
-    )
+    (proptest::collection::vec(particle(edges), len), any::<bool>())
 }
 
 /// Water columns (SoA), as an engine would hand them over.
@@ -524,20 +468,12 @@ impl Scene {
     /// The water view over the columns.
     pub fn view(&self) -> WaterView<'_> {
         let accel = if self.prev {
-            AccelSource::PrevVelocity {
-                vx: &self.pvx,
-                vy: &self.pvy,
-                vz: &self.pvz,
-            }
+            AccelSource::PrevVelocity { vx: &self.pvx, vy: &self.pvy, vz: &self.pvz }
         } else {
             AccelSource::Magnitude(&self.mag)
         };
-        WaterView::new(
-            [&self.x, &self.y, &self.z],
-            [&self.vx, &self.vy, &self.vz],
-            accel,
-        )
-        .expect("columns of equal length")
+        WaterView::new([&self.x, &self.y, &self.z], [&self.vx, &self.vy, &self.vz], accel)
+            .expect("columns of equal length")
     }
 
     /// Appends one particle.
@@ -579,10 +515,7 @@ impl Scene {
         prev: bool,
         tagged: bool,
     ) -> Self {
-        let mut s = Scene {
-            prev,
-            ..Scene::default()
-        };
+        let mut s = Scene { prev, ..Scene::default() };
         for (k, p) in specs.iter().enumerate() {
             let pos = world_position(cam, params, &p.place);
             let mut vel = p.vel;
@@ -630,11 +563,7 @@ pub fn world_position(cam: &TestCamera, params: &Params, place: &Place) -> [f32;
     let pixel = cam.spec.lens == Lens::PixelOrtho;
     let at = |u: f64, v: f64, d: f64| -> [f32; 3] {
         if pixel {
-            [
-                (w * (0.5 + u / 2.0)) as f32,
-                (h * (0.5 + v / 2.0)) as f32,
-                -d as f32,
-            ]
+            [(w * (0.5 + u / 2.0)) as f32, (h * (0.5 + v / 2.0)) as f32, -d as f32]
         } else {
             to_world(cam, view_point(cam, u, v, d))
         }
@@ -642,30 +571,16 @@ pub fn world_position(cam: &TestCamera, params: &Params, place: &Place) -> [f32;
     match *place {
         Place::Frustum { u, v, depth } => at(u, v, eye_depth(&cam.spec, depth)),
         Place::OnNode { i, j, depth } => {
-            let (ni, nj) = (
-                (i * (g.nx - 1) as f64).round(),
-                (j * (g.ny - 1) as f64).round(),
-            );
+            let (ni, nj) = ((i * (g.nx - 1) as f64).round(), (j * (g.ny - 1) as f64).round());
             let (xp, yp) = (ni * g.spacing as f64, nj * g.spacing as f64);
-            at(
-                2.0 * xp / w - 1.0,
-                2.0 * yp / h - 1.0,
-                eye_depth(&cam.spec, depth),
-            )
+            at(2.0 * xp / w - 1.0, 2.0 * yp / h - 1.0, eye_depth(&cam.spec, depth))
         }
-        Place::Border {
-            side,
-            along,
-            depth,
-            outside,
-        } => {
+        Place::Border { side, along, depth, outside } => {
             let d = eye_depth(&cam.spec, depth);
             // rp at this depth: eq. 3 with w from the camera.
             let probe = at(0.0, 0.0, d);
             let pm = cam.camera.p().as_dmat4();
-            let pw = pm
-                .row(3)
-                .dot(DVec3::from(probe.map(|c| c as f64)).extend(1.0));
+            let pw = pm.row(3).dot(DVec3::from(probe.map(|c| c as f64)).extend(1.0));
             let r0 = pm.row(0).truncate().length();
             let f = if params.radius_ndc_half { 0.5 } else { 1.0 };
             let rp = params.particle_radius as f64 * w * f * r0 / pw;
@@ -750,7 +665,7 @@ impl<R: Real> OwnedMaps<R> {
 
 /// A workspace block for `camera` and `capacity` particles.
 pub fn block_for(camera: &Camera, capacity: usize) -> (Layout, Vec<u8>) {
-    let layout = Layout::new(camera.grid(), Capacities { water: capacity });
+    let layout = Layout::new(camera.grid(), Capacities::water_only(capacity));
     (layout, vec![0u8; layout.bytes()])
 }
 
@@ -783,9 +698,7 @@ pub fn snapshot(ws: &Workspace, project: ProjectStats, splat: SplatStats) -> Fas
 pub fn run_fast(camera: &Camera, params: &Params, scene: &Scene) -> FastFrame {
     let (layout, mut block) = block_for(camera, scene.len());
     let mut ws = Workspace::from_bytes(layout, &mut block).expect("block sized by the layout");
-    let (p, s) = ws
-        .project_and_splat(camera, params, &scene.view())
-        .expect("valid frame");
+    let (p, s) = ws.project_and_splat(camera, params, &scene.view()).expect("valid frame");
     snapshot(&ws, p, s)
 }
 
@@ -801,14 +714,8 @@ pub struct RefFrame<R> {
 /// One frame through `reference::project::<R>` and `reference::splat::<R>`.
 pub fn run_reference<R: Real>(camera: &Camera, params: &Params, scene: &Scene) -> RefFrame<R> {
     let water = scene.view();
-    let blank = RefProjected {
-        xp: R::ZERO,
-        yp: R::ZERO,
-        zp: R::ZERO,
-        rp: R::ZERO,
-        dv: R::ZERO,
-        src: 0,
-    };
+    let blank =
+        RefProjected { xp: R::ZERO, yp: R::ZERO, zp: R::ZERO, rp: R::ZERO, dv: R::ZERO, src: 0 };
     let mut projected = vec![blank; scene.len()];
     let project =
         reference::project::<R>(camera, params, &water, &mut projected).expect("valid frame");
@@ -816,12 +723,7 @@ pub fn run_reference<R: Real>(camera: &Camera, params: &Params, scene: &Scene) -
     let mut maps = OwnedMaps::<R>::empty(camera.grid());
     let splat = reference::splat::<R>(camera, params, &projected, &water, &mut maps.as_ref_maps())
         .expect("valid frame");
-    RefFrame {
-        project,
-        splat,
-        projected,
-        maps,
-    }
+    RefFrame { project, splat, projected, maps }
 }
 
 /// Bit patterns of a column, for exact comparison (NaN payloads and signed zeros included).
@@ -872,18 +774,10 @@ pub fn assert_bit_identical(fast: &FastFrame, r: &RefFrame<f32>) {
         ("vel_y", &m.vel_y, &rm.vel_y),
         ("vel_z", &m.vel_z, &rm.vel_z),
     ] {
-        assert_eq!(
-            first_bit_difference(a, b),
-            None,
-            "map {name} differs (node, fast, reference)"
-        );
+        assert_eq!(first_bit_difference(a, b), None, "map {name} differs (node, fast, reference)");
     }
     assert_eq!(
-        (
-            fast.splat.particles,
-            fast.splat.node_hits,
-            fast.splat.node_writes
-        ),
+        (fast.splat.particles, fast.splat.node_hits, fast.splat.node_writes),
         (r.splat.particles, r.splat.node_hits, r.splat.node_writes),
         "SplatStats (particles, node_hits, node_writes) differ"
     );
@@ -909,10 +803,7 @@ pub fn assert_tiles_exact(grid: &ScreenGrid, depth: &[f32], tiles: &[u64], tiles
                     (tx * TILE..((tx + 1) * TILE).min(grid.nx))
                         .any(|i| depth[j * grid.nx + i].is_finite())
                 });
-                assert_eq!(
-                    bit, covered,
-                    "tile ({tx}, {ty}): bit {bit} but covered {covered}"
-                );
+                assert_eq!(bit, covered, "tile ({tx}, {ty}): bit {bit} but covered {covered}");
                 set += bit as usize;
             }
         }
@@ -929,16 +820,10 @@ pub fn assert_maps_sane(depth: &[f32], accel: &[f32], vel: [&[f32]; 3]) {
         assert!(z.is_finite() || z == f32::INFINITY, "node {n}: depth {z}");
         let rest = [accel[n], vel[0][n], vel[1][n], vel[2][n]];
         if z.is_finite() {
-            assert!(
-                rest.iter().all(|v| v.is_finite()),
-                "node {n}: depth {z} but D, v = {rest:?}"
-            );
+            assert!(rest.iter().all(|v| v.is_finite()), "node {n}: depth {z} but D, v = {rest:?}");
             assert!(accel[n] >= 0.0, "node {n}: negative D {}", accel[n]);
         } else {
-            assert!(
-                rest.iter().all(|v| v.to_bits() == 0),
-                "node {n}: empty but D, v = {rest:?}"
-            );
+            assert!(rest.iter().all(|v| v.to_bits() == 0), "node {n}: empty but D, v = {rest:?}");
         }
     }
 }

@@ -1,0 +1,148 @@
+//! The workspace wires the stages to its regions: `Workspace::sources` equals running the
+//! curvature and source stages on buffers of one's own, and the frame state (projected count,
+//! triangles, foam pool and its id counter) survives dropping the view and resuming the block.
+
+use froth_core::curvature::{CurvatureMut, curvature};
+use froth_core::source::{CandidateMut, SourceInput, TRIANGLE_F32_COLUMNS, TrianglesMut, sources};
+use froth_core::{
+    AccelSource, Camera, Capacities, FoamColumns, FoamPool, Layout, Params, WaterView, Workspace,
+};
+use glam::Vec3;
+
+struct Scene {
+    x: Vec<f32>,
+    y: Vec<f32>,
+    z: Vec<f32>,
+    v: Vec<f32>,
+    dv: Vec<f32>,
+}
+
+/// A wavy sheet of water with a fast, curved patch in the middle.
+fn scene() -> Scene {
+    let mut s = Scene { x: vec![], y: vec![], z: vec![], v: vec![], dv: vec![] };
+    for a in 0..48 {
+        for b in 0..48 {
+            let (x, z) = (-1.2 + a as f32 * 0.05, -1.2 + b as f32 * 0.05);
+            s.x.push(x);
+            s.z.push(z);
+            s.y.push(0.9 + 0.08 * (4.0 * x).sin() * (3.0 * z).cos());
+            s.v.push(0.5 * x);
+            s.dv.push(if x.abs() < 0.6 && z.abs() < 0.6 { 0.04 } else { 0.0 });
+        }
+    }
+    s
+}
+
+fn camera() -> Camera {
+    Camera::look_at_perspective(
+        Vec3::new(0.0, 2.5, 4.0),
+        Vec3::new(0.0, 0.9, 0.0),
+        Vec3::Y,
+        45f32.to_radians(),
+        0.1,
+        20.0,
+        320,
+        180,
+        2.0,
+    )
+    .unwrap()
+}
+
+#[test]
+fn workspace_sources_equal_the_stages_on_own_buffers() {
+    let (cam, s) = (camera(), scene());
+    let n = s.x.len();
+    let water =
+        WaterView::new([&s.x, &s.y, &s.z], [&s.v, &s.v, &s.v], AccelSource::Magnitude(&s.dv))
+            .unwrap();
+    let mut counts = Vec::new();
+    for curvature_threshold in [0.0, 2.0] {
+        let params = Params { curvature_threshold, ..Params::for_radius(0.05) };
+        let caps = Capacities { water: n, triangles: 50_000, foam: 50_000 };
+        let layout = Layout::new(cam.grid(), caps);
+        let mut block = vec![0u64; layout.bytes().div_ceil(8)];
+        let mut ws = Workspace::from_pod(layout, &mut block).unwrap();
+        ws.project_and_splat(&cam, &params, &water).unwrap();
+        let (cs, got) = ws.sources(&cam, &params, 7, None, false).unwrap();
+        assert_eq!(cs.is_some(), curvature_threshold > 0.0, "curvature runs only when read");
+        assert!(got.emit.emitted > 100, "{got:?}");
+
+        // The same stages on buffers of our own.
+        let g = cam.grid();
+        let maps = ws.maps();
+        let (mut h, mut nx, mut ny, mut nz) = (
+            vec![0.0; g.nodes()],
+            vec![0.0; g.nodes()],
+            vec![0.0; g.nodes()],
+            vec![0.0; g.nodes()],
+        );
+        let mut written = vec![0u64; g.tile_words()];
+        let mut cm = CurvatureMut {
+            curvature: &mut h,
+            normal_x: &mut nx,
+            normal_y: &mut ny,
+            normal_z: &mut nz,
+            written: &mut written,
+        };
+        curvature(&cam, &params, &maps, &mut cm).unwrap();
+        let input = SourceInput {
+            maps,
+            curvature: (curvature_threshold > 0.0).then_some(&h[..]),
+            control: None,
+        };
+        let (mut mask, mut mtiles) = (vec![0u8; g.nodes()], vec![0u64; g.tile_words()]);
+        let mut cand = CandidateMut::new(g, &mut mask, &mut mtiles).unwrap();
+        let (mut tf, mut tid) =
+            (vec![0.0f32; TRIANGLE_F32_COLUMNS * caps.triangles], vec![0u32; caps.triangles]);
+        let mut tris = TrianglesMut::carve(&mut tf, &mut tid).unwrap();
+        let (mut ff, mut fk, mut fid) =
+            (vec![0.0f32; 8 * caps.foam], vec![0u8; caps.foam], vec![0u32; caps.foam]);
+        let mut pool =
+            FoamPool::new(FoamColumns::carve(&mut ff, &mut fk, &mut fid).unwrap()).unwrap();
+        let want = sources(&cam, &params, 7, &input, &mut cand, &mut tris, &mut pool).unwrap();
+        assert_eq!(got, want);
+        let (a, b) = (ws.foam(), pool.view());
+        assert_eq!(a.len(), b.len());
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(a.x), bits(b.x));
+        assert_eq!(bits(a.life), bits(b.life));
+        assert_eq!(a.id, b.id);
+        assert_eq!(ws.candidates().mask, &mask[..]);
+        counts.push(got.candidates.candidates);
+    }
+    assert!(counts[1] < counts[0], "|H| > δ_κ must remove candidates: {counts:?}");
+}
+
+#[test]
+fn frame_state_survives_resume_and_ids_keep_counting() {
+    let (cam, s) = (camera(), scene());
+    let params = Params::for_radius(0.05);
+    let n = s.x.len();
+    let water =
+        WaterView::new([&s.x, &s.y, &s.z], [&s.v, &s.v, &s.v], AccelSource::Magnitude(&s.dv))
+            .unwrap();
+    let layout = Layout::new(cam.grid(), Capacities { water: n, triangles: 50_000, foam: 100_000 });
+    let mut block = vec![0u64; layout.bytes().div_ceil(8)];
+    let first = {
+        let mut ws = Workspace::from_pod(layout, &mut block).unwrap();
+        ws.project_and_splat(&cam, &params, &water).unwrap();
+        ws.sources(&cam, &params, 1, None, false).unwrap().1
+    };
+    let bytes: &mut [u8] = bytemuck::cast_slice_mut(&mut block);
+    let mut ws = Workspace::resume(layout, bytes).unwrap();
+    assert_eq!(ws.projected().len(), n);
+    assert_eq!(ws.triangles().len(), first.march.stored);
+    assert_eq!(ws.foam().len(), first.emit.emitted);
+    assert!(ws.foam().id.iter().enumerate().all(|(k, &id)| id == k as u32));
+    let second = ws.sources(&cam, &params, 2, None, false).unwrap().1;
+    let foam = ws.foam();
+    assert_eq!(foam.len(), first.emit.emitted + second.emit.emitted);
+    assert!(
+        foam.id.iter().enumerate().all(|(k, &id)| id == k as u32),
+        "ids continue across frames"
+    );
+    ws.clear_foam();
+    assert!(ws.foam().is_empty());
+    let bytes: &mut [u8] = bytemuck::cast_slice_mut(&mut block);
+    assert!(Workspace::resume(layout, bytes).unwrap().foam().is_empty());
+}
