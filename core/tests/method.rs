@@ -152,21 +152,6 @@ fn pixel_camera(width: u32, height: u32, spacing: f32) -> TestCamera {
     .unwrap()
 }
 
-fn dambreak_camera(width: u32, height: u32, spacing: f32) -> froth_core::Camera {
-    froth_core::Camera::look_at_perspective(
-        Vec3::new(0.0, 1.5, 5.0),
-        Vec3::new(0.0, 0.9, 0.0),
-        Vec3::Y,
-        45f32.to_radians(),
-        0.1,
-        20.0,
-        width,
-        height,
-        spacing,
-    )
-    .unwrap()
-}
-
 // ---------------------------------------------------------------------------------------------
 // 2. One particle.
 

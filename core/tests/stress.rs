@@ -40,22 +40,6 @@ fn check(camera: &Camera, params: &froth_core::Params, scene: &Scene) -> FastFra
     fast
 }
 
-/// The dam-break camera of ../shared/data (eye (0, 1.5, 5), 45°, near 0.1, far 20).
-fn dambreak(width: u32, height: u32, spacing: f32) -> Camera {
-    Camera::look_at_perspective(
-        Vec3::new(0.0, 1.5, 5.0),
-        Vec3::new(0.0, 0.9, 0.0),
-        Vec3::Y,
-        45f32.to_radians(),
-        0.1,
-        20.0,
-        width,
-        height,
-        spacing,
-    )
-    .unwrap()
-}
-
 /// A perspective camera at the origin looking down −z (view = identity), so eye-space depth
 /// is exact and w = −z exactly.
 fn origin_camera(near: f32, far: f32) -> Camera {
@@ -127,7 +111,7 @@ fn w_tending_to_zero_in_front_of_a_tiny_near_plane() {
 
 #[test]
 fn everything_behind_the_camera_leaves_the_maps_empty() {
-    let cam = dambreak(96, 54, 2.0);
+    let cam = dambreak_camera(96, 54, 2.0);
     let params = with_radius(0.05, true);
     let mut s = Scene::default();
     for k in 0..37 {
@@ -147,7 +131,7 @@ fn everything_behind_the_camera_leaves_the_maps_empty() {
 #[test]
 fn huge_coordinates_are_culled_not_splatted() {
     let params = with_radius(0.05, true);
-    for cam in [dambreak(64, 36, 2.0), origin_camera(0.1, 20.0)] {
+    for cam in [dambreak_camera(64, 36, 2.0), origin_camera(0.1, 20.0)] {
         let mut s = Scene::default();
         for big in [1e30f32, -1e30, f32::MAX, f32::MIN, 3e38, 1e20] {
             for axis in 0..3 {
@@ -191,7 +175,7 @@ fn poisoned(prev: bool, c: usize, k: usize, v: f32) -> Scene {
 
 #[test]
 fn nan_and_infinity_in_every_column_are_counted_as_invalid_and_never_written() {
-    let cam = dambreak(80, 45, 2.0);
+    let cam = dambreak_camera(80, 45, 2.0);
     let params = with_radius(0.05, true);
     let baselines =
         [check(&cam, &params, &seventeen(false)), check(&cam, &params, &seventeen(true))];
@@ -237,7 +221,7 @@ fn nan_and_infinity_in_every_column_are_counted_as_invalid_and_never_written() {
 
 #[test]
 fn negative_magnitudes_are_invalid_and_signed_zero_is_kept() {
-    let cam = dambreak(64, 36, 2.0);
+    let cam = dambreak_camera(64, 36, 2.0);
     let params = with_radius(0.05, true);
     for (m, valid) in [
         (-1.0f32, false),
@@ -285,7 +269,7 @@ proptest! {
 
 #[test]
 fn zero_negative_and_non_finite_radii_are_typed_errors_before_any_work() {
-    let cam = dambreak(64, 36, 2.0);
+    let cam = dambreak_camera(64, 36, 2.0);
     let scene = seventeen(true);
     let (layout, mut block) = block_for(&cam, scene.len());
     let mut ws = Workspace::from_bytes(layout, &mut block).unwrap();
@@ -505,7 +489,7 @@ fn degenerate_matrices_are_typed_errors() {
 
 #[test]
 fn exactly_layout_bytes_works_at_every_alignment() {
-    let cam = dambreak(70, 40, 2.0);
+    let cam = dambreak_camera(70, 40, 2.0);
     let scene = seventeen(true);
     let params = with_radius(0.05, true);
     let expected = run_fast(&cam, &params, &scene);
@@ -529,7 +513,7 @@ fn exactly_layout_bytes_works_at_every_alignment() {
 
 #[test]
 fn buffers_well_short_of_the_layout_are_rejected_at_every_alignment() {
-    let cam = dambreak(70, 40, 2.0);
+    let cam = dambreak_camera(70, 40, 2.0);
     let layout = Layout::new(cam.grid(), Capacities::water_only(17));
     let need = layout.bytes();
     let mut big = vec![0u8; need + 64];
@@ -556,7 +540,7 @@ fn buffers_well_short_of_the_layout_are_rejected_at_every_alignment() {
 /// `bytes.len() >= layout.bytes()` up front (workspace.rs).
 #[test]
 fn one_byte_short_of_layout_bytes_is_rejected_at_every_alignment() {
-    let cam = dambreak(70, 40, 2.0);
+    let cam = dambreak_camera(70, 40, 2.0);
     let layout = Layout::new(cam.grid(), Capacities::water_only(17));
     let need = layout.bytes();
     let mut big = vec![0u8; need + 64];
@@ -571,7 +555,7 @@ fn one_byte_short_of_layout_bytes_is_rejected_at_every_alignment() {
 
 #[test]
 fn too_many_particles_and_mismatched_inputs_are_typed_errors() {
-    let cam = dambreak(64, 36, 2.0);
+    let cam = dambreak_camera(64, 36, 2.0);
     let params = with_radius(0.05, true);
     let scene = seventeen(true);
     let (layout, mut block) = block_for(&cam, 16);
@@ -596,7 +580,7 @@ fn too_many_particles_and_mismatched_inputs_are_typed_errors() {
         Err(Error::TooManyParticles { count: 17, capacity: 16 })
     ));
     // Another camera grid.
-    let other = dambreak(66, 36, 2.0);
+    let other = dambreak_camera(66, 36, 2.0);
     assert!(matches!(
         ws.project_and_splat(&other, &params, &one([0.0; 3]).view()),
         Err(Error::WorkspaceMismatch { .. })
@@ -636,7 +620,7 @@ fn too_many_particles_and_mismatched_inputs_are_typed_errors() {
 /// same frame in a fresh workspace, and the stats of all frames add up.
 #[test]
 fn a_long_run_in_one_workspace_matches_fresh_frames() {
-    let cam = dambreak(120, 68, 2.0);
+    let cam = dambreak_camera(120, 68, 2.0);
     let (layout, mut block) = block_for(&cam, 300);
     let mut ws = Workspace::from_bytes(layout, &mut block).unwrap();
     let mut total = ProjectStats::default();

@@ -859,3 +859,20 @@ pub fn radii_f64(camera: &Camera, params: &Params) -> (f64, f64) {
     let f = if params.radius_ndc_half { 0.5 } else { 1.0 };
     (r * camera.grid().width as f64 * f * norm3(0), r * norm3(2))
 }
+
+/// The dam-break camera of ../shared/data/dambreak/README.md (eye (0, 1.5, 5) looking at
+/// (0, 0.9, 0), 45° vertical field of view, near 0.1, far 20) on a `width × height` screen.
+pub fn dambreak_camera(width: u32, height: u32, spacing: f32) -> froth_core::Camera {
+    froth_core::Camera::look_at_perspective(
+        glam::Vec3::new(0.0, 1.5, 5.0),
+        glam::Vec3::new(0.0, 0.9, 0.0),
+        glam::Vec3::Y,
+        45f32.to_radians(),
+        0.1,
+        20.0,
+        width,
+        height,
+        spacing,
+    )
+    .expect("the dam-break camera is valid")
+}
