@@ -29,7 +29,7 @@
 //! 3.7 ms with `-C target-cpu=x86-64-v3` (release build), split over the rayon pool.
 
 use crate::water::WaterFrame;
-use froth_core::{Camera, Error, Result};
+use froth_core::{Camera, Error, Result, rng};
 use glam::Vec3;
 use rayon::prelude::*;
 use std::f64::consts::TAU;
@@ -48,11 +48,11 @@ const CHUNK: usize = 4096;
 /// Slab particles computed together, so the compiler can use SIMD lanes.
 const LANES: usize = 8;
 
-// Hash streams, one per use of the random numbers.
-const STREAM_LATTICE: u64 = 1;
-const STREAM_VORTEX: u64 = 2;
-const STREAM_SPLASH_PHASE: u64 = 3;
-const STREAM_SPLASH_LAUNCH: u64 = 4;
+// Hash domains, one per use of the random numbers (apart from the core's emission domains).
+const STREAM_LATTICE: u64 = 101;
+const STREAM_VORTEX: u64 = 102;
+const STREAM_SPLASH_PHASE: u64 = 103;
+const STREAM_SPLASH_LAUNCH: u64 = 104;
 
 /// One trochoidal (Gerstner) wave component. A rest point a at depth b ≤ 0 (rest y) with
 /// horizontal position a_h moves to
@@ -479,7 +479,7 @@ impl Scene {
         for i in 0..nb {
             let c = (i as u128 * cells / nb as u128) as usize;
             let (cx, cz, cy) = (c % dims[0], (c / dims[0]) % dims[2], c / (dims[0] * dims[2]));
-            let u = uniforms::<3>(key(config.seed, STREAM_LATTICE, i as u64, 0));
+            let u = uniforms::<3>(config.seed, STREAM_LATTICE, i, 0);
             let at = |ci: usize, u: f32, size: f32| (ci as f32 + 0.5 + JITTER * (u - 0.5)) * size;
             rest_x[i] = -0.5 * lx + at(cx, u[0], cell[0]);
             rest_y[i] = -config.depth + at(cy, u[1], cell[1]);
@@ -493,7 +493,7 @@ impl Scene {
             .vortex
             .clone()
             .map(|i| {
-                let u = uniforms::<4>(key(config.seed, STREAM_VORTEX, i as u64, 0));
+                let u = uniforms::<4>(config.seed, STREAM_VORTEX, i, 0);
                 let j = ((u[0] * crests as f32) as u32).min(crests - 1);
                 let r = v.radius * u[2].sqrt();
                 RollerRest {
@@ -784,7 +784,7 @@ impl Scene {
     #[inline]
     fn splash_cycle(&self, i: usize, t: f64) -> (f64, f32) {
         let period = self.config.splash.period as f64;
-        let [u0] = uniforms::<1>(key(self.config.seed, STREAM_SPLASH_PHASE, i as u64, 0));
+        let [u0] = uniforms::<1>(self.config.seed, STREAM_SPLASH_PHASE, i, 0);
         let cycle = (t / period + u0 as f64).floor();
         (cycle, (t - (cycle - u0 as f64) * period) as f32)
     }
@@ -794,9 +794,9 @@ impl Scene {
     fn splash_launch(&self, i: usize, cycle: f64) -> (Vec3, Vec3) {
         let cfg = &self.config;
         let s = &cfg.splash;
-        let [u0] = uniforms::<1>(key(cfg.seed, STREAM_SPLASH_PHASE, i as u64, 0));
+        let [u0] = uniforms::<1>(cfg.seed, STREAM_SPLASH_PHASE, i, 0);
         let launch = self.clock((cycle - u0 as f64) * s.period as f64);
-        let u = uniforms::<7>(key(cfg.seed, STREAM_SPLASH_LAUNCH, i as u64, cycle as i64 as u64));
+        let u = uniforms::<7>(cfg.seed, STREAM_SPLASH_LAUNCH, i, cycle as i64 as u64);
         let j = ((u[0] * self.crests as f32) as u32).min(self.crests - 1);
         let xi = launch.crest + j as f32 * cfg.waves[0].wavelength + 0.25 * u[2];
         let eta = (2.0 * u[1] - 1.0) * self.half_perp;
@@ -882,25 +882,12 @@ fn wrap_tau(x: f64) -> f64 {
     x - (x / TAU).floor() * TAU
 }
 
-/// splitmix64's finaliser.
+/// `K` uniforms in [0, 1) from the stream (seed, `domain`, `cycle`, particle `id`) of the
+/// core's counter-based hash, so the scene draws its numbers the way the stages do.
 #[inline]
-fn mix(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
-}
-
-/// Counter-based key of (seed, stream, id, counter).
-#[inline]
-fn key(seed: u64, stream: u64, id: u64, counter: u64) -> u64 {
-    mix(mix(mix(seed ^ stream.wrapping_mul(0xd1b5_4a32_d192_ed03)) ^ id) ^ counter)
-}
-
-/// `K` uniforms in [0, 1) from a key.
-#[inline]
-fn uniforms<const K: usize>(key: u64) -> [f32; K] {
-    core::array::from_fn(|k| (mix(key.wrapping_add(k as u64)) >> 40) as f32 * (1.0 / 16_777_216.0))
+fn uniforms<const K: usize>(seed: u64, domain: u64, id: usize, cycle: u64) -> [f32; K] {
+    let key = rng::key(seed, domain, cycle, id as u64);
+    core::array::from_fn(|k| rng::unit(key, k as u64))
 }
 
 /// (sin x, cos x) in f32 from IEEE-exact operations only: Cody–Waite reduction by π/2 (the
