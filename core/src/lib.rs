@@ -57,12 +57,15 @@
 //! # Ok::<(), froth_core::Error>(())
 //! ```
 
+pub mod advect;
 pub mod camera;
+pub mod classify;
 pub mod curvature;
 pub mod error;
 pub mod foam;
 pub mod grid;
 mod lane;
+pub mod lifetime;
 pub mod params;
 pub mod project;
 pub mod real;

@@ -69,7 +69,53 @@ pub struct Params {
     /// |Δv|. INFERRED default 0.1 m/s per frame (≈ the velocity change of free fall over one
     /// 60 Hz frame, i.e. a splash).
     pub lifetime_accel_ref: f32,
-    /// Seed of the counter-based random numbers (emission, jitter).
+    /// Take U as ½ of the 95th percentile of this frame's water speed instead of
+    /// `speed_scale` (METHOD §7; resolution-independent). Default false.
+    pub speed_from_percentile: bool,
+    /// Classify by the foam particle's own speed instead of the water speed at its position
+    /// (METHOD §7 "alternatively"). Default false.
+    pub classify_by_foam_speed: bool,
+    /// n_spray: foam with fewer water neighbours within h_k is airborne spray (METHOD §7,
+    /// \[I12\]). Default 6.
+    pub spray_neighbors: u32,
+    /// k_d, the per-step drag of wave foam toward the water velocity, in (0, 1] (METHOD §8,
+    /// \[I12\]). Default 0.8.
+    pub wave_drag: f32,
+    /// D_s, the surface-foam diffusion in m²/s (METHOD §8). Default 1e-4.
+    pub surface_diffusion: f32,
+    /// k_b, the buoyancy of submerged surface foam in units of g (METHOD §8, \[I12\]).
+    /// Default 2.
+    pub buoyancy: f32,
+    /// ε_vc, the vorticity-confinement strength of the wave-foam correction (METHOD §9a).
+    /// Default 0.1.
+    pub vorticity_confinement: f32,
+    /// α_κ / U, the curvature (DSD-like) force of the wave-foam correction (METHOD §9b).
+    /// Default 0.5.
+    pub curvature_force: f32,
+    /// κ_ref, the curvature normalisation of METHOD §9b, in 1/length. Default 1/(4r).
+    pub curvature_ref: f32,
+    /// β_pos, the blend toward the visible surface of the wave-foam position correction
+    /// (METHOD §9d), in [0, 1]. Default 0.5.
+    pub position_blend: f32,
+    /// ε_z, the depth tolerance of the surface tests (METHOD §8, §9d, §10), in depth-map units
+    /// z' (≈ eye-space length for OpenGL-style perspective). Default 2r.
+    pub surface_tolerance: f32,
+    /// α_L, the angular-momentum boost of wave foam (METHOD §13, Appl. Sci. 2022). Default 0
+    /// (off).
+    pub angular_momentum: f32,
+    /// λ_w, the extra lifetime decay of wave foam (METHOD §8, §11). Default 1.5.
+    pub wave_decay: f32,
+    /// Gravity in world units per s² (spray, buoyancy). Default (0, −9.81, 0).
+    pub gravity: [f32; 3],
+    /// Longest frame step the advection takes, in s: a longer `dt` is clamped to it (and
+    /// counted), so foam time runs slower than the water's rather than blowing up (METHOD §8).
+    /// Default 0.1 s.
+    pub max_dt: f32,
+    /// T_in, the fade-in time of the rendered alpha (METHOD §11). Default 0.1 s.
+    pub fade_in: f32,
+    /// T_out, the fade-out time of the rendered alpha (METHOD §11). Default 0.3 s.
+    pub fade_out: f32,
+    /// Seed of the counter-based random numbers (emission, jitter, diffusion).
     pub seed: u64,
 }
 
@@ -95,6 +141,23 @@ impl Params {
             lifetime_min: 2.0,
             lifetime_max: 5.0,
             lifetime_accel_ref: 0.1,
+            speed_from_percentile: false,
+            classify_by_foam_speed: false,
+            spray_neighbors: 6,
+            wave_drag: 0.8,
+            surface_diffusion: 1e-4,
+            buoyancy: 2.0,
+            vorticity_confinement: 0.1,
+            curvature_force: 0.5,
+            curvature_ref: 1.0 / (4.0 * r),
+            position_blend: 0.5,
+            surface_tolerance: 2.0 * r,
+            angular_momentum: 0.0,
+            wave_decay: 1.5,
+            gravity: [0.0, -9.81, 0.0],
+            max_dt: 0.1,
+            fade_in: 0.1,
+            fade_out: 0.3,
             seed: 0x5eed_f0a3,
         }
     }
@@ -125,6 +188,28 @@ impl Params {
             return Err(invalid("lifetime_max", self.lifetime_max, "at least lifetime_min"));
         }
         positive("lifetime_accel_ref", self.lifetime_accel_ref)?;
+        positive("wave_drag", self.wave_drag)?;
+        if self.wave_drag > 1.0 {
+            return Err(invalid("wave_drag", self.wave_drag, "in (0, 1]"));
+        }
+        non_negative("surface_diffusion", self.surface_diffusion)?;
+        non_negative("buoyancy", self.buoyancy)?;
+        non_negative("vorticity_confinement", self.vorticity_confinement)?;
+        non_negative("curvature_force", self.curvature_force)?;
+        positive("curvature_ref", self.curvature_ref)?;
+        non_negative("position_blend", self.position_blend)?;
+        if self.position_blend > 1.0 {
+            return Err(invalid("position_blend", self.position_blend, "in [0, 1]"));
+        }
+        non_negative("surface_tolerance", self.surface_tolerance)?;
+        non_negative("angular_momentum", self.angular_momentum)?;
+        non_negative("wave_decay", self.wave_decay)?;
+        for (name, g) in ["gravity.x", "gravity.y", "gravity.z"].into_iter().zip(self.gravity) {
+            finite(name, g)?;
+        }
+        positive("max_dt", self.max_dt)?;
+        non_negative("fade_in", self.fade_in)?;
+        non_negative("fade_out", self.fade_out)?;
         // Products the stages form once per frame must stay finite too.
         finite("reference_spacing² / 2", 0.5 * self.reference_spacing * self.reference_spacing)?;
         finite("velocity_jitter·speed_scale", self.velocity_jitter * self.speed_scale)?;

@@ -3,12 +3,18 @@
 //! and obvious, never optimised; each stage's docs state its tolerance contract against them.
 //! Particles are plain structs here rather than columns, to keep the equations readable.
 
+mod advect;
+mod classify;
 mod curvature;
+mod lifetime;
 mod project;
 mod source;
 mod splat;
 
+pub use advect::advect;
+pub use classify::classify;
 pub use curvature::{RefCurvatureMut, curvature};
+pub use lifetime::age;
 pub use project::{RefProjected, project};
 pub use source::{RefFoam, RefPool, RefTriangle, back_project, candidate_mask, emit, march};
 pub use splat::{RefMaps, splat};

@@ -1,0 +1,162 @@
+//! Lifetime (METHOD §11): ageing per type, deletion of dead and out-of-domain foam by stable
+//! in-place compaction of the pool, and the fade-in/fade-out alpha for rendering.
+//!
+//! Every frame of dt (clamped to `max_dt`, as the advection clamps it) a particle's age grows
+//! by dt and its remaining life shrinks by dt, or by λ_w·dt for wave foam (wave foam fades
+//! sooner). A particle is deleted when its life is ≤ 0 or it lies outside the domain box (or
+//! its position is not finite). Survivors keep their order and every column stays in step.
+//!
+//! **Tolerance contract**: ageing is the same two IEEE operations per particle in the fast path
+//! and in [`crate::reference::age`]`::<f32>`, so life and age are bit-identical to it, and so is
+//! the set of deleted particles.
+
+use crate::error::{Error, Result};
+use crate::foam::{FoamKind, FoamPool};
+use crate::lane::{Lane, Wide};
+use crate::params::Params;
+use crate::real::Real;
+
+/// An axis-aligned box foam must stay in (METHOD §11 "domain box").
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Domain {
+    /// Lower corner.
+    pub min: [f32; 3],
+    /// Upper corner.
+    pub max: [f32; 3],
+}
+
+impl Domain {
+    /// A box that contains every finite point.
+    pub const EVERYWHERE: Domain = Domain { min: [f32::MIN; 3], max: [f32::MAX; 3] };
+
+    /// Whether `p` lies inside (boundary included); false for non-finite points.
+    #[inline]
+    pub fn contains(&self, p: [f32; 3]) -> bool {
+        (0..3).all(|a| p[a] >= self.min[a] && p[a] <= self.max[a])
+    }
+}
+
+/// What the lifetime stage did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LifetimeStats {
+    /// Particles whose life ran out, per kind.
+    pub died: [usize; FoamKind::COUNT],
+    /// Particles deleted for leaving the domain (or a non-finite position).
+    pub left_domain: usize,
+    /// Particles alive afterwards.
+    pub alive: usize,
+}
+
+/// The ageing rates of one frame: (dt for age, dt for surface/spray life, λ_w·dt for wave life).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AgeConsts<R> {
+    /// dt (clamped to `max_dt`).
+    pub dt: R,
+    /// λ_w·dt.
+    pub wave_dt: R,
+}
+
+impl<R: Real> AgeConsts<R> {
+    /// The rates for a frame of `dt` seconds.
+    pub fn new(params: &Params, dt: f32) -> Result<Self> {
+        params.validate()?;
+        if !(dt.is_finite() && dt >= 0.0) {
+            return Err(Error::InvalidParam {
+                name: "dt",
+                value: dt as f64,
+                expected: "finite and >= 0",
+            });
+        }
+        let d = R::from_f32(dt.min(params.max_dt));
+        Ok(Self { dt: d, wave_dt: R::from_f32(params.wave_decay) * d })
+    }
+}
+
+/// Ages every particle of `pool`, then deletes the dead and those outside `domain` (fast path).
+pub fn age(
+    params: &Params,
+    dt: f32,
+    domain: &Domain,
+    pool: &mut FoamPool,
+) -> Result<LifetimeStats> {
+    let k = AgeConsts::<f32>::new(params, dt)?;
+    {
+        let c = pool.live_mut();
+        let n = c.id.len();
+        let mut i = 0;
+        while i + <Wide as Lane>::WIDTH <= n {
+            age_lanes::<Wide>(&k, c.kind, c.life, c.age, i);
+            i += <Wide as Lane>::WIDTH;
+        }
+        while i < n {
+            age_lanes::<f32>(&k, c.kind, c.life, c.age, i);
+            i += 1;
+        }
+    }
+    Ok(remove(domain, pool))
+}
+
+#[inline(always)]
+fn age_lanes<L: Lane>(
+    k: &AgeConsts<f32>,
+    kind: &[u8],
+    life: &mut [f32],
+    age: &mut [f32],
+    i: usize,
+) {
+    let mut rate = [0.0f32; 8];
+    for (lane, r) in rate.iter_mut().enumerate().take(L::WIDTH) {
+        *r = if kind[i + lane] == FoamKind::Wave as u8 { k.wave_dt } else { k.dt };
+    }
+    (L::load(&life[i..]) - L::load(&rate)).store(&mut life[i..]);
+    (L::load(&age[i..]) + L::splat(k.dt)).store(&mut age[i..]);
+}
+
+/// Deletes dead and out-of-domain particles by stable compaction and counts them.
+pub(crate) fn remove(domain: &Domain, pool: &mut FoamPool) -> LifetimeStats {
+    let mut stats = LifetimeStats::default();
+    pool.retain(|p| {
+        if !(p.life > 0.0) {
+            stats.died[p.kind as usize] += 1;
+            false
+        } else if !domain.contains(p.pos) {
+            stats.left_domain += 1;
+            false
+        } else {
+            true
+        }
+    });
+    stats.alive = pool.len();
+    stats
+}
+
+/// The rendered alpha (or size factor) of a particle, METHOD §11:
+/// smoothstep(0, T_in, age)·smoothstep(0, T_out, life). A zero fade time means no fade.
+#[inline]
+pub fn fade(age: f32, life: f32, fade_in: f32, fade_out: f32) -> f32 {
+    smoothstep(age, fade_in) * smoothstep(life, fade_out)
+}
+
+fn smoothstep(x: f32, edge: f32) -> f32 {
+    if !(edge > 0.0) {
+        return if x > 0.0 { 1.0 } else { 0.0 };
+    }
+    let t = (x / edge).clamp(0.0, 1.0);
+    t * t * (3.0 - 2.0 * t)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fade_rises_and_falls() {
+        assert_eq!(fade(0.0, 1.0, 0.1, 0.3), 0.0);
+        assert_eq!(fade(0.05, 1.0, 0.1, 0.3), 0.5);
+        assert_eq!(fade(1.0, 1.0, 0.1, 0.3), 1.0);
+        assert_eq!(fade(1.0, 0.15, 0.1, 0.3), 0.5);
+        assert_eq!(fade(1.0, 0.0, 0.1, 0.3), 0.0);
+        assert_eq!(fade(0.0, 1.0, 0.0, 0.0), 0.0);
+        assert_eq!(fade(0.01, 1.0, 0.0, 0.0), 1.0);
+    }
+}
