@@ -8,6 +8,7 @@
 
 pub mod demo;
 pub mod error;
+pub mod io;
 pub mod owned;
 pub mod par;
 pub mod picture;
