@@ -302,6 +302,51 @@ impl<'a> FoamPool<'a> {
         Some(id)
     }
 
+    /// Appends a particle of age 0 from its parts, like [`FoamPool::push`] (false, nothing
+    /// written, when the pool is full or a value is not finite), without building a
+    /// [`FoamParticle`] (the emission loop).
+    #[inline(always)]
+    pub(crate) fn push_new(
+        &mut self,
+        pos: [f32; 3],
+        vel: [f32; 3],
+        life: f32,
+        kind: FoamKind,
+    ) -> bool {
+        let finite = pos[0].is_finite()
+            & pos[1].is_finite()
+            & pos[2].is_finite()
+            & vel[0].is_finite()
+            & vel[1].is_finite()
+            & vel[2].is_finite()
+            & life.is_finite();
+        let i = self.len;
+        if !finite || i >= self.cols.x.len() {
+            return false;
+        }
+        let c = &mut self.cols;
+        [c.x[i], c.y[i], c.z[i]] = pos;
+        [c.vx[i], c.vy[i], c.vz[i]] = vel;
+        c.life[i] = life;
+        c.age[i] = 0.0;
+        c.kind[i] = kind as u8;
+        c.id[i] = self.next_id;
+        self.len += 1;
+        self.next_id = self.next_id.wrapping_add(1);
+        true
+    }
+
+    /// The (length, next id) state, for [`FoamPool::rewind`].
+    pub(crate) fn mark(&self) -> (usize, u32) {
+        (self.len, self.next_id)
+    }
+
+    /// Forgets the particles appended since [`FoamPool::mark`] returned `mark`.
+    pub(crate) fn rewind(&mut self, mark: (usize, u32)) {
+        debug_assert!(mark.0 <= self.len);
+        (self.len, self.next_id) = mark;
+    }
+
     fn write(&mut self, i: usize, p: FoamParticle) {
         let c = &mut self.cols;
         [c.x[i], c.y[i], c.z[i]] = p.pos;

@@ -27,9 +27,21 @@ pub const fn mix(mut z: u64) -> u64 {
 /// The key of one stream: a hash of (seed, domain, frame, stream id).
 #[inline]
 pub const fn key(seed: u64, domain: u64, frame: u64, stream: u64) -> u64 {
+    stream_key(frame_key(seed, domain, frame), stream)
+}
+
+/// The part of [`key()`] that does not depend on the stream id (three of its four mixes), to
+/// hoist out of a loop over streams: `key(s, d, f, id) == stream_key(frame_key(s, d, f), id)`.
+#[inline]
+pub const fn frame_key(seed: u64, domain: u64, frame: u64) -> u64 {
     let k = mix(seed ^ mix(domain.wrapping_mul(GAMMA)));
-    let k = mix(k.wrapping_add(frame.wrapping_mul(GAMMA)));
-    mix(k ^ stream.wrapping_mul(GAMMA).wrapping_add(GAMMA))
+    mix(k.wrapping_add(frame.wrapping_mul(GAMMA)))
+}
+
+/// The key of stream `stream` under a [`frame_key`].
+#[inline]
+pub const fn stream_key(frame_key: u64, stream: u64) -> u64 {
+    mix(frame_key ^ stream.wrapping_mul(GAMMA).wrapping_add(GAMMA))
 }
 
 /// The `counter`-th 64-bit number of stream `key`.
@@ -89,6 +101,7 @@ mod tests {
             assert_ne!(bits(a, 0), bits(other, 0));
         }
         assert_ne!(bits(a, 0), bits(a, 1));
+        assert_eq!(stream_key(frame_key(1, DOMAIN_EMIT, 0), 0), a);
         assert_eq!(below(a, 0, 0), 0);
         assert!((0..1000).all(|c| below(a, c, 7) < 7));
     }

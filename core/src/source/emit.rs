@@ -23,7 +23,7 @@
 
 use super::{SourceConsts, Triangles};
 use crate::error::Result;
-use crate::foam::{FoamKind, FoamParticle, FoamPool};
+use crate::foam::{FoamKind, FoamPool};
 use crate::params::{EmissionArea, Params};
 use crate::rng;
 
@@ -76,82 +76,153 @@ pub(crate) fn thinned(c_prev: u64, c: u64, free: u64, requested: u64, phi: u64) 
 
 /// Emits foam from the back-projected triangles of frame `frame` into `pool` (fast path; see
 /// the module docs).
-pub fn emit(
+///
+/// While the running request fits the pool (the usual case), each triangle is counted and
+/// emitted in the same pass; as soon as it would not fit, the pool is rewound to where it was
+/// and the thinned two-pass path runs instead. Both give exactly the particles of the rules
+/// above.
+pub fn emit<'t>(
     params: &Params,
     frame: u64,
-    tris: &Triangles,
+    tris: &Triangles<'t>,
     pool: &mut FoamPool,
 ) -> Result<EmitStats> {
     // The spacing only matters to marching squares.
     let k = SourceConsts::<f32>::new(params, 1.0)?;
+    let fk = rng::frame_key(k.seed, rng::DOMAIN_EMIT, frame);
     let n = tris.len();
+    // Every column re-sliced to exactly n, so indexing by i < n needs no bounds checks.
+    let t = tris;
+    let c = |s: &'t [f32]| &s[..n];
+    let w3 = |v: &[&'t [f32]; 3]| [c(v[0]), c(v[1]), c(v[2])];
+    let tris = &Triangles {
+        screen: [w3(&t.screen[0]), w3(&t.screen[1]), w3(&t.screen[2])],
+        world: [w3(&t.world[0]), w3(&t.world[1]), w3(&t.world[2])],
+        area: c(t.area),
+        accel: c(t.accel),
+        control: c(t.control),
+        vel: w3(&t.vel),
+        id: &t.id[..n],
+    };
+    let free = pool.free() as u64;
+    let mark = pool.mark();
+    let mut stats = EmitStats { triangles: n, ..EmitStats::default() };
+    let mut requested = 0u64;
+    let mut fits = true;
+    for i in 0..n {
+        let key = rng::stream_key(fk, tris.id[i] as u64);
+        let c = count(&k, key, tris, i);
+        stats.capped += (c == k.max_per_triangle && c > 0) as usize;
+        requested += c as u64;
+        if requested > free {
+            fits = false;
+            break;
+        }
+        if c > 0 {
+            let kind = kind_of(&k, tris, i);
+            samples(&k, tris, i, key, c as u64, kind, pool, &mut stats);
+        }
+    }
+    if fits {
+        stats.requested = requested as usize;
+        return Ok(stats);
+    }
+    pool.rewind(mark);
     let mut stats = EmitStats { triangles: n, ..EmitStats::default() };
     let mut requested = 0u64;
     for i in 0..n {
-        let c = count(&k, frame, tris, i);
+        let c = count(&k, rng::stream_key(fk, tris.id[i] as u64), tris, i);
         stats.capped += (c == k.max_per_triangle && c > 0) as usize;
         requested += c as u64;
     }
     stats.requested = requested as usize;
-    let free = pool.free() as u64;
-    let phi = if requested > free { thinning_offset(k.seed, frame, requested) } else { 0 };
+    let phi = thinning_offset(k.seed, frame, requested);
     let mut cum = 0u64;
     for i in 0..n {
-        let c = count(&k, frame, tris, i) as u64;
-        let tv = [tris.vel[0][i], tris.vel[1][i], tris.vel[2][i]];
-        let speed2 = tv[0] * tv[0] + tv[1] * tv[1] + tv[2] * tv[2];
-        let kind = if speed2 >= k.wave_speed2 { FoamKind::Wave } else { FoamKind::Surface };
-        let keep = if requested > free { thinned(cum, cum + c, free, requested, phi) } else { c };
+        let key = rng::stream_key(fk, tris.id[i] as u64);
+        let c = count(&k, key, tris, i) as u64;
+        let kind = kind_of(&k, tris, i);
+        let keep = thinned(cum, cum + c, free, requested, phi);
         cum += c;
         stats.dropped_capacity += (c - keep) as usize;
         stats.dropped_by_kind[kind as usize] += (c - keep) as usize;
-        if keep == 0 {
-            continue;
-        }
-        let key = triangle_key(k.seed, frame, tris.id[i]);
-        let ratio = tris.accel[i] / k.lifetime_accel_ref;
-        let ratio = if ratio > 1.0 {
-            1.0
-        } else if ratio > 0.0 {
-            ratio
-        } else {
-            0.0
-        };
-        let w = |v: usize, c: usize| tris.world[v][c][i];
-        for s in 0..keep {
-            let b = 1 + 6 * s;
-            let (mut u, mut v) = (rng::unit(key, b), rng::unit(key, b + 1));
-            if u + v > 1.0 {
-                u = 1.0 - u;
-                v = 1.0 - v;
-            }
-            let p = FoamParticle {
-                pos: core::array::from_fn(|c| {
-                    w(0, c) + u * (w(1, c) - w(0, c)) + v * (w(2, c) - w(0, c))
-                }),
-                vel: core::array::from_fn(|c| {
-                    tv[c] + k.velocity_jitter * (2.0 * rng::unit(key, b + 2 + c as u64) - 1.0)
-                }),
-                life: k.lifetime_min + ratio * rng::unit(key, b + 5) * k.lifetime_span,
-                age: 0.0,
-                kind,
-                id: 0,
-            };
-            if pool.push(p).is_some() {
-                stats.emitted += 1;
-                stats.emitted_by_kind[kind as usize] += 1;
-            } else {
-                stats.dropped_non_finite += 1;
-                stats.dropped_by_kind[kind as usize] += 1;
-            }
+        if keep > 0 {
+            samples(&k, tris, i, key, keep, kind, pool, &mut stats);
         }
     }
     Ok(stats)
 }
 
-/// n of triangle `i` (after the cap).
-#[inline]
-fn count(k: &SourceConsts<f32>, frame: u64, t: &Triangles, i: usize) -> u32 {
+/// The kind of the foam triangle `i` emits.
+#[inline(always)]
+fn kind_of(k: &SourceConsts<f32>, tris: &Triangles, i: usize) -> FoamKind {
+    let tv = [tris.vel[0][i], tris.vel[1][i], tris.vel[2][i]];
+    let speed2 = tv[0] * tv[0] + tv[1] * tv[1] + tv[2] * tv[2];
+    if speed2 >= k.wave_speed2 { FoamKind::Wave } else { FoamKind::Surface }
+}
+
+/// Samples 0..keep of triangle `i` (stream `key`) into the pool.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn samples(
+    k: &SourceConsts<f32>,
+    tris: &Triangles,
+    i: usize,
+    key: u64,
+    keep: u64,
+    kind: FoamKind,
+    pool: &mut FoamPool,
+    stats: &mut EmitStats,
+) {
+    let tv = [tris.vel[0][i], tris.vel[1][i], tris.vel[2][i]];
+    let ratio = tris.accel[i] / k.lifetime_accel_ref;
+    let ratio = if ratio > 1.0 {
+        1.0
+    } else if ratio > 0.0 {
+        ratio
+    } else {
+        0.0
+    };
+    let w0 = [tris.world[0][0][i], tris.world[0][1][i], tris.world[0][2][i]];
+    let w1 = [tris.world[1][0][i], tris.world[1][1][i], tris.world[1][2][i]];
+    let w2 = [tris.world[2][0][i], tris.world[2][1][i], tris.world[2][2][i]];
+    let e1 = [w1[0] - w0[0], w1[1] - w0[1], w1[2] - w0[2]];
+    let e2 = [w2[0] - w0[0], w2[1] - w0[1], w2[2] - w0[2]];
+    let (mut written, mut bad) = (0usize, 0usize);
+    for s in 0..keep {
+        let b = 1 + 6 * s;
+        let (mut u, mut v) = (rng::unit(key, b), rng::unit(key, b + 1));
+        if u + v > 1.0 {
+            u = 1.0 - u;
+            v = 1.0 - v;
+        }
+        let pos = [
+            w0[0] + u * e1[0] + v * e2[0],
+            w0[1] + u * e1[1] + v * e2[1],
+            w0[2] + u * e1[2] + v * e2[2],
+        ];
+        let j = k.velocity_jitter;
+        let vel = [
+            tv[0] + j * (2.0 * rng::unit(key, b + 2) - 1.0),
+            tv[1] + j * (2.0 * rng::unit(key, b + 3) - 1.0),
+            tv[2] + j * (2.0 * rng::unit(key, b + 4) - 1.0),
+        ];
+        let life = k.lifetime_min + ratio * rng::unit(key, b + 5) * k.lifetime_span;
+        if pool.push_new(pos, vel, life, kind) {
+            written += 1;
+        } else {
+            bad += 1;
+        }
+    }
+    stats.emitted += written;
+    stats.emitted_by_kind[kind as usize] += written;
+    stats.dropped_non_finite += bad;
+    stats.dropped_by_kind[kind as usize] += bad;
+}
+
+/// n of triangle `i` with stream key `key` (after the cap).
+#[inline(always)]
+fn count(k: &SourceConsts<f32>, key: u64, t: &Triangles, i: usize) -> u32 {
     let area = match k.emission_area {
         EmissionArea::Screen => t.area[i],
         EmissionArea::World => {
@@ -169,6 +240,8 @@ fn count(k: &SourceConsts<f32>, frame: u64, t: &Triangles, i: usize) -> u32 {
     if !positive {
         return 0;
     }
-    let x = libm::floorf(e + rng::unit(triangle_key(k.seed, frame, t.id[i]), 0));
-    if x >= k.max_per_triangle as f32 { k.max_per_triangle } else { x as u32 }
+    // ⌊y⌋ ≥ C ⇔ y ≥ C for the integer-valued C = n_max as f32, and below it y ≥ 0 truncates
+    // to ⌊y⌋: the same count as floorf, without the libm call.
+    let y = e + rng::unit(key, 0);
+    if y >= k.max_per_triangle as f32 { k.max_per_triangle } else { y as u32 }
 }

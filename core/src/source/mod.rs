@@ -10,14 +10,17 @@
 //!    rows of the occupied tiles.
 //! 2. [`march`]: 16-case marching squares on the mask (METHOD §4 "Recommended
 //!    implementation"); triangles whose vertex depths span more than z_max are rejected.
-//!    Scalar per cell (the work per cell is a table look-up and a handful of branches that
-//!    lanes do not help); cells with no candidate corner tile are skipped a tile row at a time.
+//!    `f32x8` lanes over runs of full cells (the bulk of a candidate region), one instance per
+//!    case for the other cells; cells with no candidate corner tile are skipped a tile row at
+//!    a time (details in `march.rs`). Writes the screen vertices and attributes; the world
+//!    vertices are left to back-projection.
 //! 3. [`back_project`]: eq. 7–8 for the three vertices of every triangle, `f32x8` lanes over
 //!    triangles; triangles with a non-finite world vertex are dropped (stable compaction).
 //! 4. [`emit`]: n = ⌊γ·M̄·d̄·A/A_ref + ξ⌋ (eq. 9–10 with METHOD §6 "Resolution independence"),
 //!    capped by n_max; uniform positions in the world triangle; thinned uniformly when the
 //!    pool is short of space. Scalar per triangle (dominated by the hash and by data-dependent
-//!    counts).
+//!    counts); when the whole request fits the pool (the usual case) each triangle is counted
+//!    and emitted in one pass.
 //!
 //! [`sources`] runs all four. Random numbers come from [`crate::rng`], keyed by (seed, frame,
 //! triangle id, sample index), so the output does not depend on the thread count or order.

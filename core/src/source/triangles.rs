@@ -156,21 +156,6 @@ impl<'a> TrianglesMut<'a> {
             id: &self.id[..n],
         }
     }
-
-    /// Writes triangle `t` at index `i` (world vertices included).
-    pub(crate) fn write(&mut self, i: usize, t: &Triangle) {
-        for k in 0..3 {
-            for c in 0..3 {
-                self.screen[k][c][i] = t.screen[k][c];
-                self.world[k][c][i] = t.world[k][c];
-            }
-            self.vel[k][i] = t.vel[k];
-        }
-        self.area[i] = t.area;
-        self.accel[i] = t.accel;
-        self.control[i] = t.control;
-        self.id[i] = t.id;
-    }
 }
 
 impl Triangles<'_> {
