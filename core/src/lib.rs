@@ -66,6 +66,7 @@ pub mod foam;
 pub mod grid;
 mod lane;
 pub mod lifetime;
+pub mod neighbors;
 pub mod params;
 pub mod project;
 pub mod real;

@@ -1,0 +1,709 @@
+//! Neighbour grid and water sampling (METHOD §7, §8, §9a, §13): fast path against
+//! `reference::neighbor_grid` / `reference::sample_water` in f32 and f64 under the tolerance
+//! contract of `froth_core::neighbors`, constant, linear and rotating fields in a lattice, the
+//! fallback, and the max-cell clamp.
+
+mod common;
+
+use common::{EDGE_F32, Scene, config};
+use froth_core::neighbors::{
+    AngularMut, CELL_MARGIN, GridLayout, GridStats, NeighborBuffers, NeighborGrid, NeighborParams,
+    PAD, SampleStats, SamplesMut, WaterSample, valid_particle,
+};
+use froth_core::reference::{self, RefSample};
+use froth_core::{Error, Real};
+use proptest::prelude::*;
+
+// ---------------------------------------------------------------------------------------------
+// Helpers
+
+fn scene(particles: &[([f32; 3], [f32; 3])]) -> Scene {
+    let mut s = Scene::default();
+    for &(p, v) in particles {
+        s.push(p, v, [0.0; 3], 0.0);
+    }
+    s
+}
+
+/// Grid buffers copied out after a fast build.
+#[derive(Debug)]
+struct FastGrid {
+    stats: GridStats,
+    cells: usize,
+    cell_start: Vec<u32>,
+    order: Vec<u32>,
+    cell_of: Vec<u32>,
+    sorted: [Vec<f32>; 6],
+}
+
+fn with_grid<T>(
+    params: &NeighborParams,
+    water: &Scene,
+    f: impl FnOnce(&NeighborGrid, GridStats) -> T,
+) -> T {
+    let layout = GridLayout::new(water.len(), params.max_cells);
+    let (mut u, mut v) = (vec![7u32; layout.u32s()], vec![7.0f32; layout.f32s()]);
+    let bufs = NeighborBuffers::carve(layout, &mut u, &mut v).expect("sized by the layout");
+    let (grid, stats) = NeighborGrid::build(params, &water.view(), bufs).expect("valid build");
+    f(&grid, stats)
+}
+
+fn fast_grid(params: &NeighborParams, water: &Scene) -> FastGrid {
+    with_grid(params, water, |g, stats| FastGrid {
+        stats,
+        cells: g.geometry.cells(),
+        cell_start: g.cell_start.to_vec(),
+        order: g.order.to_vec(),
+        cell_of: g.cell_of.to_vec(),
+        sorted: g.sorted.map(|s| s.to_vec()),
+    })
+}
+
+/// Owned outputs of the batch sampler.
+#[derive(Clone, Debug, Default)]
+struct Samples {
+    vel: [Vec<f32>; 3],
+    count: Vec<u32>,
+    weight: Vec<f32>,
+    vort: [Vec<f32>; 3],
+    omega: [Vec<f32>; 3],
+    offset: [Vec<f32>; 3],
+    stats: SampleStats,
+}
+
+impl Samples {
+    fn get(&self, i: usize) -> WaterSample {
+        let at = |c: &[Vec<f32>; 3]| [c[0][i], c[1][i], c[2][i]];
+        WaterSample {
+            vel: at(&self.vel),
+            count: self.count[i],
+            weight: self.weight[i],
+            vorticity: at(&self.vort),
+            omega_l: at(&self.omega),
+            centre_offset: at(&self.offset),
+        }
+    }
+}
+
+fn sample_with(grid: &NeighborGrid, points: &[[f32; 3]], vort: bool, ang: bool) -> Samples {
+    let n = points.len();
+    let col = |a: usize| points.iter().map(|p| p[a]).collect::<Vec<f32>>();
+    let (px, py, pz) = (col(0), col(1), col(2));
+    let z = || vec![f32::NAN; n];
+    let mut s = Samples {
+        vel: [z(), z(), z()],
+        count: vec![u32::MAX; n],
+        weight: z(),
+        vort: [vec![0.0; n], vec![0.0; n], vec![0.0; n]],
+        omega: [vec![0.0; n], vec![0.0; n], vec![0.0; n]],
+        offset: [vec![0.0; n], vec![0.0; n], vec![0.0; n]],
+        stats: SampleStats::default(),
+    };
+    let [vx, vy, vz] = &mut s.vel;
+    let [wx, wy, wz] = &mut s.vort;
+    let [ox, oy, oz] = &mut s.omega;
+    let [cx, cy, cz] = &mut s.offset;
+    let mut out = SamplesMut {
+        vel: [vx, vy, vz],
+        count: &mut s.count,
+        weight: &mut s.weight,
+        vorticity: vort.then_some([wx, wy, wz]),
+        angular: ang.then_some(AngularMut { omega: [ox, oy, oz], centre_offset: [cx, cy, cz] }),
+    };
+    s.stats = grid.sample([&px, &py, &pz], &mut out).expect("matching columns");
+    s
+}
+
+fn sample_fast(params: &NeighborParams, water: &Scene, points: &[[f32; 3]]) -> Samples {
+    with_grid(params, water, |g, _| sample_with(g, points, true, true))
+}
+
+fn norm(v: [f64; 3]) -> f64 {
+    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+}
+
+fn f64s(v: [f32; 3]) -> [f64; 3] {
+    v.map(|c| c as f64)
+}
+
+/// What the tolerance contract needs about one query, in f64 straight from the particles:
+/// the counts without and with the band ||x − x_j|² − h²| ≤ 1e-5·h², and the largest velocity
+/// component among the neighbours (band included).
+struct Truth {
+    strict: u32,
+    wide: u32,
+    vmax: f64,
+}
+
+fn truth(params: &NeighborParams, water: &Scene, p: [f32; 3]) -> Truth {
+    let h2 = (params.support() as f64).powi(2);
+    let mut t = Truth { strict: 0, wide: 0, vmax: 0.0 };
+    if !p.iter().all(|c| c.is_finite()) {
+        return t;
+    }
+    for j in 0..water.len() {
+        let (pj, vj) =
+            ([water.x[j], water.y[j], water.z[j]], [water.vx[j], water.vy[j], water.vz[j]]);
+        if !valid_particle(pj, vj) {
+            continue;
+        }
+        let d = [0, 1, 2].map(|a| pj[a] as f64 - p[a] as f64);
+        let r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+        if r2 < h2 * (1.0 - 1e-5) {
+            t.strict += 1;
+        }
+        if r2 < h2 * (1.0 + 1e-5) {
+            t.wide += 1;
+            t.vmax = vj.iter().fold(t.vmax, |m, v| m.max(v.abs() as f64));
+        }
+    }
+    t
+}
+
+/// Asserts the contract of `froth_core::neighbors` between the fast sample `f` and a
+/// reference sample `r` at `p`.
+fn assert_contract<R: Real>(
+    params: &NeighborParams,
+    t: &Truth,
+    f: &WaterSample,
+    r: &RefSample<R>,
+    what: &str,
+) {
+    let h = params.support() as f64;
+    assert!(
+        (t.strict..=t.wide).contains(&f.count) && (t.strict..=t.wide).contains(&r.count),
+        "{what}: count fast {} ref {} outside [{}, {}]",
+        f.count,
+        r.count,
+        t.strict,
+        t.wide
+    );
+    if t.strict == t.wide {
+        assert_eq!(f.count, r.count, "{what}: count outside the band");
+    }
+    let all = [f.vel, f.vorticity, f.omega_l, f.centre_offset].concat();
+    assert!(all.iter().all(|v| v.is_finite()) && f.weight.is_finite(), "{what}: non-finite {f:?}");
+    let rw = r.weight.to_f64();
+    if f.weight == 0.0 || rw == 0.0 {
+        // Fallback (Σ W = 0): everything exactly 0. Both fall back unless only band particles
+        // are neighbours.
+        if f.weight == 0.0 {
+            assert!(all.iter().all(|&v| v == 0.0), "{what}: fallback not zero {f:?}");
+        }
+        assert!(
+            (f.weight == 0.0) == (rw == 0.0) || t.strict == 0,
+            "{what}: fallback in one only (fast W {}, ref W {rw})",
+            f.weight
+        );
+        return;
+    }
+    let w = (f.weight as f64).min(rw);
+    let n = f.count.max(r.count) as f64;
+    let scale = (1.0 + n) * (1.0 + 1.0 / w);
+    let close = |a: f64, b: f64, tol: f64, name: &str| {
+        assert!((a - b).abs() <= tol, "{what}: {name} fast {a:e} ref {b:e} > tol {tol:e} ({f:?})");
+    };
+    close(f.weight as f64, rw, 2f64.powi(-18) * (1.0 + n), "weight");
+    let tv = 2f64.powi(-18) * scale * t.vmax + 1e-30;
+    for a in 0..3 {
+        close(f.vel[a] as f64, r.vel[a].to_f64(), tv, "vel");
+        close(
+            f.centre_offset[a] as f64,
+            r.centre_offset[a].to_f64(),
+            2f64.powi(-18) * scale * h,
+            "x̄ − x",
+        );
+    }
+    let kappa = params.particle_volume as f64 * 8.0 / (core::f64::consts::PI * h * h * h);
+    let tw = 2f64.powi(-14) * scale * (1.0 + n) * kappa * t.vmax / h + 1e-30;
+    for a in 0..3 {
+        close(f.vorticity[a] as f64, r.vorticity[a].to_f64(), tw, "vorticity");
+    }
+    // ω_L: backward error. (I_ref + ε)·ω_fast − L_ref is within the errors of L and I.
+    let [xx, yy, zz, xy, xz, yz] = r.inertia.map(|c| c.to_f64());
+    let e = params.angular_regularisation as f64 * h * h;
+    let o = f64s(f.omega_l);
+    let res = [
+        (xx + e) * o[0] + xy * o[1] + xz * o[2] - r.angular_momentum[0].to_f64(),
+        xy * o[0] + (yy + e) * o[1] + yz * o[2] - r.angular_momentum[1].to_f64(),
+        xz * o[0] + yz * o[1] + (zz + e) * o[2] - r.angular_momentum[2].to_f64(),
+    ];
+    let tl = 2f64.powi(-16) * scale * (h * t.vmax + h * h * norm(o)) + 1e-30;
+    assert!(norm(res) <= tl, "{what}: ω_L residual {:e} > {tl:e} ({f:?}, {r:?})", norm(res));
+}
+
+// ---------------------------------------------------------------------------------------------
+// Strategies
+
+/// Radii: dyadic (so h_k and lattice offsets are exact and |x − x_j| = h_k happens exactly)
+/// or random.
+fn radius() -> impl Strategy<Value = f32> {
+    prop_oneof![prop::sample::select(&[0.25f32, 0.125, 1.0][..]), 0.01f32..2.0]
+}
+
+/// One coordinate, relative to h_k = 1 (scaled by the test): dyadic eighths (cell borders
+/// and exact h_k distances), uniform, or an edge value.
+fn coord() -> impl Strategy<Value = f32> {
+    prop_oneof![
+        3 => (-16i32..=40).prop_map(|k| k as f32 / 8.0),
+        3 => -2.0f32..5.0,
+        1 => prop::sample::select(EDGE_F32),
+    ]
+}
+
+fn velocity() -> impl Strategy<Value = f32> {
+    prop_oneof![
+        6 => -3.0f32..3.0,
+        1 => prop::sample::select(&[0.0f32, -0.0, 1e-40, 1e19, -1e19, 1e30, f32::NAN, f32::INFINITY][..]),
+    ]
+}
+
+fn water(max: usize) -> impl Strategy<Value = Vec<([f32; 3], [f32; 3])>> {
+    prop::collection::vec(
+        ([coord(), coord(), coord()], [velocity(), velocity(), velocity()]),
+        0..=max,
+    )
+}
+
+/// A query: uniform, a particle's position plus h_k along an axis (exactly h_k away when
+/// dyadic), a particle's position, far away, or non-finite.
+#[derive(Clone, Debug)]
+enum Query {
+    At([f32; 3]),
+    Offset(usize, usize, f32),
+    Far,
+    Bad(f32),
+}
+
+fn queries(max: usize) -> impl Strategy<Value = Vec<Query>> {
+    let q = prop_oneof![
+        3 => [-2.0f32..5.0, -2.0f32..5.0, -2.0f32..5.0].prop_map(Query::At),
+        2 => (0usize..64, 0usize..3, prop::sample::select(&[1.0f32, -1.0, 0.0, 0.5][..]))
+            .prop_map(|(j, a, s)| Query::Offset(j, a, s)),
+        1 => Just(Query::Far),
+        1 => prop::sample::select(&[f32::NAN, f32::INFINITY, -f32::INFINITY][..]).prop_map(Query::Bad),
+    ];
+    prop::collection::vec(q, 0..=max)
+}
+
+fn resolve(qs: &[Query], water: &Scene, h: f32) -> Vec<[f32; 3]> {
+    qs.iter()
+        .map(|q| match *q {
+            Query::At(p) => p.map(|c| c * h),
+            Query::Offset(j, a, s) if !water.x.is_empty() => {
+                let j = j % water.len();
+                let mut p = [water.x[j], water.y[j], water.z[j]];
+                p[a] += s * h;
+                p
+            }
+            Query::Offset(..) | Query::Far => [1e6 * h, -3e5 * h, 7e5 * h],
+            Query::Bad(v) => [0.0, v, 0.0],
+        })
+        .collect()
+}
+
+/// Scales the ordinary coordinates by h_k, then puts the coordinates of every `snap`-th
+/// particle on the nearest cell border of the (ungrown) grid, lo + k·s rounded to f32.
+fn scaled(ps: &[([f32; 3], [f32; 3])], h: f32, snap: usize) -> Vec<([f32; 3], [f32; 3])> {
+    let mut ps: Vec<_> =
+        ps.iter().map(|&(p, v)| (p.map(|c| if c.abs() < 1e6 { c * h } else { c }), v)).collect();
+    let valid: Vec<bool> = ps.iter().map(|&(p, v)| valid_particle(p, v)).collect();
+    let lo = [0, 1, 2].map(|a| {
+        ps.iter()
+            .zip(&valid)
+            .filter(|(_, ok)| **ok)
+            .map(|(p, _)| p.0[a] as f64)
+            .fold(f64::INFINITY, f64::min)
+    });
+    let s = h as f64 * CELL_MARGIN;
+    for (j, (p, _)) in ps.iter_mut().enumerate() {
+        if snap == 0 || j % snap != 1 || !valid[j] {
+            continue;
+        }
+        for a in 0..3 {
+            if (p[a] as f64 - lo[a]).abs() < 1e3 * s {
+                p[a] = (lo[a] + ((p[a] as f64 - lo[a]) / s).round() * s) as f32;
+            }
+        }
+    }
+    ps
+}
+
+// ---------------------------------------------------------------------------------------------
+// Grid against the references
+
+/// Cell coordinate t = (x − origin)/s of `v` along `axis` in f64, and whether the f32
+/// reference may round it into a neighbouring cell: t within 2⁻²⁰·(1 + |t|) of an integer,
+/// or clamped at the grid's ends.
+fn near_border(fg: &FastGrid, origin: [f64; 3], p: [f32; 3]) -> bool {
+    (0..3).any(|a| {
+        let t = (p[a] as f64 - origin[a]) / fg.stats.cell_size;
+        let dims = fg.stats.dims[a] as f64;
+        (t - t.round()).abs() <= 2f64.powi(-20) * (1.0 + t.abs()) || t < 0.0 || t >= dims - 1.0
+    })
+}
+
+proptest! {
+    #![proptest_config(config(384, 0x6e62_7231))]
+
+    /// Fast grid = `neighbor_grid::<f64>` exactly (cells, offsets, stable order, sorted
+    /// copies, stats); `::<f32>` agrees off the border band; every particle lies in its cell.
+    #[test]
+    fn grid_matches_references(
+        r in radius(),
+        ps in water(40),
+        max_cells in prop_oneof![Just(1u32), 2u32..64, Just(1u32 << 21)],
+        snap in 0usize..4,
+    ) {
+        let params = NeighborParams { max_cells, ..NeighborParams::for_radius(r) };
+        let ps = scaled(&ps, params.support(), snap);
+        let w = scene(&ps);
+        let fg = fast_grid(&params, &w);
+        let n = w.len();
+        let (mut cell64, mut order64) = (vec![0u32; n], vec![0u32; n]);
+        let mut start64 = vec![0u32; max_cells as usize + 1];
+        let (geom, st64) = reference::neighbor_grid::<f64>(
+            &params, &w.view(), &mut cell64, &mut start64, &mut order64,
+        ).unwrap();
+        prop_assert_eq!(fg.stats, st64);
+        prop_assert_eq!(&fg.cell_of, &cell64);
+        prop_assert_eq!(&fg.cell_start[..], &start64[..=fg.cells]);
+        prop_assert_eq!(&fg.order[..], &order64[..st64.inserted]);
+        prop_assert!(geom.cells() <= max_cells as usize);
+        prop_assert_eq!(fg.stats.grown, geom.cell > params.support() as f64 * CELL_MARGIN);
+        let cols = [&w.x, &w.y, &w.z, &w.vx, &w.vy, &w.vz];
+        for (k, s) in fg.sorted.iter().enumerate() {
+            prop_assert_eq!(s.len(), st64.inserted + PAD);
+            for (at, &i) in fg.order.iter().enumerate() {
+                prop_assert_eq!(s[at].to_bits(), cols[k][i as usize].to_bits(), "sorted column {}", k);
+            }
+        }
+        // Stable order within a cell, and every valid particle in the cell containing it.
+        for c in 0..fg.cells {
+            let members = &fg.order[fg.cell_start[c] as usize..fg.cell_start[c + 1] as usize];
+            prop_assert!(members.windows(2).all(|p| p[0] < p[1]), "cell {} not in index order", c);
+            for &i in members {
+                prop_assert_eq!(fg.cell_of[i as usize], c as u32);
+            }
+        }
+        let dims = geom.dims.map(|d| d as i64);
+        for i in 0..n {
+            let p = [w.x[i], w.y[i], w.z[i]];
+            let valid = valid_particle(p, [w.vx[i], w.vy[i], w.vz[i]]);
+            prop_assert_eq!(valid, fg.cell_of[i] != u32::MAX);
+            if valid {
+                let c = fg.cell_of[i] as i64;
+                let cc = [c % dims[0], c / dims[0] % dims[1], c / (dims[0] * dims[1])];
+                for a in 0..3 {
+                    let t = (p[a] as f64 - geom.origin[a]) * geom.inv_cell;
+                    let ok = t >= cc[a] as f64 && (t < cc[a] as f64 + 1.0 || cc[a] == dims[a] - 1);
+                    prop_assert!(ok, "particle {} axis {}: t = {} in cell coord {}", i, a, t, cc[a]);
+                }
+            }
+        }
+        let (mut cell32, mut order32) = (vec![0u32; n], vec![0u32; n]);
+        let mut start32 = vec![0u32; max_cells as usize + 1];
+        let (_, st32) = reference::neighbor_grid::<f32>(
+            &params, &w.view(), &mut cell32, &mut start32, &mut order32,
+        ).unwrap();
+        prop_assert_eq!((st32.invalid, st32.inserted, st32.dims), (st64.invalid, st64.inserted, st64.dims));
+        for i in 0..n {
+            if cell32[i] != cell64[i] {
+                let p = [w.x[i], w.y[i], w.z[i]];
+                prop_assert!(near_border(&fg, geom.origin, p), "particle {} {:?}: f32 cell {} vs {}", i, p, cell32[i], cell64[i]);
+            }
+        }
+    }
+
+    /// Sampling: fast against `sample_water::<f32>` and `::<f64>` under the contract, query
+    /// counts 0..=17 (lane tails are per range, so short batches matter less than short
+    /// ranges, which the small random waters give) and larger; flags off give the same
+    /// velocity, count and weight bit for bit.
+    #[test]
+    fn sampling_matches_references(
+        r in radius(),
+        ps in water(60),
+        qs in prop_oneof![queries(17), queries(48)],
+        max_cells in prop_oneof![3 => Just(1u32 << 21), 1 => 1u32..16],
+        snap in 0usize..4,
+    ) {
+        let params = NeighborParams { max_cells, ..NeighborParams::for_radius(r) };
+        let h = params.support();
+        let w = scene(&scaled(&ps, h, snap));
+        let points = resolve(&qs, &w, h);
+        let (fast, plain) = with_grid(&params, &w, |g, _| {
+            (sample_with(g, &points, true, true), sample_with(g, &points, false, false))
+        });
+        prop_assert_eq!(fast.stats.queries, points.len());
+        let empty = (0..points.len()).filter(|&i| fast.weight[i] == 0.0).count();
+        prop_assert_eq!(fast.stats.empty, empty);
+        prop_assert_eq!(fast.stats.neighbors, fast.count.iter().map(|&c| c as usize).sum::<usize>());
+        for (i, &p) in points.iter().enumerate() {
+            let f = fast.get(i);
+            let t = truth(&params, &w, p);
+            let r32 = reference::sample_water::<f32>(&params, &w.view(), p);
+            let r64 = reference::sample_water::<f64>(&params, &w.view(), p);
+            assert_contract(&params, &t, &f, &r32, &format!("query {i} {p:?} vs f32"));
+            assert_contract(&params, &t, &f, &r64, &format!("query {i} {p:?} vs f64"));
+            let q = plain.get(i);
+            prop_assert_eq!((q.vel.map(f32::to_bits), q.count, q.weight.to_bits()),
+                (f.vel.map(f32::to_bits), f.count, f.weight.to_bits()));
+            prop_assert_eq!(q.vorticity, [0.0; 3]);
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Fields in a lattice
+
+/// A cubic lattice of spacing 2r with `n` particles per side from the origin, velocity `v(x)`.
+fn lattice(r: f32, n: usize, v: impl Fn([f64; 3]) -> [f64; 3]) -> Scene {
+    let mut ps = Vec::new();
+    for k in 0..n {
+        for j in 0..n {
+            for i in 0..n {
+                let p = [i, j, k].map(|c| c as f32 * 2.0 * r);
+                ps.push((p, v(f64s(p)).map(|c| c as f32)));
+            }
+        }
+    }
+    scene(&ps)
+}
+
+/// `m` deterministic points in the cube [lo, hi]³ (a fixed low-discrepancy sequence).
+fn interior_points(m: usize, lo: f32, hi: f32) -> Vec<[f32; 3]> {
+    let frac = |x: f64| x - x.floor();
+    (0..m)
+        .map(|k| {
+            let k = k as f64 + 0.5;
+            [0.618_033_988_7, 0.754_877_666_2, 0.569_840_290_9]
+                .map(|a| lo + (hi - lo) * frac(k * a) as f32)
+        })
+        .collect()
+}
+
+#[test]
+fn constant_field_is_reproduced() {
+    // Random positions (not a lattice): Σŵv/Σŵ = v up to rounding, 2⁻²⁰·(1 + n)·|v|.
+    let v = [1.5f32, -2.0, 0.25];
+    let mut ps = Vec::new();
+    for p in interior_points(500, 0.0, 1.0) {
+        ps.push((p, v));
+    }
+    let w = scene(&ps);
+    let params = NeighborParams::for_radius(0.05);
+    let pts = interior_points(300, -0.4, 1.4);
+    let s = sample_fast(&params, &w, &pts);
+    let mut worst = 0f64;
+    for i in 0..pts.len() {
+        let f = s.get(i);
+        if f.weight == 0.0 {
+            continue;
+        }
+        for (got, want) in f.vel.into_iter().zip(v) {
+            let err = (got - want).abs() as f64;
+            worst = worst.max(err / (1.0 + f.count as f64));
+            assert!(err <= 2f64.powi(-20) * (1.0 + f.count as f64) * 2.0, "query {i}: {f:?}");
+        }
+        // Curl and rotation of a constant field vanish (cancellation in the one-pass sums).
+        assert!(norm(f64s(f.vorticity)) <= 1e-4 * 2.0 / params.support() as f64, "{f:?}");
+        assert!(norm(f64s(f.omega_l)) <= 1e-2, "{f:?}");
+    }
+    assert!(s.stats.empty < pts.len() && s.stats.empty > 0, "{:?}", s.stats);
+    eprintln!("constant field: worst |Δv|/(1+n) = {worst:e}");
+}
+
+/// Largest error over the interior points (at least h_k from the lattice boundary) of a
+/// lattice of `n`³ particles, spacing 2r, r = 0.05.
+fn lattice_error(
+    v: impl Fn([f64; 3]) -> [f64; 3],
+    err: impl Fn(&WaterSample, [f64; 3]) -> f64,
+) -> f64 {
+    let (r, n) = (0.05f32, 14);
+    let w = lattice(r, n, v);
+    let params = NeighborParams::for_radius(r);
+    let h = params.support();
+    let pts = interior_points(400, h, (n - 1) as f32 * 2.0 * r - h);
+    let s = sample_fast(&params, &w, &pts);
+    assert_eq!(s.stats.empty, 0);
+    (0..pts.len()).map(|i| err(&s.get(i), f64s(pts[i]))).fold(0.0, f64::max)
+}
+
+#[test]
+fn linear_field_inside_a_lattice() {
+    // v = a + B x: the normalised interpolation gives a + B x̄_w, off by B (x̄_w − x); in a
+    // full lattice neighbourhood |x̄_w − x| ≤ 0.06·h_k, so |Δv| ≤ 0.06·‖B‖·h_k (stated).
+    let b = [[0.3, -1.2, 0.5], [2.0, 0.1, -0.7], [-0.4, 0.9, 1.1]];
+    let field = move |x: [f64; 3]| {
+        [0, 1, 2].map(|k| 0.5 * k as f64 - 1.0 + b[k][0] * x[0] + b[k][1] * x[1] + b[k][2] * x[2])
+    };
+    let bnorm = b.iter().flatten().map(|c: &f64| c * c).sum::<f64>().sqrt();
+    let h = 0.2;
+    let worst = lattice_error(field, |s, x| {
+        let want = field(x);
+        norm([0, 1, 2].map(|a| s.vel[a] as f64 - want[a]))
+    });
+    eprintln!("linear field: worst |Δv| = {:.4}·‖B‖·h_k", worst / (bnorm * h));
+    assert!(worst <= 0.06 * bnorm * h, "worst {worst:e}");
+}
+
+const OMEGA: [f64; 3] = [0.7, -1.3, 0.4];
+
+fn rigid(x: [f64; 3]) -> [f64; 3] {
+    // Ω × (x − c) about the lattice centre, plus a drift.
+    let c = 0.65;
+    let d = x.map(|v| v - c);
+    [
+        OMEGA[1] * d[2] - OMEGA[2] * d[1] + 0.3,
+        OMEGA[2] * d[0] - OMEGA[0] * d[2],
+        OMEGA[0] * d[1] - OMEGA[1] * d[0] - 0.2,
+    ]
+}
+
+#[test]
+fn vorticity_of_a_rigid_rotation_is_twice_omega() {
+    // SPH curl with V = (2r)³ on a lattice of spacing 2r: within 6 % of 2Ω (stated).
+    let worst = lattice_error(rigid, |s, _| {
+        norm([0, 1, 2].map(|a| s.vorticity[a] as f64 - 2.0 * OMEGA[a])) / (2.0 * norm(OMEGA))
+    });
+    eprintln!("rigid rotation: worst |ω − 2Ω|/|2Ω| = {worst:.4}");
+    assert!(worst <= 0.06, "worst relative error {worst}");
+}
+
+#[test]
+fn angular_momentum_of_a_rigid_rotation_is_omega() {
+    // Inertia tensor form: exact for a rigid rotation up to the ε·h² regularisation
+    // (bias ≤ 1e-4·h²/λ_min(I) ≈ 1e-3) and rounding: within 1 % of Ω (stated).
+    let worst = lattice_error(rigid, |s, _| {
+        norm([0, 1, 2].map(|a| s.omega_l[a] as f64 - OMEGA[a])) / norm(OMEGA)
+    });
+    eprintln!("rigid rotation: worst |ω_L − Ω|/|Ω| = {worst:.5}");
+    assert!(worst <= 0.01, "worst relative error {worst}");
+}
+
+#[test]
+fn angular_momentum_near_the_surface_is_omega_too() {
+    // Half-space neighbourhoods (queries on the lattice's top face): the tensor still gives Ω.
+    let (r, n) = (0.05f32, 10);
+    let w = lattice(r, n, rigid);
+    let params = NeighborParams::for_radius(r);
+    let top = (n - 1) as f32 * 2.0 * r;
+    let pts: Vec<[f32; 3]> =
+        interior_points(100, 0.25, 0.6).into_iter().map(|p| [p[0], p[1], top]).collect();
+    let s = sample_fast(&params, &w, &pts);
+    for i in 0..pts.len() {
+        let e = norm([0, 1, 2].map(|a| s.omega[a][i] as f64 - OMEGA[a])) / norm(OMEGA);
+        assert!(e <= 0.01, "query {i}: relative error {e}");
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Fallback, clamp, errors
+
+#[test]
+fn points_outside_every_neighbourhood_get_the_fallback() {
+    let w = lattice(0.05, 4, rigid);
+    let params = NeighborParams::for_radius(0.05);
+    let pts = [
+        [10.0, 0.0, 0.0],
+        [-1e30, 0.0, 0.0],
+        [f32::NAN, 0.0, 0.0],
+        [0.0, f32::INFINITY, 0.0],
+        [0.15, 0.15, 0.15 + 0.2 + 0.3],
+        [0.15, 0.15, 0.15],
+    ];
+    let s = sample_fast(&params, &w, &pts);
+    for i in 0..5 {
+        let f = s.get(i);
+        assert_eq!(f, WaterSample::default(), "query {i}");
+    }
+    assert!(s.get(5).weight > 0.0 && s.get(5).count > 0);
+    assert_eq!(s.stats.empty, 5);
+    // Empty water, and water that is all invalid.
+    for water in [
+        scene(&[]),
+        scene(&[([f32::NAN, 0.0, 0.0], [0.0; 3]), ([0.0; 3], [f32::INFINITY, 0.0, 0.0])]),
+    ] {
+        let (stats, s) = with_grid(&params, &water, |g, st| (st, sample_with(g, &pts, true, true)));
+        assert_eq!((stats.inserted, stats.invalid, stats.dims), (0, water.len(), [1, 1, 1]));
+        assert!((0..pts.len()).all(|i| s.get(i) == WaterSample::default()));
+    }
+}
+
+#[test]
+fn max_cell_clamp_gives_the_same_samples() {
+    // An outlier far away makes the box huge: with a small max_cells the cells grow (flagged);
+    // counts are identical (same per-pair distance test) and velocities agree to the
+    // summation-order bound.
+    let mut w = lattice(0.05, 8, rigid);
+    w.push([20.0, -10.0, 5.0], [1.0, 2.0, 3.0], [0.0; 3], 0.0);
+    let pts = interior_points(200, -0.1, 0.8);
+    let base = NeighborParams::for_radius(0.05);
+    let free = sample_fast(&base, &w, &pts);
+    let fs = with_grid(&base, &w, |_, st| st);
+    assert!(!fs.grown);
+    for max_cells in [1u32, 7, 1000] {
+        let p = NeighborParams { max_cells, ..base };
+        let st = with_grid(&p, &w, |_, st| st);
+        assert!(st.grown && st.dims.iter().product::<u32>() <= max_cells, "{st:?}");
+        let s = sample_fast(&p, &w, &pts);
+        assert_eq!(s.count, free.count, "max_cells {max_cells}");
+        assert_eq!(s.stats.neighbors, free.stats.neighbors);
+        assert!(s.stats.candidates >= free.stats.candidates);
+        for i in 0..pts.len() {
+            let (a, b) = (s.get(i), free.get(i));
+            let tol =
+                2f32.powi(-18) * (1.0 + a.count as f32) * (1.0 + 1.0 / a.weight.max(1e-30)) * 2.0;
+            for k in 0..3 {
+                assert!(
+                    (a.vel[k] - b.vel[k]).abs() <= tol,
+                    "max_cells {max_cells} query {i}: {a:?} {b:?}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn bad_parameters_and_buffers_are_named() {
+    let w = lattice(0.05, 2, rigid);
+    let p = NeighborParams::for_radius(0.05);
+    let named = |q: NeighborParams, name: &str| {
+        let layout = GridLayout::new(w.len(), 4);
+        let (mut u, mut v) = (vec![0u32; layout.u32s()], vec![0f32; layout.f32s()]);
+        let bufs = NeighborBuffers::carve(layout, &mut u, &mut v).unwrap();
+        let e = NeighborGrid::build(&q, &w.view(), bufs).map(|_| ()).unwrap_err();
+        assert!(matches!(e, Error::InvalidParam { name: n, .. } if n == name), "{name}: {e:?}");
+    };
+    named(NeighborParams { particle_radius: f32::NAN, ..p }, "particle_radius");
+    named(NeighborParams { support_factor: 0.0, ..p }, "support_factor");
+    named(NeighborParams { particle_radius: 1e-9, ..p }, "support_factor·particle_radius");
+    named(NeighborParams { max_cells: 0, ..p }, "max_cells");
+    named(NeighborParams { particle_volume: -1.0, ..p }, "particle_volume");
+    named(NeighborParams { angular_regularisation: 0.0, ..p }, "angular_regularisation");
+    // Buffers for fewer particles or fewer cells than needed.
+    let layout = GridLayout::new(w.len() - 1, p.max_cells);
+    let (mut u, mut v) = (vec![0u32; layout.u32s()], vec![0f32; layout.f32s()]);
+    let bufs = NeighborBuffers::carve(layout, &mut u, &mut v).unwrap();
+    let e = NeighborGrid::build(&p, &w.view(), bufs).map(|_| ()).unwrap_err();
+    assert!(matches!(e, Error::BufferTooSmall { .. }), "{e:?}");
+    let layout = GridLayout::new(w.len(), 4);
+    let (mut u, mut v) = (vec![0u32; layout.u32s() - 1], vec![0f32; layout.f32s()]);
+    assert!(NeighborBuffers::carve(layout, &mut u, &mut v).is_err());
+    assert_eq!(GridLayout::new(10, 100).u32s(), 101 + 20);
+    assert_eq!(GridLayout::new(10, 100).f32s(), 6 * (10 + PAD));
+    // Output columns of the wrong length.
+    with_grid(&p, &w, |g, _| {
+        let (x, mut v, mut c, mut wt) = ([0f32; 2], [[0f32; 2]; 3], [0u32; 1], [0f32; 2]);
+        let [a, b, d] = &mut v;
+        let mut out = SamplesMut {
+            vel: [a, b, d],
+            count: &mut c,
+            weight: &mut wt,
+            vorticity: None,
+            angular: None,
+        };
+        let e = g.sample([&x, &x, &x], &mut out).unwrap_err();
+        assert_eq!(e, Error::LengthMismatch { column: "count", expected: 2, got: 1 });
+    });
+}
