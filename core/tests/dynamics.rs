@@ -93,6 +93,18 @@ impl Sheet {
     }
 }
 
+/// Advection inputs with only the water velocity and the maps.
+fn plain_input<'a>(water_vel: [&'a [f32]; 3], maps: froth_core::Maps<'a>) -> AdvectInput<'a> {
+    AdvectInput {
+        water_vel,
+        vorticity: None,
+        vorticity_gradient: None,
+        angular_velocity: None,
+        maps,
+        shape: None,
+    }
+}
+
 fn kind_of(k: u8) -> FoamKind {
     FoamKind::from_u8(k % 3).unwrap()
 }
@@ -393,14 +405,7 @@ fn spray_is_exactly_ballistic_and_surface_foam_follows_the_flow() {
     };
     let s0 = FoamParticle { kind: FoamKind::Surface, pos: [0.3, 0.9, 0.2], ..p0 };
     let water = [vec![0.5f32; 2], vec![0.0; 2], vec![-0.5; 2]];
-    let input = AdvectInput {
-        water_vel: refs(&water),
-        vorticity: None,
-        vorticity_gradient: None,
-        angular_velocity: None,
-        maps: ws.maps(),
-        shape: None,
-    };
+    let input = plain_input(refs(&water), ws.maps());
     let mut f = foam_of(&[p0, s0]);
     let (dt, frames) = (0.02f32, 50);
     for frame in 0..frames {
@@ -441,14 +446,7 @@ fn surface_diffusion_has_the_stated_variance() {
         })
         .collect();
     let zero = [vec![0.0f32; n], vec![0.0; n], vec![0.0; n]];
-    let input = AdvectInput {
-        water_vel: refs(&zero),
-        vorticity: None,
-        vorticity_gradient: None,
-        angular_velocity: None,
-        maps: ws.maps(),
-        shape: None,
-    };
+    let input = plain_input(refs(&zero), ws.maps());
     let mut f = foam_of(&parts);
     let dt = 0.05f32;
     advect(&cam, &params, 1.0, 3, dt, &input, &mut f.pool(n).live_mut()).unwrap();
@@ -483,14 +481,7 @@ fn position_correction_pulls_wave_foam_toward_the_visible_surface() {
         })
         .collect();
     let zero = [vec![0.0f32; 20], vec![0.0; 20], vec![0.0; 20]];
-    let input = AdvectInput {
-        water_vel: refs(&zero),
-        vorticity: None,
-        vorticity_gradient: None,
-        angular_velocity: None,
-        maps: ws.maps(),
-        shape: None,
-    };
+    let input = plain_input(refs(&zero), ws.maps());
     let depth_gap = |f: &mut Foam| -> f64 {
         let pool = f.pool(20);
         let v = pool.view();
@@ -580,14 +571,7 @@ fn bad_dt_and_short_columns_are_typed_errors() {
     let cam = sheet.camera;
     let ws = sheet.ws();
     let zero = [vec![0.0f32; 1], vec![0.0; 1], vec![0.0; 1]];
-    let input = AdvectInput {
-        water_vel: refs(&zero),
-        vorticity: None,
-        vorticity_gradient: None,
-        angular_velocity: None,
-        maps: ws.maps(),
-        shape: None,
-    };
+    let input = plain_input(refs(&zero), ws.maps());
     let p = FoamParticle {
         pos: [0.0; 3],
         vel: [0.0; 3],
