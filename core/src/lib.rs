@@ -90,4 +90,4 @@ pub use source::{
 };
 pub use splat::{SplatConsts, SplatStats};
 pub use water::{AccelSource, WaterView};
-pub use workspace::{Layout, Projected, ProjectedMut, Workspace, WorkspaceParts};
+pub use workspace::{DynamicsStats, Layout, Projected, ProjectedMut, Workspace, WorkspaceParts};

@@ -8,11 +8,18 @@
 //! in the [`Workspace`] value, so a caller that keeps the block can drop the view and carve it
 //! again each frame with [`Workspace::resume`] (which checks the live foam, O(foam)).
 
+use crate::advect::{AdvectInput, AdvectStats, SurfaceShape};
 use crate::camera::Camera;
+use crate::classify::{ClassifyInput, ClassifyStats};
 use crate::curvature::{CurvatureMut, CurvatureStats};
 use crate::error::{Error, Result};
-use crate::foam::{FoamColumns, FoamPool, FoamView};
+use crate::foam::{FoamColumns, FoamKind, FoamPool, FoamView};
 use crate::grid::{Maps, MapsMut, ScreenGrid};
+use crate::lifetime::{Domain, LifetimeStats};
+use crate::neighbors::{
+    AngularMut, GridLayout, GridStats, NeighborBuffers, NeighborGrid, NeighborParams, SampleStats,
+    SamplesMut,
+};
 use crate::params::{Capacities, Params};
 use crate::project::ProjectStats;
 use crate::source::{
@@ -65,10 +72,21 @@ enum Count {
     TileWords,
     Triangles,
     Foam,
+    GridU32,
+    GridF32,
 }
 
+/// Most cells of the workspace's neighbour grid ([`NeighborParams::max_cells`]): twice the
+/// water capacity within [4096, 2²¹] (a larger box grows the cells, which stays exact).
+fn grid_cells(water: usize) -> u32 {
+    (2 * water).clamp(4096, 1 << 21) as u32
+}
+/// f32 columns per foam particle of the neighbour samples: water velocity (3), kernel weight,
+/// angular velocity ω_L (3) and centre offset (3).
+const SAMPLE_COLUMNS: usize = 10;
+
 /// Every region in carving order: name, length unit, elements per unit, bytes per element.
-const REGIONS: [(&str, Count, usize, usize); 26] = [
+const REGIONS: [(&str, Count, usize, usize); 30] = [
     ("header", Count::Header, 1, 8),
     ("projected.xp", Count::Water, 1, 4),
     ("projected.yp", Count::Water, 1, 4),
@@ -94,6 +112,10 @@ const REGIONS: [(&str, Count, usize, usize); 26] = [
     ("foam.f32", Count::Foam, 8, 4),
     ("foam.kind", Count::Foam, 1, 1),
     ("foam.id", Count::Foam, 1, 4),
+    ("neighbors.u32", Count::GridU32, 1, 4),
+    ("neighbors.f32", Count::GridF32, 1, 4),
+    ("samples.f32", Count::Foam, SAMPLE_COLUMNS, 4),
+    ("samples.count", Count::Foam, 1, 4),
     ("end", Count::Header, 0, 1),
 ];
 
@@ -113,9 +135,17 @@ impl Layout {
                 Count::TileWords => self.grid.tile_words(),
                 Count::Triangles => self.capacities.triangles,
                 Count::Foam => self.capacities.foam,
+                Count::GridU32 => self.grid_layout().map_or(0, |g| g.u32s()),
+                Count::GridF32 => self.grid_layout().map_or(0, |g| g.f32s()),
             };
             Region { name, len: unit * per, elem }
         })
+    }
+
+    /// The neighbour grid's buffer sizes, `None` without foam capacity (no grid is carved).
+    pub fn grid_layout(&self) -> Option<GridLayout> {
+        (self.capacities.foam > 0)
+            .then(|| GridLayout::new(self.capacities.water, grid_cells(self.capacities.water)))
     }
 
     /// A fingerprint of the layout, stored in the header so [`Workspace::resume`] can tell a
@@ -296,6 +326,30 @@ pub struct Workspace<'a> {
     candidates: CandidateMut<'a>,
     triangles: TrianglesMut<'a>,
     foam: FoamPool<'a>,
+    grid_u32: &'a mut [u32],
+    grid_f32: &'a mut [f32],
+    samples: &'a mut [f32],
+    sample_count: &'a mut [u32],
+}
+
+/// What [`Workspace::dynamics`] did (METHOD §7–9, §11).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct DynamicsStats {
+    /// No foam was alive: nothing ran.
+    pub skipped: bool,
+    /// Whether the curvature map was computed for the wave-foam force (α_κ > 0 and wave foam
+    /// alive).
+    pub curvature: bool,
+    /// The neighbour grid.
+    pub grid: GridStats,
+    /// Water sampling at the foam.
+    pub samples: SampleStats,
+    /// Classification.
+    pub classify: ClassifyStats,
+    /// Advection.
+    pub advect: AdvectStats,
+    /// Lifetime.
+    pub lifetime: LifetimeStats,
 }
 
 impl<'a> Workspace<'a> {
@@ -364,6 +418,10 @@ impl<'a> Workspace<'a> {
         let foam_f32 = c.take::<f32>(next())?;
         let foam_kind = c.take::<u8>(next())?;
         let foam_id = c.take::<u32>(next())?;
+        let grid_u32 = c.take::<u32>(next())?;
+        let grid_f32 = c.take::<f32>(next())?;
+        let samples = c.take::<f32>(next())?;
+        let sample_count = c.take::<u32>(next())?;
         debug_assert_eq!(next().name, "end");
         let grid = layout.grid;
         let (n_tri, n_foam, next_id) = (
@@ -402,6 +460,10 @@ impl<'a> Workspace<'a> {
             candidates: CandidateMut::resume(grid, mask, mask_tiles)?,
             triangles: TrianglesMut::resume(tri_f32, tri_id, n_tri)?,
             foam,
+            grid_u32,
+            grid_f32,
+            samples,
+            sample_count,
         })
     }
 
@@ -526,6 +588,96 @@ impl<'a> Workspace<'a> {
         self.header[H_FOAM_LEN] = self.foam.len() as u64;
         self.header[H_FOAM_NEXT_ID] = self.foam.next_id() as u64;
         Ok((cs, result?))
+    }
+}
+
+impl Workspace<'_> {
+    /// Moves the live foam one frame of `dt` seconds through `water` (METHOD §7–9, §11): the
+    /// neighbour grid over the water, the water velocity and neighbour count at every foam
+    /// particle, classification, advection per type (with the curvature force when α_κ > 0
+    /// and wave foam is alive, and the angular-momentum term when α_L > 0), then ageing and
+    /// deletion of the dead and of foam outside `domain`. Nothing runs when no foam is alive.
+    /// The vorticity-confinement term needs ∇|ω|, which no stage provides yet, so it is off.
+    pub fn dynamics(
+        &mut self,
+        camera: &Camera,
+        params: &Params,
+        water: &WaterView,
+        frame: u64,
+        dt: f32,
+        domain: &Domain,
+    ) -> Result<DynamicsStats> {
+        self.check(&camera.grid(), water.len())?;
+        if self.foam.is_empty() {
+            return Ok(DynamicsStats { skipped: true, ..DynamicsStats::default() });
+        }
+        let Some(grid_layout) = self.layout.grid_layout() else {
+            return Ok(DynamicsStats { skipped: true, ..DynamicsStats::default() });
+        };
+        let np = NeighborParams {
+            max_cells: grid_layout.max_cells as u32,
+            ..NeighborParams::for_radius(params.particle_radius)
+        };
+        let bufs = NeighborBuffers::carve(grid_layout, self.grid_u32, self.grid_f32)?;
+        let (grid, grid_stats) = NeighborGrid::build(&np, water, bufs)?;
+        let n = self.foam.len();
+        let cap = self.layout.capacities.foam;
+        let mut cols = self.samples.chunks_exact_mut(cap).map(|c| &mut c[..n]);
+        let mut col = || cols.next().expect("SAMPLE_COLUMNS columns");
+        let (vx, vy, vz, weight) = (col(), col(), col(), col());
+        let angular = (params.angular_momentum > 0.0).then(|| AngularMut {
+            omega: [col(), col(), col()],
+            centre_offset: [col(), col(), col()],
+        });
+        let count = &mut self.sample_count[..n];
+        let view = self.foam.view();
+        let mut out = SamplesMut { vel: [vx, vy, vz], count, weight, vorticity: None, angular };
+        let samples = grid.sample([view.x, view.y, view.z], &mut out)?;
+        let SamplesMut { vel: [vx, vy, vz], count, angular, .. } = out;
+        let water_vel = [&*vx, &*vy, &*vz];
+        let u = crate::classify::speed_scale(params, water);
+        let cols = self.foam.live_mut();
+        let input =
+            ClassifyInput { water_vel, neighbors: count, foam_vel: [cols.vx, cols.vy, cols.vz] };
+        let classify = crate::classify::classify(params, u, &input, cols.kind)?;
+        let maps = self.maps.as_maps();
+        let wave_alive = classify.by_kind[FoamKind::Wave as usize] > 0;
+        let curvature = params.curvature_force > 0.0 && wave_alive;
+        if curvature {
+            crate::curvature::curvature(camera, params, &maps, &mut self.curvature)?;
+        }
+        let shape = curvature.then_some(SurfaceShape {
+            curvature: &*self.curvature.curvature,
+            normal: [
+                &*self.curvature.normal_x,
+                &*self.curvature.normal_y,
+                &*self.curvature.normal_z,
+            ],
+        });
+        let input = AdvectInput {
+            water_vel,
+            vorticity: None,
+            vorticity_gradient: None,
+            angular_velocity: angular.map(|a| {
+                let [x, y, z] = a.omega;
+                [&*x, &*y, &*z]
+            }),
+            maps,
+            shape,
+        };
+        let advect =
+            crate::advect::advect(camera, params, u, frame, dt, &input, &mut self.foam.live_mut())?;
+        let lifetime = crate::lifetime::age(params, dt, domain, &mut self.foam)?;
+        self.header[H_FOAM_LEN] = self.foam.len() as u64;
+        Ok(DynamicsStats {
+            skipped: false,
+            curvature,
+            grid: grid_stats,
+            samples,
+            classify,
+            advect,
+            lifetime,
+        })
     }
 }
 

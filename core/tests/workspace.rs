@@ -146,3 +146,40 @@ fn frame_state_survives_resume_and_ids_keep_counting() {
     let bytes: &mut [u8] = bytemuck::cast_slice_mut(&mut block);
     assert!(Workspace::resume(layout, bytes).unwrap().foam().is_empty());
 }
+
+#[test]
+fn dynamics_moves_ages_and_removes_foam_and_skips_when_none_is_alive() {
+    let (cam, s) = (camera(), scene());
+    let params = Params { lifetime_min: 0.05, lifetime_max: 0.1, ..Params::for_radius(0.05) };
+    let n = s.x.len();
+    let water =
+        WaterView::new([&s.x, &s.y, &s.z], [&s.v, &s.v, &s.v], AccelSource::Magnitude(&s.dv))
+            .unwrap();
+    let layout = Layout::new(cam.grid(), Capacities { water: n, triangles: 50_000, foam: 50_000 });
+    let mut block = vec![0u64; layout.bytes().div_ceil(8)];
+    let mut ws = Workspace::from_pod(layout, &mut block).unwrap();
+    let domain = froth_core::lifetime::Domain { min: [-5.0; 3], max: [5.0; 3] };
+    ws.project_and_splat(&cam, &params, &water).unwrap();
+    let none = ws.dynamics(&cam, &params, &water, 0, 0.01, &domain).unwrap();
+    assert!(none.skipped, "no foam alive: nothing runs");
+    let emitted = ws.sources(&cam, &params, 1, None, false).unwrap().1.emit.emitted;
+    assert!(emitted > 100);
+    let before: Vec<f32> = ws.foam().x.to_vec();
+    let d = ws.dynamics(&cam, &params, &water, 1, 0.01, &domain).unwrap();
+    assert!(!d.skipped);
+    assert_eq!(d.grid.inserted, n);
+    assert_eq!(d.samples.queries, emitted);
+    assert!(d.samples.empty < emitted / 10, "foam sits in the water: {d:?}");
+    assert_eq!(d.classify.by_kind.iter().sum::<usize>(), emitted);
+    let foam = ws.foam();
+    assert_eq!(foam.len(), emitted, "nothing died in 0.01 s");
+    assert!(foam.x.iter().zip(&before).any(|(a, b)| a != b), "foam moved");
+    assert!(foam.age.iter().all(|&a| a == 0.01));
+    // Lifetimes are at most 0.1 s: ten more frames of 0.01 s remove every particle.
+    for frame in 2..14 {
+        ws.dynamics(&cam, &params, &water, frame, 0.01, &domain).unwrap();
+    }
+    assert!(ws.foam().is_empty());
+    let bytes: &mut [u8] = bytemuck::cast_slice_mut(&mut block);
+    assert!(Workspace::resume(layout, bytes).unwrap().foam().is_empty(), "the header follows");
+}

@@ -5,7 +5,10 @@ use crate::par::{ProjectSplat, StageTimes};
 use crate::picture;
 use crate::scene::{Scene, SceneConfig};
 use crate::{OwnedWorkspace, WaterFrame};
-use froth_core::{Capacities, Params, ProjectStats, SourceStats, SplatStats};
+use froth_core::lifetime::Domain;
+use froth_core::{
+    Capacities, DynamicsStats, FoamKind, Params, ProjectStats, SourceStats, SplatStats,
+};
 use std::io::Write;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -54,13 +57,15 @@ pub struct FrameTimes {
     /// Curvature (on picture frames) and the source stages: mask, marching squares,
     /// back-projection, emission.
     pub sources: Duration,
+    /// Neighbour grid, water sampling, classification, advection and lifetime.
+    pub dynamics: Duration,
 }
 
 impl FrameTimes {
     /// Sum of every stage.
     pub fn total(&self) -> Duration {
         let p = &self.project_splat;
-        p.project + p.bin + p.splat + self.sources
+        p.project + p.bin + p.splat + self.sources + self.dynamics
     }
 
     fn add(&mut self, o: &FrameTimes) {
@@ -68,6 +73,7 @@ impl FrameTimes {
         self.project_splat.bin += o.project_splat.bin;
         self.project_splat.splat += o.project_splat.splat;
         self.sources += o.sources;
+        self.dynamics += o.dynamics;
     }
 }
 
@@ -82,6 +88,10 @@ pub struct FrameReport {
     pub splat: SplatStats,
     /// Source counts: candidates, triangles, emitted foam.
     pub sources: SourceStats,
+    /// Foam dynamics: classification, advection, deaths.
+    pub dynamics: DynamicsStats,
+    /// Foam alive at the end of the frame.
+    pub alive: usize,
     /// Wall time per stage.
     pub times: FrameTimes,
 }
@@ -91,9 +101,11 @@ impl FrameReport {
     pub fn summary(&self) -> String {
         let ms = |d: Duration| d.as_secs_f64() * 1e3;
         let (s, t) = (&self.sources, &self.times.project_splat);
+        let k = &self.dynamics.classify.by_kind;
         format!(
             "frame {:4}: {} in, {} culled, {} nodes touched in {} tiles, {} candidates, {} triangles, \
-             {} foam emitted ({} dropped); project {:.2} ms, bin {:.2} ms, splat {:.2} ms, sources {:.2} ms",
+             {} foam emitted ({} dropped), {} alive ({} wave, {} surface, {} spray); \
+             project {:.2} ms, bin {:.2} ms, splat {:.2} ms, sources {:.2} ms, dynamics {:.2} ms",
             self.frame,
             self.project.input,
             self.project.culled(),
@@ -103,10 +115,15 @@ impl FrameReport {
             s.march.stored,
             s.emit.emitted,
             s.emit.dropped(),
+            self.alive,
+            k[FoamKind::Wave as usize],
+            k[FoamKind::Surface as usize],
+            k[FoamKind::Spray as usize],
             ms(t.project),
             ms(t.bin),
             ms(t.splat),
             ms(self.times.sources),
+            ms(self.times.dynamics),
         )
     }
 }
@@ -133,13 +150,19 @@ pub const DEMO_TRIANGLES: usize = 1 << 19;
 /// Foam particles the demo's workspace holds.
 pub const DEMO_FOAM: usize = 1 << 20;
 
+/// The box foam must stay in: the scene's water with a 1 m margin, up to 5 m above rest level.
+fn scene_domain(c: &SceneConfig) -> Domain {
+    let (hx, hz) = (0.5 * c.domain[0] + 1.0, 0.5 * c.domain[1] + 1.0);
+    Domain { min: [-hx, -c.depth - 1.0, -hz], max: [hx, 5.0, hz] }
+}
+
 /// Runs the built-in scene for `opts.frames` frames. Every frame it projects and splats the
 /// water (threaded), then runs the source stages (METHOD §2–6) and writes one `stats.csv`
 /// row; every `picture_every` frames it writes `depth_NNNN.png` (with the frame's foam drawn
 /// on it), `accel_NNNN.png`, `sources_NNNN.png` (candidates coloured by curvature) and the
-/// frame's foam as `foam_NNNN.ply`. `on_frame` sees each frame's report (the CLI prints it and
-/// advances its progress bar). Until lifetime and advection land, foam lives for the frame it
-/// is born in: the pool is emptied at the start of every frame.
+/// live foam as `foam_NNNN.ply`. Foam lives across frames: after emission it is classified,
+/// advected and aged (METHOD §7–11) inside the scene's domain. `on_frame` sees each frame's
+/// report (the CLI prints it and advances its progress bar).
 pub fn run_demo(opts: &DemoOptions, mut on_frame: impl FnMut(&FrameReport)) -> Result<DemoSummary> {
     if opts.frames == 0 {
         return Err(Error::Setting { name: "frames", message: "must be at least 1".into() });
@@ -151,6 +174,8 @@ pub fn run_demo(opts: &DemoOptions, mut on_frame: impl FnMut(&FrameReport)) -> R
     let camera = scene.default_camera(opts.width, opts.height, opts.spacing)?;
     let caps = Capacities { water: opts.particles, triangles: DEMO_TRIANGLES, foam: DEMO_FOAM };
     let mut owned = OwnedWorkspace::for_camera(&camera, caps)?;
+    let dt = scene.config().frame_dt;
+    let domain = scene_domain(scene.config());
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(opts.threads)
         .build()
@@ -164,7 +189,7 @@ pub fn run_demo(opts: &DemoOptions, mut on_frame: impl FnMut(&FrameReport)) -> R
         csv,
         "frame,particles,kept,invalid,behind,degenerate,outside,node_hits,node_writes,tiles_occupied,\
          candidates,triangles,triangles_rejected,triangles_overflowed,foam_requested,foam_emitted,foam_dropped,\
-         project_ms,bin_ms,splat_ms,sources_ms"
+         foam_alive,wave,surface,spray,died,left_domain,project_ms,bin_ms,splat_ms,sources_ms,dynamics_ms"
     )
     .map_err(io)?;
     let mut driver = ProjectSplat::new();
@@ -177,15 +202,18 @@ pub fn run_demo(opts: &DemoOptions, mut on_frame: impl FnMut(&FrameReport)) -> R
         let view = water.view()?;
         let (project, splat) = pool.install(|| driver.run(&mut ws, &camera, &params, &view))?;
         let t0 = Instant::now();
-        ws.clear_foam();
         let (_, sources) = ws.sources(&camera, &params, frame as u64, None, pictures)?;
-        let times = FrameTimes { project_splat: driver.times, sources: t0.elapsed() };
-        let report = FrameReport { frame, project, splat, sources, times };
+        let t1 = Instant::now();
+        let dynamics = ws.dynamics(&camera, &params, &view, frame as u64, dt, &domain)?;
+        let times =
+            FrameTimes { project_splat: driver.times, sources: t1 - t0, dynamics: t1.elapsed() };
+        let alive = ws.foam().len();
+        let report = FrameReport { frame, project, splat, sources, dynamics, alive, times };
         let (p, t, s) = (&project, &times.project_splat, &sources);
         let ms = |d: Duration| d.as_secs_f64() * 1e3;
         writeln!(
             csv,
-            "{frame},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.4},{:.4},{:.4},{:.4}",
+            "{frame},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.4},{:.4},{:.4},{:.4},{:.4}",
             p.input,
             p.kept,
             p.invalid,
@@ -202,10 +230,17 @@ pub fn run_demo(opts: &DemoOptions, mut on_frame: impl FnMut(&FrameReport)) -> R
             s.emit.requested,
             s.emit.emitted,
             s.emit.dropped(),
+            alive,
+            dynamics.classify.by_kind[FoamKind::Wave as usize],
+            dynamics.classify.by_kind[FoamKind::Surface as usize],
+            dynamics.classify.by_kind[FoamKind::Spray as usize],
+            dynamics.lifetime.died.iter().sum::<usize>(),
+            dynamics.lifetime.left_domain,
             ms(t.project),
             ms(t.bin),
             ms(t.splat),
             ms(times.sources),
+            ms(times.dynamics),
         )
         .map_err(io)?;
         summary.times.add(&times);

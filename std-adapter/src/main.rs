@@ -83,7 +83,8 @@ fn main() -> ExitCode {
             let t = &s.times.project_splat;
             println!(
                 "{} frames, {} foam emitted, {} pictures and {} foam files in {}, workspace {:.1} MiB; \
-                 mean per frame: project {:.2} ms, bin {:.2} ms, splat {:.2} ms, sources {:.2} ms",
+                 mean per frame: project {:.2} ms, bin {:.2} ms, splat {:.2} ms, sources {:.2} ms, \
+                 dynamics {:.2} ms",
                 s.frames,
                 s.emitted,
                 s.pictures,
@@ -93,7 +94,8 @@ fn main() -> ExitCode {
                 per(t.project),
                 per(t.bin),
                 per(t.splat),
-                per(s.times.sources)
+                per(s.times.sources),
+                per(s.times.dynamics)
             );
             ExitCode::SUCCESS
         }

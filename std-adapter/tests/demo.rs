@@ -1,6 +1,6 @@
 //! `froth demo` end to end on a small built-in scene: every promised file is written, the
-//! pictures decode at the node-grid size, stats.csv has a row per frame, and each foam file
-//! holds exactly the foam emitted that frame.
+//! pictures decode at the node-grid size, stats.csv has a row per frame, each foam file holds
+//! exactly the foam alive after that frame, and foam lives across frames.
 
 use froth::demo::{DemoOptions, run_demo};
 
@@ -23,6 +23,13 @@ fn demo_writes_pictures_foam_and_stats() {
     assert_eq!(reports.len(), 3);
     assert!(reports.iter().all(|r| r.project.kept > 10_000 && r.sources.emit.emitted > 0));
     assert_eq!(summary.emitted, reports.iter().map(|r| r.sources.emit.emitted).sum::<usize>());
+    // Lifetimes are seconds and the run is 3 frames: foam accumulates and is advected.
+    assert!(
+        reports[0].dynamics.classify.by_kind.iter().sum::<usize>()
+            == reports[0].sources.emit.emitted
+    );
+    assert!(reports[2].alive > reports[0].alive);
+    assert!(reports.iter().all(|r| r.dynamics.advect.non_finite == 0 && !r.dynamics.skipped));
 
     let csv = std::fs::read_to_string(out.join("stats.csv")).unwrap();
     assert_eq!(csv.lines().count(), 4, "header and one row per frame");
@@ -33,10 +40,10 @@ fn demo_writes_pictures_foam_and_stats() {
             assert_eq!((info.info().width, info.info().height), (161, 91), "{name}");
         }
         let ply = std::fs::read(out.join(format!("foam_{frame:04}.ply"))).unwrap();
-        let emitted = reports[frame - 1].sources.emit.emitted;
-        let header = froth::ply::foam_header(emitted);
+        let alive = reports[frame - 1].alive;
+        let header = froth::ply::foam_header(alive);
         assert!(ply.starts_with(header.as_bytes()));
-        assert_eq!(ply.len() - header.len(), emitted * 37);
+        assert_eq!(ply.len() - header.len(), alive * 37);
     }
     assert!(!out.join("depth_0002.png").exists());
     std::fs::remove_dir_all(&out).unwrap();
