@@ -1,13 +1,25 @@
-//! Project + splat throughput (METHOD §1) on the built-in scene at 1920×1080, h = 2 px:
-//! fast path on 1 and 2 threads beside `reference::<f32>`, for 10⁴, 10⁵ and 10⁶ particles.
-//! Run under default flags and under `RUSTFLAGS="-C target-cpu=x86-64-v3"`.
+//! Project + splat throughput (METHOD §1) on the built-in scene at 1920×1080, h = 2 px
+//! (`Scene::default_camera(1920, 1080, 2.0)`, frame 30), for 10⁴, 10⁵ and 10⁶ water particles:
+//! the threaded fast path (`ProjectSplat`) on 1 and 2 threads, the single-threaded core
+//! (`Workspace::project_and_splat`) and `reference::<f32>` (with its whole-map clear, which is
+//! part of a reference frame). Throughput is per particle, so criterion's `thrpt` is
+//! particles/s and time/N is ns/particle. Run under default flags and under
+//! `RUSTFLAGS="-C target-cpu=x86-64-v3"`; results and commands are in
+//! `benches/results/project_splat.md`. Flat sampling, 10 samples, 1 s warm-up and 3 s of
+//! measurement per case keep a run of the whole matrix near a minute and a half.
 
-use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use criterion::{
+    BenchmarkId, Criterion, SamplingMode, Throughput, criterion_group, criterion_main,
+};
 use froth::scene::{Scene, SceneConfig};
 use froth::{OwnedWorkspace, ProjectSplat, WaterFrame};
 use froth_core::reference::{self, RefMaps, RefProjected};
 use froth_core::{Camera, Capacities, Params};
 use std::hint::black_box;
+use std::time::Duration;
+
+/// Particle counts of the matrix.
+const COUNTS: [usize; 3] = [10_000, 100_000, 1_000_000];
 
 fn setup(n: usize) -> (Camera, Params, WaterFrame) {
     let config = SceneConfig { particles: n, ..SceneConfig::default() };
@@ -21,8 +33,11 @@ fn setup(n: usize) -> (Camera, Params, WaterFrame) {
 
 fn project_splat(c: &mut Criterion) {
     let mut g = c.benchmark_group("project_splat");
-    g.sample_size(10);
-    for n in [10_000, 100_000, 1_000_000] {
+    g.sample_size(10)
+        .sampling_mode(SamplingMode::Flat)
+        .warm_up_time(Duration::from_secs(1))
+        .measurement_time(Duration::from_secs(3));
+    for n in COUNTS {
         let (camera, params, water) = setup(n);
         let view = water.view().expect("consistent columns");
         g.throughput(Throughput::Elements(n as u64));

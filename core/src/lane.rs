@@ -7,7 +7,7 @@
 //! be bit-identical to `reference::<f32>`.
 
 use core::ops::{Add, BitAnd, BitOr, Div, Mul, Not, Sub};
-use wide::f32x8;
+use wide::{f32x4, f32x8};
 
 /// The bulk lane type of the fast path.
 #[cfg(not(feature = "force-scalar"))]
@@ -15,6 +15,13 @@ pub(crate) type Wide = f32x8;
 /// The bulk lane type of the fast path (scalar: `force-scalar` is on).
 #[cfg(feature = "force-scalar")]
 pub(crate) type Wide = f32;
+
+/// The half-width lane type, for short rows (`wide::f32x4`, or `f32` under `force-scalar`).
+#[cfg(not(feature = "force-scalar"))]
+pub(crate) type Half = f32x4;
+/// The half-width lane type (scalar: `force-scalar` is on).
+#[cfg(feature = "force-scalar")]
+pub(crate) type Half = f32;
 
 /// `WIDTH` f32 values processed together; see the module docs.
 pub(crate) trait Lane:
@@ -170,12 +177,98 @@ impl Lane for f32x8 {
     }
 }
 
+impl Lane for f32x4 {
+    type Mask = f32x4;
+    const WIDTH: usize = 4;
+    #[inline(always)]
+    fn splat(v: f32) -> Self {
+        f32x4::splat(v)
+    }
+    #[inline(always)]
+    fn load(s: &[f32]) -> Self {
+        let a: [f32; 4] = s[..4].try_into().expect("load needs 4 lanes");
+        f32x4::from_array(a)
+    }
+    #[inline(always)]
+    fn store(self, s: &mut [f32]) {
+        s[..4].copy_from_slice(&self.to_array());
+    }
+    #[inline(always)]
+    fn ramp(start: f32) -> Self {
+        f32x4::splat(start) + f32x4::from_array([0.0, 1.0, 2.0, 3.0])
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        f32x4::sqrt(self)
+    }
+    #[inline(always)]
+    fn lt(self, o: Self) -> f32x4 {
+        self.simd_lt(o)
+    }
+    #[inline(always)]
+    fn le(self, o: Self) -> f32x4 {
+        self.simd_le(o)
+    }
+    #[inline(always)]
+    fn gt(self, o: Self) -> f32x4 {
+        self.simd_gt(o)
+    }
+    #[inline(always)]
+    fn ge(self, o: Self) -> f32x4 {
+        self.simd_ge(o)
+    }
+    #[inline(always)]
+    fn finite(self) -> f32x4 {
+        self.is_finite()
+    }
+    #[inline(always)]
+    fn select(m: f32x4, a: Self, b: Self) -> Self {
+        m.select(a, b)
+    }
+    #[inline(always)]
+    fn bits(m: f32x4) -> u32 {
+        m.to_bitmask()
+    }
+    #[inline(always)]
+    fn lane(self, k: usize) -> f32 {
+        self.as_array()[k]
+    }
+}
+
+/// Number of set bits of a lane bitmask (`bits < 256`, which [`Lane::bits`] of an 8-lane mask
+/// is): one `popcnt` where the target has it, else a table lookup (the default x86-64 target
+/// has no `popcnt`, and `count_ones` there is a dozen instructions).
+#[inline(always)]
+pub(crate) fn ones(bits: u32) -> usize {
+    debug_assert!(bits < 256);
+    #[cfg(target_feature = "popcnt")]
+    {
+        bits.count_ones() as usize
+    }
+    #[cfg(not(target_feature = "popcnt"))]
+    {
+        ONES[(bits & 0xff) as usize] as usize
+    }
+}
+
+/// `ONES[b]` = set bits of `b`.
+#[cfg(not(target_feature = "popcnt"))]
+static ONES: [u8; 256] = {
+    let mut t = [0u8; 256];
+    let mut b = 0;
+    while b < 256 {
+        t[b] = (b as u32).count_ones() as u8;
+        b += 1;
+    }
+    t
+};
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     fn check<L: Lane>() {
-        let v: [f32; 8] = [0.0, -0.0, 1.5, f32::NAN, f32::INFINITY, -2.0, 1e-40, 7.0];
+        let v: [f32; 8] = [0.0, -0.0, 1.5, f32::NAN, f32::INFINITY, -2.5, 1e-40, 8388607.5];
         let a = L::load(&v);
         let b = L::splat(1.0);
         let m = a.lt(b);
@@ -189,8 +282,16 @@ mod tests {
     }
 
     #[test]
+    fn ones_counts_bits() {
+        for b in 0..256u32 {
+            assert_eq!(ones(b), b.count_ones() as usize);
+        }
+    }
+
+    #[test]
     fn lanes_agree_with_scalar_semantics() {
         check::<f32>();
+        check::<f32x4>();
         check::<f32x8>();
     }
 }

@@ -16,7 +16,7 @@
 
 use crate::camera::Camera;
 use crate::error::Result;
-use crate::lane::{Lane, Wide};
+use crate::lane::{Lane, Wide, ones};
 use crate::params::Params;
 use crate::real::Real;
 use crate::water::{AccelSource, WaterView};
@@ -187,26 +187,41 @@ fn project_lanes<L: Lane>(
         & xp.le(L::splat(k.width) + rp)
         & yp.ge(L::splat(0.0) - rp)
         & yp.le(L::splat(k.height) + rp);
-    let lanes = if L::WIDTH == 32 { u32::MAX } else { (1u32 << L::WIDTH) - 1 };
+    let lanes = (1u32 << L::WIDTH) - 1;
     let valid = L::bits(valid);
     let front = valid & L::bits(front);
     let sound = front & L::bits(sound);
     let kept = sound & L::bits(inside);
-    stats.invalid += (lanes & !valid).count_ones() as usize;
-    stats.behind += (valid & !front).count_ones() as usize;
-    stats.degenerate += (front & !sound).count_ones() as usize;
-    stats.outside += (sound & !kept).count_ones() as usize;
+    let n = stats.kept;
+    if kept == lanes {
+        // Every lane kept (the common case): whole-vector stores, no counts to update.
+        xp.store(&mut out.xp[n..]);
+        yp.store(&mut out.yp[n..]);
+        zc.store(&mut out.zp[n..]);
+        rp.store(&mut out.rp[n..]);
+        dv.store(&mut out.dv[n..]);
+        for (k, s) in out.src[n..n + L::WIDTH].iter_mut().enumerate() {
+            *s = (i + k) as u32;
+        }
+        stats.kept = n + L::WIDTH;
+        return;
+    }
+    stats.invalid += ones(lanes & !valid);
+    stats.behind += ones(valid & !front);
+    stats.degenerate += ones(front & !sound);
+    stats.outside += ones(sound & !kept);
     let mut bits = kept;
+    let mut n = n;
     while bits != 0 {
         let lane = bits.trailing_zeros() as usize;
         bits &= bits - 1;
-        let n = stats.kept;
         out.xp[n] = xp.lane(lane);
         out.yp[n] = yp.lane(lane);
         out.zp[n] = zc.lane(lane);
         out.rp[n] = rp.lane(lane);
         out.dv[n] = dv.lane(lane);
         out.src[n] = (i + lane) as u32;
-        stats.kept = n + 1;
+        n += 1;
     }
+    stats.kept = n;
 }

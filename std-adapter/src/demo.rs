@@ -65,12 +65,12 @@ impl FrameTimes {
     /// Sum of every stage.
     pub fn total(&self) -> Duration {
         let p = &self.project_splat;
-        p.project + p.bin + p.splat + self.sources + self.dynamics
+        p.project + p.compact + p.splat + self.sources + self.dynamics
     }
 
     fn add(&mut self, o: &FrameTimes) {
         self.project_splat.project += o.project_splat.project;
-        self.project_splat.bin += o.project_splat.bin;
+        self.project_splat.compact += o.project_splat.compact;
         self.project_splat.splat += o.project_splat.splat;
         self.sources += o.sources;
         self.dynamics += o.dynamics;
@@ -105,7 +105,7 @@ impl FrameReport {
         format!(
             "frame {:4}: {} in, {} culled, {} nodes touched in {} tiles, {} candidates, {} triangles, \
              {} foam emitted ({} dropped), {} alive ({} wave, {} surface, {} spray); \
-             project {:.2} ms, bin {:.2} ms, splat {:.2} ms, sources {:.2} ms, dynamics {:.2} ms",
+             project+bin {:.2} ms, compact {:.2} ms, splat {:.2} ms, sources {:.2} ms, dynamics {:.2} ms",
             self.frame,
             self.project.input,
             self.project.culled(),
@@ -120,7 +120,7 @@ impl FrameReport {
             k[FoamKind::Surface as usize],
             k[FoamKind::Spray as usize],
             ms(t.project),
-            ms(t.bin),
+            ms(t.compact),
             ms(t.splat),
             ms(self.times.sources),
             ms(self.times.dynamics),
@@ -189,7 +189,7 @@ pub fn run_demo(opts: &DemoOptions, mut on_frame: impl FnMut(&FrameReport)) -> R
         csv,
         "frame,particles,kept,invalid,behind,degenerate,outside,node_hits,node_writes,tiles_occupied,\
          candidates,triangles,triangles_rejected,triangles_overflowed,foam_requested,foam_emitted,foam_dropped,\
-         foam_alive,wave,surface,spray,died,left_domain,project_ms,bin_ms,splat_ms,sources_ms,dynamics_ms"
+         foam_alive,wave,surface,spray,died,left_domain,project_bin_ms,compact_ms,splat_ms,sources_ms,dynamics_ms"
     )
     .map_err(io)?;
     let mut driver = ProjectSplat::new();
@@ -237,7 +237,7 @@ pub fn run_demo(opts: &DemoOptions, mut on_frame: impl FnMut(&FrameReport)) -> R
             dynamics.lifetime.died.iter().sum::<usize>(),
             dynamics.lifetime.left_domain,
             ms(t.project),
-            ms(t.bin),
+            ms(t.compact),
             ms(t.splat),
             ms(times.sources),
             ms(times.dynamics),

@@ -83,7 +83,7 @@ fn main() -> ExitCode {
             let t = &s.times.project_splat;
             println!(
                 "{} frames, {} foam emitted, {} pictures and {} foam files in {}, workspace {:.1} MiB; \
-                 mean per frame: project {:.2} ms, bin {:.2} ms, splat {:.2} ms, sources {:.2} ms, \
+                 mean per frame: project+bin {:.2} ms, compact {:.2} ms, splat {:.2} ms, sources {:.2} ms, \
                  dynamics {:.2} ms",
                 s.frames,
                 s.emitted,
@@ -92,7 +92,7 @@ fn main() -> ExitCode {
                 opts.out.display(),
                 s.workspace_bytes as f64 / (1 << 20) as f64,
                 per(t.project),
-                per(t.bin),
+                per(t.compact),
                 per(t.splat),
                 per(s.times.sources),
                 per(s.times.dynamics)

@@ -1,16 +1,21 @@
 //! Threaded projection and splat (DESIGN "Threads") on the current rayon pool.
 //!
-//! Projection splits the particles into chunks with disjoint output ranges and then closes the
-//! gaps column by column, keeping particle order. Splat bins the projected particles by screen
-//! tile with a counting sort per particle chunk (a footprint crossing a tile edge goes into
-//! every tile it touches), then splats each band of tile rows in one task: tile by tile, the
-//! tile's particles in increasing index order, clipped to the tile. The tile's 32×32 nodes of
-//! every map stay in cache while its particles are splatted, and each node sees its particles
-//! in the same order as in the single-threaded core, so the maps are bit-identical to
-//! [`Workspace::project_and_splat`] for every thread count.
+//! Projection splits the particles into chunks with disjoint output ranges; each chunk task
+//! projects its particles and, while they are still in cache, bins the kept ones by tile row
+//! (a band of [`TILE`] node rows; a footprint crossing a band edge goes into both), copying
+//! the four floats the splat reads. The gaps culled particles leave between chunks are then
+//! closed column by column, keeping particle order. Splat runs one task per tile row: the
+//! band's particles chunk by chunk, so in increasing index order, into the band's depth map
+//! and a winner map of particle ids; D and velocity are filled in from the winners once the
+//! band is done (see `froth_core::splat::splat_winners`). The band's maps stay in cache while
+//! its particles are splatted, and each node sees its particles in the same order as in the
+//! single-threaded core, so the maps are bit-identical to [`Workspace::project_and_splat`]
+//! for every thread count.
 
 use froth_core::project::{ProjectConsts, ProjectStats, project_range};
-use froth_core::splat::{SplatConsts, SplatParticle, SplatStats, splat_clipped};
+use froth_core::splat::{
+    NO_WINNER, SplatConsts, SplatParticle, SplatStats, footprints, resolve_winners, splat_winners,
+};
 use froth_core::{
     Camera, MapsMut, Params, Projected, ProjectedMut, Result, TILE, WaterView, Workspace,
 };
@@ -24,22 +29,20 @@ const CHUNK: usize = 1 << 15;
 /// Wall time of the last run, per stage.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct StageTimes {
-    /// Projection including gap closing.
+    /// Projection and tile-row binning (one fused pass per particle chunk).
     pub project: Duration,
-    /// Tile binning (counting sort).
-    pub bin: Duration,
-    /// Splat of all bands.
+    /// Closing the gaps culled particles left between the chunks' outputs.
+    pub compact: Duration,
+    /// Splat of all bands, including filling D and velocity in from the winner maps.
     pub splat: Duration,
 }
 
-/// Tile bins of one chunk of projected particles: the particles of tile t are
-/// `order[start[t]..start[t + 1]]`, in increasing index order, copied with their velocity so
-/// the splat streams through them.
+/// Tile-row bins of one chunk of projected particles: `rows[ty]` holds, in increasing index
+/// order, the particles whose footprint reaches tile row `ty`, with id = chunk × [`CHUNK`] +
+/// the particle's position in the chunk's output.
 #[derive(Debug, Default)]
 struct ChunkBins {
-    start: Vec<u32>,
-    cursor: Vec<u32>,
-    order: Vec<SplatParticle>,
+    rows: Vec<Vec<SplatParticle>>,
 }
 
 /// Reusable scratch of the threaded driver; after the first frames it no longer allocates.
@@ -49,6 +52,10 @@ pub struct ProjectSplat {
     pub times: StageTimes,
     chunk_stats: Vec<ProjectStats>,
     bins: Vec<ChunkBins>,
+    /// Compacted index of each chunk's first kept particle.
+    chunk_start: Vec<usize>,
+    /// Winner ids per node, [`NO_WINNER`] between frames.
+    winners: Vec<u32>,
 }
 
 impl ProjectSplat {
@@ -74,26 +81,38 @@ impl ProjectSplat {
         let parts = ws.parts_mut();
         let mut projected = parts.projected;
         let t0 = Instant::now();
-        let ps = self.project(&pk, water, &mut projected);
+        self.project_and_bin(&pk, &sk, water, &mut projected);
+        let t1 = Instant::now();
+        let ps = self.compact(&mut projected);
         *parts.projected_len = ps.kept as u64;
         let view = projected.view(ps.kept);
-        let t1 = Instant::now();
-        self.bin(&sk, &view, [water.vx, water.vy, water.vz]);
         let t2 = Instant::now();
+        let nodes = sk.grid.nodes();
+        if self.winners.len() != nodes {
+            self.winners.clear();
+            self.winners.resize(nodes, NO_WINNER);
+        }
         let tiles_y = sk.grid.tiles_y();
-        let mut ss = splat_bands(&sk, parts.maps, 0..tiles_y, &self.bins);
+        let velocity = [water.vx, water.vy, water.vz];
+        let band =
+            Band { k: &sk, bins: &self.bins, chunk_start: &self.chunk_start, view, velocity };
+        let mut ss = band.splat(parts.maps, &mut self.winners, 0..tiles_y);
         ss.particles = view.len();
-        self.times = StageTimes { project: t1 - t0, bin: t2 - t1, splat: t2.elapsed() };
+        self.times = StageTimes { project: t1 - t0, compact: t2 - t1, splat: t2.elapsed() };
         Ok((ps, ss))
     }
 
-    fn project(
+    fn project_and_bin(
         &mut self,
         k: &ProjectConsts<f32>,
+        sk: &SplatConsts<f32>,
         water: &WaterView,
         out: &mut ProjectedMut,
-    ) -> ProjectStats {
+    ) {
         let n = water.len();
+        let chunks = n.div_ceil(CHUNK);
+        self.bins.resize_with(chunks, ChunkBins::default);
+        self.bins.truncate(chunks);
         let o = out.reborrow();
         let (xp, yp, zp, rp, dv, src) = (
             &mut o.xp[..n],
@@ -109,16 +128,32 @@ impl ProjectSplat {
             .zip(rp.par_chunks_mut(CHUNK))
             .zip(dv.par_chunks_mut(CHUNK))
             .zip(src.par_chunks_mut(CHUNK))
+            .zip(self.bins.par_iter_mut())
             .enumerate()
-            .map(|(c, (((((xp, yp), zp), rp), dv), src))| {
+            .map(|(c, ((((((xp, yp), zp), rp), dv), src), bins))| {
                 let start = c * CHUNK;
                 let range = start..start + xp.len();
-                project_range(k, water, range, &mut ProjectedMut { xp, yp, zp, rp, dv, src })
+                let mut chunk = ProjectedMut { xp, yp, zp, rp, dv, src };
+                let s = project_range(k, water, range, &mut chunk);
+                bin_chunk(sk, &chunk.view(s.kept), (c * CHUNK) as u32, bins);
+                s
             })
             .collect_into_vec(&mut self.chunk_stats);
-        // Close the gaps left by culled particles, one column per task.
+    }
+
+    /// Closes the gaps between the chunks' outputs, one column per task.
+    fn compact(&mut self, out: &mut ProjectedMut) -> ProjectStats {
         let stats = &self.chunk_stats;
-        let total = stats.iter().fold(ProjectStats::default(), |a, s| a.merge(*s));
+        self.chunk_start.clear();
+        let mut total = ProjectStats::default();
+        for s in stats {
+            self.chunk_start.push(total.kept);
+            total = total.merge(*s);
+        }
+        if stats.iter().rev().skip(1).all(|s| s.kept == CHUNK) {
+            // Nothing culled before the last chunk: no gaps.
+            return total;
+        }
         let compact = |col: &mut [f32]| compact_column(col, stats);
         let o = out.reborrow();
         rayon::join(
@@ -132,68 +167,32 @@ impl ProjectSplat {
         );
         total
     }
-
-    fn bin(&mut self, k: &SplatConsts<f32>, p: &Projected, velocity: [&[f32]; 3]) {
-        let chunks = p.len().div_ceil(CHUNK).max(1);
-        self.bins.resize_with(chunks, ChunkBins::default);
-        self.bins.truncate(chunks);
-        self.bins.par_iter_mut().enumerate().for_each(|(c, bins)| {
-            let range = c * CHUNK..((c + 1) * CHUNK).min(p.len());
-            bin_chunk(k, p, velocity, range, bins);
-        });
-    }
 }
 
-/// The tiles a footprint's bounding box touches: (tx0..=tx1, ty0..=ty1).
-#[inline]
-fn tile_rect(
-    k: &SplatConsts<f32>,
-    p: &Projected,
-    i: usize,
-) -> Option<(usize, usize, usize, usize)> {
-    let (i0, i1) = k.node_span(p.xp[i], p.rp[i], 0, k.grid.nx - 1)?;
-    let (j0, j1) = k.node_span(p.yp[i], p.rp[i], 0, k.grid.ny - 1)?;
-    Some((i0 / TILE, i1 / TILE, j0 / TILE, j1 / TILE))
-}
-
-fn bin_chunk(
-    k: &SplatConsts<f32>,
-    p: &Projected,
-    velocity: [&[f32]; 3],
-    range: Range<usize>,
-    bins: &mut ChunkBins,
-) {
-    let tiles_x = k.grid.tiles_x();
-    let tiles = tiles_x * k.grid.tiles_y();
-    bins.start.clear();
-    bins.start.resize(tiles + 1, 0);
-    for i in range.clone() {
-        if let Some((tx0, tx1, ty0, ty1)) = tile_rect(k, p, i) {
-            for ty in ty0..=ty1 {
-                for c in &mut bins.start[ty * tiles_x + tx0 + 1..=ty * tiles_x + tx1 + 1] {
-                    *c += 1;
-                }
-            }
+/// Bins the kept particles `p` of one chunk by tile row; `id0` is the id of `p`'s first.
+fn bin_chunk(k: &SplatConsts<f32>, p: &Projected, id0: u32, bins: &mut ChunkBins) {
+    let tiles_y = k.grid.tiles_y();
+    bins.rows.resize_with(tiles_y, Vec::new);
+    bins.rows.truncate(tiles_y);
+    for r in &mut bins.rows {
+        r.clear();
+    }
+    footprints(k, p, 0..p.len(), |i, [i0, i1, j0, j1]| {
+        let e = SplatParticle {
+            xp: p.xp[i],
+            yp: p.yp[i],
+            zp: p.zp[i],
+            rp: p.rp[i],
+            id: id0 + i as u32,
+            i0,
+            i1,
+            j0,
+            j1,
+        };
+        for row in &mut bins.rows[j0 as usize / TILE..=j1 as usize / TILE] {
+            row.push(e);
         }
-    }
-    for t in 0..tiles {
-        bins.start[t + 1] += bins.start[t];
-    }
-    bins.cursor.clear();
-    bins.cursor.extend_from_slice(&bins.start[..tiles]);
-    bins.order.clear();
-    bins.order.resize(bins.start[tiles] as usize, SplatParticle::default());
-    for i in range {
-        if let Some((tx0, tx1, ty0, ty1)) = tile_rect(k, p, i) {
-            let particle = SplatParticle::gather(p, velocity, i);
-            for ty in ty0..=ty1 {
-                for n in &mut bins.cursor[ty * tiles_x + tx0..=ty * tiles_x + tx1] {
-                    bins.order[*n as usize] = particle;
-                    *n += 1;
-                }
-            }
-        }
-    }
+    });
 }
 
 fn compact_column<T: Copy>(col: &mut [T], chunks: &[ProjectStats]) {
@@ -207,35 +206,45 @@ fn compact_column<T: Copy>(col: &mut [T], chunks: &[ProjectStats]) {
     }
 }
 
-/// Splats tile rows `rows` (the band `maps` covers), halving the band into parallel tasks down
-/// to one tile row each.
-fn splat_bands(
-    k: &SplatConsts<f32>,
-    mut maps: MapsMut,
-    rows: Range<usize>,
-    bins: &[ChunkBins],
-) -> SplatStats {
-    if rows.len() > 1 {
-        let mid = rows.start + rows.len() / 2;
-        let (lo, hi) = maps.split_at_tile_row(mid - rows.start);
-        let (a, b) = rayon::join(
-            || splat_bands(k, lo, rows.start..mid, bins),
-            || splat_bands(k, hi, mid..rows.end, bins),
-        );
-        return a.merge(b);
-    }
-    maps.clear_occupied();
-    let mut stats = SplatStats::default();
-    let tiles_x = k.grid.tiles_x();
-    for tx in 0..tiles_x {
-        let t = rows.start * tiles_x + tx;
-        let cols = (tx * TILE, tx * TILE + TILE - 1);
-        for b in bins {
-            for particle in &b.order[b.start[t] as usize..b.start[t + 1] as usize] {
-                splat_clipped(k, particle, cols, &mut maps, &mut stats);
+/// What every band task reads.
+#[derive(Clone, Copy)]
+struct Band<'a> {
+    k: &'a SplatConsts<f32>,
+    bins: &'a [ChunkBins],
+    chunk_start: &'a [usize],
+    view: Projected<'a>,
+    velocity: [&'a [f32]; 3],
+}
+
+impl Band<'_> {
+    /// Splats tile rows `rows` (the band `maps` and `winners` cover), halving the band into
+    /// parallel tasks down to one tile row each.
+    fn splat(&self, mut maps: MapsMut, winners: &mut [u32], rows: Range<usize>) -> SplatStats {
+        if rows.len() > 1 {
+            let mid = rows.start + rows.len() / 2;
+            let (lo, hi) = maps.split_at_tile_row(mid - rows.start);
+            let (wlo, whi) = winners.split_at_mut(lo.rows * self.k.grid.nx);
+            let (a, b) = rayon::join(
+                || self.splat(lo, wlo, rows.start..mid),
+                || self.splat(hi, whi, mid..rows.end),
+            );
+            return a.merge(b);
+        }
+        maps.clear_occupied();
+        let mut stats = SplatStats::default();
+        for b in self.bins {
+            if let Some(row) = b.rows.get(rows.start) {
+                splat_winners(self.k, row, &mut maps, winners, &mut stats);
             }
         }
+        let (view, [vx, vy, vz]) = (self.view, self.velocity);
+        resolve_winners(&mut maps, winners, |id| {
+            let id = id as usize;
+            let p = self.chunk_start[id / CHUNK] + id % CHUNK;
+            let s = view.src[p] as usize;
+            (view.dv[p], [vx[s], vy[s], vz[s]])
+        });
+        stats.tiles_occupied = maps.occupied_tiles();
+        stats
     }
-    stats.tiles_occupied = maps.occupied_tiles();
-    stats
 }
