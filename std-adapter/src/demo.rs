@@ -32,6 +32,8 @@ pub struct DemoOptions {
     pub threads: usize,
     /// Write pictures every k-th frame (0: none).
     pub picture_every: u32,
+    /// Write the live foam as PLY every k-th frame (0: none). A full pool is 37 MiB a file.
+    pub foam_every: u32,
 }
 
 impl Default for DemoOptions {
@@ -45,6 +47,7 @@ impl Default for DemoOptions {
             spacing: 2.0,
             threads: 0,
             picture_every: 1,
+            foam_every: 10,
         }
     }
 }
@@ -159,8 +162,8 @@ fn scene_domain(c: &SceneConfig) -> Domain {
 /// Runs the built-in scene for `opts.frames` frames. Every frame it projects and splats the
 /// water (threaded), then runs the source stages (METHOD §2–6) and writes one `stats.csv`
 /// row; every `picture_every` frames it writes `depth_NNNN.png` (with the frame's foam drawn
-/// on it), `accel_NNNN.png`, `sources_NNNN.png` (candidates coloured by curvature) and the
-/// live foam as `foam_NNNN.ply`. Foam lives across frames: after emission it is classified,
+/// on it), `accel_NNNN.png` and `sources_NNNN.png` (candidates coloured by curvature), and
+/// every `foam_every` frames the live foam as `foam_NNNN.ply`. Foam lives across frames: after emission it is classified,
 /// advected and aged (METHOD §7–11) inside the scene's domain. `on_frame` sees each frame's
 /// report (the CLI prints it and advances its progress bar).
 pub fn run_demo(opts: &DemoOptions, mut on_frame: impl FnMut(&FrameReport)) -> Result<DemoSummary> {
@@ -196,7 +199,8 @@ pub fn run_demo(opts: &DemoOptions, mut on_frame: impl FnMut(&FrameReport)) -> R
     let mut water = WaterFrame::default();
     let mut summary = DemoSummary { workspace_bytes: owned.bytes(), ..DemoSummary::default() };
     for frame in 1..=opts.frames {
-        let pictures = opts.picture_every > 0 && (frame - 1) % opts.picture_every == 0;
+        let every = |k: u32| k > 0 && (frame - 1) % k == 0;
+        let (pictures, foam_file) = (every(opts.picture_every), every(opts.foam_every));
         scene.frame(frame, &mut water);
         let mut ws = owned.workspace();
         let view = water.view()?;
@@ -262,8 +266,10 @@ pub fn run_demo(opts: &DemoOptions, mut on_frame: impl FnMut(&FrameReport)) -> R
                 img.write_png(&path).map_err(|e| Error::io(&path, e))?;
                 summary.pictures += 1;
             }
+        }
+        if foam_file {
             let path = opts.out.join(format!("foam_{frame:04}.ply"));
-            crate::ply::write_foam(&path, &foam)?;
+            crate::ply::write_foam(&path, &ws.foam())?;
             summary.foam_files += 1;
         }
         summary.frames = frame;

@@ -42,6 +42,9 @@ enum Command {
         /// Write pictures every k-th frame (0: none).
         #[arg(long, default_value_t = 1)]
         picture_every: u32,
+        /// Write the live foam as PLY every k-th frame (0: none; a full pool is 37 MiB).
+        #[arg(long, default_value_t = 10)]
+        foam_every: u32,
         /// Print no per-frame lines.
         #[arg(long)]
         quiet: bool,
@@ -58,10 +61,20 @@ fn main() -> ExitCode {
         spacing,
         threads,
         picture_every,
+        foam_every,
         quiet,
     } = Cli::parse().command;
-    let opts =
-        DemoOptions { out, frames, particles, width, height, spacing, threads, picture_every };
+    let opts = DemoOptions {
+        out,
+        frames,
+        particles,
+        width,
+        height,
+        spacing,
+        threads,
+        picture_every,
+        foam_every,
+    };
     let bar = ProgressBar::new(frames as u64);
     bar.set_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} frames, {msg} [{elapsed_precise}]")

@@ -16,6 +16,7 @@ fn demo_writes_pictures_foam_and_stats() {
         spacing: 2.0,
         threads: 2,
         picture_every: 2,
+        foam_every: 2,
     };
     let mut reports = Vec::new();
     let summary = run_demo(&opts, |r| reports.push(*r)).unwrap();
