@@ -349,20 +349,18 @@ pub fn advect(
 /// Errors unless every input column covers the particles of `foam`.
 pub(crate) fn check(input: &AdvectInput, foam: &FoamColumns) -> Result<()> {
     let len = foam.id.len();
-    let mut cols: [(&'static str, usize); 10] = [("foam", foam.id.len()); 10];
-    cols[1] = ("water_vel.x", input.water_vel[0].len());
-    cols[2] = ("water_vel.y", input.water_vel[1].len());
-    cols[3] = ("water_vel.z", input.water_vel[2].len());
-    for (slot, (name, col)) in [
-        ("vorticity", input.vorticity),
-        ("vorticity_gradient", input.vorticity_gradient),
-        ("angular_velocity", input.angular_velocity),
-    ]
-    .into_iter()
-    .enumerate()
-    {
-        let shortest = col.map_or(usize::MAX, |c| c.iter().map(|s| s.len()).min().unwrap_or(0));
-        cols[4 + slot] = (name, shortest);
+    let shortest = |c: [&[f32]; 3]| c.iter().map(|s| s.len()).min().unwrap_or(0);
+    let w = input.water_vel;
+    let columns = [
+        ("water_vel.x", w[0].len()),
+        ("water_vel.y", w[1].len()),
+        ("water_vel.z", w[2].len()),
+        ("vorticity", input.vorticity.map_or(len, shortest)),
+        ("vorticity_gradient", input.vorticity_gradient.map_or(len, shortest)),
+        ("angular_velocity", input.angular_velocity.map_or(len, shortest)),
+    ];
+    if let Some(&(column, got)) = columns.iter().find(|c| c.1 < len) {
+        return Err(Error::LengthMismatch { column, expected: len, got });
     }
     let nodes = input.maps.grid.nodes();
     if input.maps.depth.len() < nodes {
@@ -382,19 +380,13 @@ pub(crate) fn check(input: &AdvectInput, foam: &FoamColumns) -> Result<()> {
             });
         }
     }
-    for (column, got) in cols.into_iter().take(7) {
-        if got < len {
-            return Err(Error::LengthMismatch { column, expected: len, got });
-        }
-    }
     Ok(())
 }
 
 /// The per-kind lane masks of `kind[i..i + L::WIDTH]`.
 #[inline(always)]
 fn kind_masks<L: Lane>(kind: &[u8], i: usize) -> [L::Mask; 3] {
-    let k = [0.0f32; 8];
-    let mut buf = k;
+    let mut buf = [0.0f32; 8];
     for (lane, b) in buf.iter_mut().enumerate().take(L::WIDTH) {
         *b = kind[i + lane] as f32;
     }
