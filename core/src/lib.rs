@@ -68,6 +68,7 @@ mod lane;
 pub mod lifetime;
 pub mod neighbors;
 pub mod params;
+pub mod pipeline;
 pub mod project;
 pub mod real;
 pub mod reference;
@@ -82,7 +83,8 @@ pub use curvature::{CurvatureConsts, CurvatureMut, CurvatureStats};
 pub use error::{Error, Result};
 pub use foam::{FoamColumns, FoamKind, FoamParticle, FoamPool, FoamView};
 pub use grid::{MAX_NODES, Maps, MapsMut, ScreenGrid, TILE};
-pub use params::{Capacities, EmissionArea, Params};
+pub use params::{Capacities, DensityRemoval, EmissionArea, Params};
+pub use pipeline::Stages;
 pub use project::{ProjectConsts, ProjectStats};
 pub use real::Real;
 pub use source::{

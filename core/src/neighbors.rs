@@ -116,6 +116,7 @@
 
 use crate::error::{Error, Result};
 use crate::lane::{Lane, Wide};
+use crate::params::Params;
 use crate::real::Real;
 use crate::water::WaterView;
 use core::ops::Range;
@@ -157,6 +158,18 @@ impl NeighborParams {
             max_cells: 1 << 21,
             particle_volume: 8.0 * r * r * r,
             angular_regularisation: 1e-4,
+        }
+    }
+
+    /// The neighbour parameters of `params` (METHOD §8, §9a, §13) for a grid of at most
+    /// `max_cells` cells.
+    pub fn from_params(params: &Params, max_cells: u32) -> Self {
+        Self {
+            particle_radius: params.particle_radius,
+            support_factor: params.kernel_support,
+            max_cells,
+            particle_volume: params.particle_volume,
+            angular_regularisation: params.angular_regularisation,
         }
     }
 

@@ -16,7 +16,24 @@ pub enum EmissionArea {
     World,
 }
 
-/// The tunable parameters of the stages implemented so far (METHOD §1–§6, §13, §14). Lengths are
+/// How the density stage removes redundant foam (METHOD §10 step 4).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum DensityRemoval {
+    /// No removal; the density stage only spreads clumps and ages hidden foam.
+    Off,
+    /// Remove a visible particle with probability 1 − ρ_max/ρ_f, drawn from the hash of its
+    /// stable id and the frame (default).
+    #[default]
+    Random,
+    /// Keep the `per_node` longest-lived visible particles nearest each grid node and remove the
+    /// rest (deterministic without random numbers).
+    KeepLongest {
+        /// N_max, particles kept per node.
+        per_node: u32,
+    },
+}
+
+/// The tunable parameters of every stage (METHOD §1–§11, §13, §14). Lengths are
 /// in the solver's units (metres in the examples), screen quantities in pixels, times in seconds.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Params {
@@ -75,6 +92,17 @@ pub struct Params {
     /// Classify by the foam particle's own speed instead of the water speed at its position
     /// (METHOD §7 "alternatively"). Default false.
     pub classify_by_foam_speed: bool,
+    /// h_k / r: the support of the interpolation kernel, h_k = `kernel_support`·r (METHOD §8,
+    /// \[I12\]). Default 4.
+    pub kernel_support: f32,
+    /// V_j = m_j/ρ_j of the vorticity sum (METHOD §9a), the same for every water particle.
+    /// Default (2r)³ (a lattice of spacing 2r).
+    pub particle_volume: f32,
+    /// ε of ω_L = (I + ε·h_k²)⁻¹ L (METHOD §13), relative to h_k². Default 10⁻⁴.
+    pub angular_regularisation: f32,
+    /// s / h_k, the radius of the tetrahedral stencil that estimates η = ∇|ω| for the
+    /// vorticity-confinement force (METHOD §9a). Default 0.5.
+    pub vorticity_step: f32,
     /// n_spray: foam with fewer water neighbours within h_k is airborne spray (METHOD §7,
     /// \[I12\]). Default 6.
     pub spray_neighbors: u32,
@@ -107,6 +135,27 @@ pub struct Params {
     pub wave_decay: f32,
     /// Gravity in world units per s² (spray, buoyancy). Default (0, −9.81, 0).
     pub gravity: [f32; 3],
+    /// r_s / h, the radius of the foam-density kernel in nodes (METHOD §10 step 2). Default 2.
+    pub density_radius: f32,
+    /// ρ_max, the screen density above which visible foam is redundant (METHOD §10 step 4).
+    /// Default 4.
+    pub density_max: f32,
+    /// How redundant foam is removed (METHOD §10 step 4). Default [`DensityRemoval::Random`].
+    pub density_removal: DensityRemoval,
+    /// Removed foam fades out over T_out instead of vanishing (METHOD §11 anti-popping).
+    /// Default true.
+    pub removal_fade: bool,
+    /// λ_ρ, the clump-spreading step along −∇ρ in nodes (METHOD §10 step 5). Default 0.1.
+    pub density_spread: f32,
+    /// k_v, the share of the spreading displacement added to the velocity as Δx/Δt
+    /// (METHOD §10 step 5). Default 0.
+    pub density_velocity: f32,
+    /// λ_hidden ≥ 1: foam hidden under the water surface ages this many times faster
+    /// (METHOD §10 step 1). Default 2; 1 is off.
+    pub hidden_ageing: f32,
+    /// The density stage runs only when more than this many foam particles are alive
+    /// (DESIGN "Skip what the scene does not need"). Default 0: whenever foam is alive.
+    pub density_budget: u32,
     /// Longest frame step the advection takes, in s: a longer `dt` is clamped to it (and
     /// counted), so foam time runs slower than the water's rather than blowing up (METHOD §8).
     /// Default 0.1 s.
@@ -143,6 +192,10 @@ impl Params {
             lifetime_accel_ref: 0.1,
             speed_from_percentile: false,
             classify_by_foam_speed: false,
+            kernel_support: 4.0,
+            particle_volume: 8.0 * r * r * r,
+            angular_regularisation: 1e-4,
+            vorticity_step: 0.5,
             spray_neighbors: 6,
             wave_drag: 0.8,
             surface_diffusion: 1e-4,
@@ -155,6 +208,14 @@ impl Params {
             angular_momentum: 0.0,
             wave_decay: 1.5,
             gravity: [0.0, -9.81, 0.0],
+            density_radius: 2.0,
+            density_max: 4.0,
+            density_removal: DensityRemoval::Random,
+            removal_fade: true,
+            density_spread: 0.1,
+            density_velocity: 0.0,
+            hidden_ageing: 2.0,
+            density_budget: 0,
             max_dt: 0.1,
             fade_in: 0.1,
             fade_out: 0.3,
@@ -188,6 +249,14 @@ impl Params {
             return Err(invalid("lifetime_max", self.lifetime_max, "at least lifetime_min"));
         }
         positive("lifetime_accel_ref", self.lifetime_accel_ref)?;
+        positive("kernel_support", self.kernel_support)?;
+        positive("kernel_support·particle_radius", self.kernel_support * self.particle_radius)?;
+        non_negative("particle_volume", self.particle_volume)?;
+        positive("angular_regularisation", self.angular_regularisation)?;
+        positive("vorticity_step", self.vorticity_step)?;
+        if self.vorticity_step > 1.0 {
+            return Err(invalid("vorticity_step", self.vorticity_step, "in (0, 1]"));
+        }
         positive("wave_drag", self.wave_drag)?;
         if self.wave_drag > 1.0 {
             return Err(invalid("wave_drag", self.wave_drag, "in (0, 1]"));
@@ -206,6 +275,16 @@ impl Params {
         non_negative("wave_decay", self.wave_decay)?;
         for (name, g) in ["gravity.x", "gravity.y", "gravity.z"].into_iter().zip(self.gravity) {
             finite(name, g)?;
+        }
+        positive("density_radius", self.density_radius)?;
+        positive("density_max", self.density_max)?;
+        if let DensityRemoval::KeepLongest { per_node: 0 } = self.density_removal {
+            return Err(invalid("density_removal.per_node", 0.0, "at least 1"));
+        }
+        non_negative("density_spread", self.density_spread)?;
+        non_negative("density_velocity", self.density_velocity)?;
+        if !(self.hidden_ageing >= 1.0 && self.hidden_ageing.is_finite()) {
+            return Err(invalid("hidden_ageing", self.hidden_ageing, "finite and >= 1"));
         }
         positive("max_dt", self.max_dt)?;
         non_negative("fade_in", self.fade_in)?;
@@ -296,5 +375,15 @@ mod tests {
         named(Params { lifetime_max: 1.0, ..d }, "lifetime_max");
         named(Params { lifetime_accel_ref: 0.0, ..d }, "lifetime_accel_ref");
         named(Params { reference_spacing: 1e30, ..d }, "reference_spacing² / 2");
+        named(Params { kernel_support: 0.0, ..d }, "kernel_support");
+        named(
+            Params { kernel_support: 1e38, particle_radius: 1e3, ..d },
+            "kernel_support·particle_radius",
+        );
+        named(Params { vorticity_step: 2.0, ..d }, "vorticity_step");
+        named(Params { density_max: 0.0, ..d }, "density_max");
+        let keep_none = DensityRemoval::KeepLongest { per_node: 0 };
+        named(Params { density_removal: keep_none, ..d }, "density_removal.per_node");
+        named(Params { hidden_ageing: 0.5, ..d }, "hidden_ageing");
     }
 }

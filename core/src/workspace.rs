@@ -614,10 +614,7 @@ impl Workspace<'_> {
         let Some(grid_layout) = self.layout.grid_layout() else {
             return Ok(DynamicsStats { skipped: true, ..DynamicsStats::default() });
         };
-        let np = NeighborParams {
-            max_cells: grid_layout.max_cells as u32,
-            ..NeighborParams::for_radius(params.particle_radius)
-        };
+        let np = NeighborParams::from_params(params, grid_layout.max_cells as u32);
         let bufs = NeighborBuffers::carve(grid_layout, self.grid_u32, self.grid_f32)?;
         let (grid, grid_stats) = NeighborGrid::build(&np, water, bufs)?;
         let n = self.foam.len();
