@@ -87,6 +87,22 @@ pub struct AdvectStats {
     pub dt_clamped: bool,
 }
 
+impl AdvectStats {
+    /// The stats of two disjoint particle ranges of one frame together.
+    pub fn merge(self, o: Self) -> Self {
+        let mut by_kind = self.by_kind;
+        by_kind.iter_mut().zip(o.by_kind).for_each(|(a, b)| *a += b);
+        Self {
+            by_kind,
+            submerged: self.submerged + o.submerged,
+            corrected: self.corrected + o.corrected,
+            clamped: self.clamped + o.clamped,
+            non_finite: self.non_finite + o.non_finite,
+            dt_clamped: self.dt_clamped | o.dt_clamped,
+        }
+    }
+}
+
 /// Per-frame constants of the advection in precision `R`, shared by the fast path and the
 /// reference.
 #[derive(Clone, Copy, Debug, PartialEq)]

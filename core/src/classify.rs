@@ -67,6 +67,15 @@ pub struct ClassifyStats {
     pub changed: usize,
 }
 
+impl ClassifyStats {
+    /// The stats of two disjoint particle ranges together.
+    pub fn merge(self, o: Self) -> Self {
+        let mut by_kind = self.by_kind;
+        by_kind.iter_mut().zip(o.by_kind).for_each(|(a, b)| *a += b);
+        Self { by_kind, changed: self.changed + o.changed }
+    }
+}
+
 /// Thresholds of one frame, shared by the fast path and the reference.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ClassifyConsts<R> {

@@ -84,7 +84,7 @@ pub use error::{Error, Result};
 pub use foam::{FoamColumns, FoamKind, FoamParticle, FoamPool, FoamView};
 pub use grid::{MAX_NODES, Maps, MapsMut, ScreenGrid, TILE};
 pub use params::{Capacities, DensityRemoval, EmissionArea, Params};
-pub use pipeline::Stages;
+pub use pipeline::{Frame, FrameStats, Pipeline, Runner, Serial, Stages, Timed};
 pub use project::{ProjectConsts, ProjectStats};
 pub use real::Real;
 pub use source::{
@@ -92,4 +92,4 @@ pub use source::{
 };
 pub use splat::{SplatConsts, SplatStats};
 pub use water::{AccelSource, WaterView};
-pub use workspace::{DynamicsStats, Layout, Projected, ProjectedMut, Workspace, WorkspaceParts};
+pub use workspace::{Layout, Projected, ProjectedMut, Workspace, WorkspaceParts};

@@ -1,4 +1,29 @@
-//! The whole frame (DESIGN "Stages"): [`Stages`] says which optional stages may run.
+//! The whole frame (DESIGN "Stages", METHOD §0): [`Pipeline::step`] runs project → splat →
+//! curvature → sources → neighbours → classify → advect → density → lifetime over a
+//! [`Workspace`], skipping every stage whose output nobody reads, and returns [`FrameStats`].
+//!
+//! The data-parallel loops (water sampling, classification, advection) run through a
+//! [`Runner`]: [`Serial`] here, a thread pool in the std adapter. Particle ranges are cut into
+//! chunks whose lengths are multiples of [`CHUNK_ALIGN`], so every particle meets the same lane
+//! position and the same arithmetic for any chunk count: the result is bit-identical for any
+//! runner. The core has no clock; a runner that has one fills in [`FrameStats::times_ns`].
+
+use crate::advect::{AdvectInput, AdvectStats, SurfaceShape};
+use crate::camera::Camera;
+use crate::classify::{ClassifyInput, ClassifyStats};
+use crate::curvature::CurvatureStats;
+use crate::error::{Error, Result};
+use crate::foam::{FoamColumns, FoamKind};
+use crate::lifetime::{Domain, LifetimeStats};
+use crate::neighbors::{
+    AngularMut, GridStats, NeighborBuffers, NeighborGrid, NeighborParams, SampleStats, SamplesMut,
+};
+use crate::params::Params;
+use crate::project::ProjectStats;
+use crate::source::SourceStats;
+use crate::splat::SplatStats;
+use crate::water::WaterView;
+use crate::workspace::Workspace;
 
 /// The optional stages of a frame as a bit set (DESIGN "Stages"). Projection and splat always
 /// run: every other stage reads their maps. A stage that is on still does not run when nothing
@@ -81,4 +106,652 @@ mod tests {
         assert!(s.contains(Stages::NONE));
         assert_eq!(s.with(Stages::DENSITY), Stages::default());
     }
+}
+
+/// Most chunks a particle range is cut into.
+pub const MAX_CHUNKS: usize = 64;
+/// Chunk lengths are multiples of this (a multiple of every lane width), so lanes cover the
+/// same particles whatever the chunk count.
+pub const CHUNK_ALIGN: usize = 64;
+
+/// How a [`Pipeline`] runs its data-parallel loops, and its clock.
+pub trait Runner {
+    /// How many chunks to cut a particle range into (clamped to 1..=[`MAX_CHUNKS`]).
+    fn chunks(&self) -> usize {
+        1
+    }
+
+    /// Calls `task` once on every item. Items are disjoint, so any order or parallelism gives
+    /// the same result.
+    fn for_each<T: Send, F: Fn(&mut T) + Sync>(&mut self, items: &mut [T], task: F) {
+        items.iter_mut().for_each(task);
+    }
+
+    /// Nanoseconds since a fixed origin, for [`FrameStats::times_ns`]; `None` without a clock.
+    fn now_ns(&self) -> Option<u64> {
+        None
+    }
+
+    /// Projection and splat (METHOD §1). The default runs [`Workspace::project_and_splat`];
+    /// a runner may substitute a driver that gives the same maps (the std adapter's banded
+    /// splat).
+    fn project_and_splat(
+        &mut self,
+        ws: &mut Workspace<'_>,
+        camera: &Camera,
+        params: &Params,
+        water: &WaterView,
+    ) -> Result<(ProjectStats, SplatStats)> {
+        ws.project_and_splat(camera, params, water)
+    }
+}
+
+/// The runner of the core: everything on the calling thread, no clock.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Serial;
+
+impl Runner for Serial {}
+
+/// A stage whose wall time [`FrameStats::times_ns`] records, in pipeline order.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Timed {
+    /// Projection and splat (METHOD §1).
+    ProjectSplat,
+    /// Curvature for the wave-foam force (METHOD §2; curvature for the mask counts as sources).
+    Curvature,
+    /// Candidate mask, marching squares, back-projection, emission (METHOD §3–6).
+    Sources,
+    /// Neighbour grid and water sampling at the foam (METHOD §8, §9a, §13).
+    Neighbors,
+    /// Classification (METHOD §7).
+    Classify,
+    /// Advection (METHOD §8–9).
+    Advect,
+    /// Screen-space density (METHOD §10).
+    Density,
+    /// Lifetime (METHOD §11).
+    Lifetime,
+}
+
+impl Timed {
+    /// Number of timed stages.
+    pub const COUNT: usize = 8;
+    /// Every timed stage in order.
+    pub const ALL: [Timed; Self::COUNT] = [
+        Timed::ProjectSplat,
+        Timed::Curvature,
+        Timed::Sources,
+        Timed::Neighbors,
+        Timed::Classify,
+        Timed::Advect,
+        Timed::Density,
+        Timed::Lifetime,
+    ];
+
+    /// Short name for reports and CSV headers.
+    pub fn name(self) -> &'static str {
+        [
+            "project_splat",
+            "curvature",
+            "sources",
+            "neighbors",
+            "classify",
+            "advect",
+            "density",
+            "lifetime",
+        ][self as usize]
+    }
+}
+
+/// What one frame did (DESIGN "Stages"): every stage's counts (`None` when it did not run),
+/// which optional stages ran and which were on but skipped because nothing needed them, the
+/// foam before and after, and the time per stage.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FrameStats {
+    /// Frame number (the random streams' frame).
+    pub frame: u64,
+    /// The frame step the caller passed, in seconds (the advection clamps it to `max_dt`).
+    pub dt: f32,
+    /// Water particles in and culled (METHOD §1).
+    pub project: ProjectStats,
+    /// Nodes and tiles touched (METHOD §1).
+    pub splat: SplatStats,
+    /// The curvature map, when it was computed (for the mask or the wave force).
+    pub curvature: Option<CurvatureStats>,
+    /// Candidates, triangles and emission (METHOD §3–6).
+    pub sources: Option<SourceStats>,
+    /// The neighbour grid over the water (METHOD §8).
+    pub grid: Option<GridStats>,
+    /// Water sampling at the foam (METHOD §8).
+    pub samples: Option<SampleStats>,
+    /// U of this frame (METHOD §7); 0 when no foam needed it.
+    pub speed_scale: f32,
+    /// Classification (METHOD §7).
+    pub classify: Option<ClassifyStats>,
+    /// Advection (METHOD §8–9).
+    pub advect: Option<AdvectStats>,
+    /// Ageing and deletion (METHOD §11).
+    pub lifetime: Option<LifetimeStats>,
+    /// Optional stages that ran.
+    pub ran: Stages,
+    /// Optional stages that were on but did not run because nothing read their output.
+    pub skipped: Stages,
+    /// Foam alive when the frame started.
+    pub foam_before: usize,
+    /// Foam alive at the end, per kind.
+    pub foam_by_kind: [usize; FoamKind::COUNT],
+    /// Wall time per stage in ns, indexed by [`Timed`] (0 without a clock or when skipped).
+    pub times_ns: [u64; Timed::COUNT],
+}
+
+impl FrameStats {
+    /// The stats of frame `frame` before any stage ran.
+    pub fn new(frame: u64, dt: f32, foam_before: usize) -> Self {
+        Self {
+            frame,
+            dt,
+            project: ProjectStats::default(),
+            splat: SplatStats::default(),
+            curvature: None,
+            sources: None,
+            grid: None,
+            samples: None,
+            speed_scale: 0.0,
+            classify: None,
+            advect: None,
+            lifetime: None,
+            ran: Stages::NONE,
+            skipped: Stages::NONE,
+            foam_before,
+            foam_by_kind: [0; FoamKind::COUNT],
+            times_ns: [0; Timed::COUNT],
+        }
+    }
+
+    /// Foam alive at the end of the frame.
+    pub fn foam_after(&self) -> usize {
+        self.foam_by_kind.iter().sum()
+    }
+
+    /// Foam emitted this frame.
+    pub fn emitted(&self) -> usize {
+        self.sources.map_or(0, |s| s.emit.emitted)
+    }
+
+    /// Foam the sources wanted but could not store (pool full or non-finite).
+    pub fn dropped(&self) -> usize {
+        self.sources.map_or(0, |s| s.emit.dropped())
+    }
+
+    /// Foam deleted by the lifetime stage: life ran out or it left the domain.
+    pub fn died(&self) -> usize {
+        self.lifetime.map_or(0, |l| l.died.iter().sum::<usize>() + l.left_domain)
+    }
+
+    /// Wall time of the whole frame in ns (the sum over stages).
+    pub fn total_ns(&self) -> u64 {
+        self.times_ns.iter().sum()
+    }
+}
+
+/// One frame's input: the water, the step and the optional user control mask (METHOD §13).
+#[derive(Clone, Copy, Debug)]
+pub struct Frame<'a> {
+    /// The water particles of this frame.
+    pub water: WaterView<'a>,
+    /// Seconds since the previous frame (≥ 0; the advection clamps it to `max_dt`).
+    pub dt: f32,
+    /// M(i, j) per node, or `None` for 1 everywhere (METHOD §13).
+    pub control: Option<&'a [f32]>,
+}
+
+/// The frame pipeline: camera, parameters, stages and domain, and the frame counter.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Pipeline {
+    camera: Camera,
+    params: Params,
+    stages: Stages,
+    domain: Domain,
+    frame: u64,
+}
+
+impl Pipeline {
+    /// A pipeline with every stage on, foam allowed everywhere and frame number 1. Errors with
+    /// [`Error::InvalidParam`] when `params` does not validate.
+    pub fn new(camera: Camera, params: Params) -> Result<Self> {
+        params.validate()?;
+        Ok(Self { camera, params, stages: Stages::ALL, domain: Domain::EVERYWHERE, frame: 1 })
+    }
+
+    /// These stages instead of all.
+    pub fn with_stages(self, stages: Stages) -> Self {
+        Self { stages, ..self }
+    }
+
+    /// Foam leaving `domain` is deleted (METHOD §11).
+    pub fn with_domain(self, domain: Domain) -> Self {
+        Self { domain, ..self }
+    }
+
+    /// The next frame gets number `frame` (its random streams).
+    pub fn with_frame(self, frame: u64) -> Self {
+        Self { frame, ..self }
+    }
+
+    /// The camera.
+    pub fn camera(&self) -> &Camera {
+        &self.camera
+    }
+
+    /// Moves the camera; its grid must stay the workspace's (checked by the next step).
+    pub fn set_camera(&mut self, camera: Camera) {
+        self.camera = camera;
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &Params {
+        &self.params
+    }
+
+    /// Replaces the parameters after validating them.
+    pub fn set_params(&mut self, params: Params) -> Result<()> {
+        params.validate()?;
+        self.params = params;
+        Ok(())
+    }
+
+    /// The stages that may run.
+    pub fn stages(&self) -> Stages {
+        self.stages
+    }
+
+    /// The number the next frame gets.
+    pub fn frame(&self) -> u64 {
+        self.frame
+    }
+
+    /// Runs one frame of `dt` seconds on this thread ([`Serial`]).
+    pub fn step(&mut self, ws: &mut Workspace, water: &WaterView, dt: f32) -> Result<FrameStats> {
+        self.step_with(&mut Serial, ws, &Frame { water: *water, dt, control: None })
+    }
+
+    /// Runs one frame through `runner`. Nothing is written when the input is rejected (a grid
+    /// other than the workspace's, too many particles, bad columns, a negative or non-finite
+    /// `dt`); after that, each stage checks its own buffers.
+    pub fn step_with<R: Runner>(
+        &mut self,
+        runner: &mut R,
+        ws: &mut Workspace,
+        input: &Frame,
+    ) -> Result<FrameStats> {
+        let (water, dt) = (&input.water, input.dt);
+        ws.check(&self.camera.grid(), water.len())?;
+        water.check()?;
+        if !(dt >= 0.0 && dt.is_finite()) {
+            return Err(Error::InvalidParam {
+                name: "dt",
+                value: dt as f64,
+                expected: "finite and >= 0",
+            });
+        }
+        let (camera, params, stages) = (&self.camera, &self.params, self.stages);
+        let mut st = FrameStats::new(self.frame, dt, ws.foam().len());
+        let mut timer = Timer::start(runner);
+
+        (st.project, st.splat) = runner.project_and_splat(ws, camera, params, water)?;
+        timer.lap(runner, &mut st, Timed::ProjectSplat);
+
+        let caps = ws.layout().capacities;
+        // δ_ij ≥ δ everywhere (METHOD §13 with M ≤ 1) and D only holds projected |Δv|, so no
+        // node can be a candidate when no projected particle exceeds δ.
+        let calm = !ws.projected().dv.iter().any(|&d| d > params.accel_threshold);
+        if !stages.contains(Stages::SOURCES) {
+            ws.clear_sources();
+        } else if caps.triangles == 0 || caps.foam == 0 || calm {
+            ws.clear_sources();
+            st.skipped = st.skipped.with(Stages::SOURCES);
+        } else {
+            let mut p = *params;
+            let mask_curvature = p.curvature_threshold > 0.0 && stages.contains(Stages::CURVATURE);
+            if !mask_curvature {
+                p.curvature_threshold = 0.0;
+            }
+            let (cs, ss) = ws.sources(camera, &p, self.frame, input.control, false)?;
+            st.curvature = cs;
+            st.sources = Some(ss);
+            st.ran = st.ran.with(Stages::SOURCES);
+            timer.lap(runner, &mut st, Timed::Sources);
+        }
+
+        self.dynamics(runner, ws, water, dt, &mut st, &mut timer)?;
+
+        if !stages.contains(Stages::LIFETIME) {
+        } else if ws.foam().is_empty() {
+            st.skipped = st.skipped.with(Stages::LIFETIME);
+        } else {
+            st.lifetime = Some(ws.age(params, dt, &self.domain)?);
+            st.ran = st.ran.with(Stages::LIFETIME);
+            timer.lap(runner, &mut st, Timed::Lifetime);
+        }
+        if st.curvature.is_some() {
+            st.ran = st.ran.with(Stages::CURVATURE);
+        }
+        st.foam_by_kind = ws.foam().count_by_kind();
+        self.frame += 1;
+        Ok(st)
+    }
+
+    /// Neighbours, classification and advection (METHOD §7–9).
+    fn dynamics<R: Runner>(
+        &self,
+        runner: &mut R,
+        ws: &mut Workspace,
+        water: &WaterView,
+        dt: f32,
+        st: &mut FrameStats,
+        timer: &mut Timer,
+    ) -> Result<()> {
+        let (camera, stages) = (&self.camera, self.stages);
+        let wanted =
+            [Stages::CLASSIFY, Stages::ADVECT, Stages::WAVE_CORRECTION, Stages::ANGULAR_MOMENTUM]
+                .into_iter()
+                .fold(Stages::NONE, |s, b| if stages.contains(b) { s.with(b) } else { s });
+        let n = ws.foam().len();
+        let grid_layout = ws.layout().grid_layout();
+        let (Some(grid_layout), true) = (
+            grid_layout,
+            n > 0 && (stages.contains(Stages::CLASSIFY) || stages.contains(Stages::ADVECT)),
+        ) else {
+            st.skipped = st.skipped.with(wanted);
+            return Ok(());
+        };
+        // The strengths of the stages that are off are zero, so advection skips their terms.
+        let mut params = self.params;
+        if !stages.contains(Stages::WAVE_CORRECTION) {
+            params.vorticity_confinement = 0.0;
+            params.curvature_force = 0.0;
+            params.position_blend = 0.0;
+        }
+        if !stages.contains(Stages::ANGULAR_MOMENTUM) {
+            params.angular_momentum = 0.0;
+        }
+        let angular = params.angular_momentum > 0.0;
+        let parts = ws.dynamics_parts();
+        let np = NeighborParams::from_params(&params, grid_layout.max_cells as u32);
+        let bufs = NeighborBuffers::carve(grid_layout, parts.grid_u32, parts.grid_f32)?;
+        let (grid, grid_stats) = NeighborGrid::build(&np, water, bufs)?;
+        st.grid = Some(grid_stats);
+        let chunks = Chunks::new(n, runner.chunks());
+        let foam = parts.foam;
+        let cap = parts.samples.len() / SAMPLE_COLUMNS;
+        let mut cols = parts.samples.chunks_exact_mut(cap).map(|c| &mut c[..n]);
+        let mut col = || cols.next().expect("SAMPLE_COLUMNS columns");
+        let (vx, vy, vz, weight) = (col(), col(), col(), col());
+        let (ox, oy, oz, cx, cy, cz) = (col(), col(), col(), col(), col(), col());
+        let count = &mut parts.sample_count[..n];
+        {
+            let view = foam.view();
+            let [mut px, mut py, mut pz] =
+                [view.x, view.y, view.z].map(|c| chunks.shared(c).into_iter());
+            let [mut vx, mut vy, mut vz, mut w] =
+                [&mut *vx, &mut *vy, &mut *vz, &mut *weight].map(|c| chunks.split(c).into_iter());
+            let [mut ox, mut oy, mut oz, mut cx, mut cy, mut cz] =
+                [&mut *ox, &mut *oy, &mut *oz, &mut *cx, &mut *cy, &mut *cz]
+                    .map(|c| chunks.split(c).into_iter());
+            let mut counts = chunks.split(&mut *count).into_iter();
+            let mut jobs: [Job<SampleJob, SampleStats>; MAX_CHUNKS] = core::array::from_fn(|_| {
+                let angular_out = AngularMut {
+                    omega: [take(&mut ox), take(&mut oy), take(&mut oz)],
+                    centre_offset: [take(&mut cx), take(&mut cy), take(&mut cz)],
+                };
+                Job::new(SampleJob {
+                    points: [take(&mut px), take(&mut py), take(&mut pz)],
+                    out: SamplesMut {
+                        vel: [take(&mut vx), take(&mut vy), take(&mut vz)],
+                        count: take(&mut counts),
+                        weight: take(&mut w),
+                        vorticity: None,
+                        angular: angular.then_some(angular_out),
+                    },
+                })
+            });
+            let jobs = &mut jobs[..chunks.used];
+            st.samples = Some(run_jobs(
+                runner,
+                jobs,
+                |j| grid.sample(j.points, &mut j.out),
+                SampleStats::merge,
+            )?);
+        }
+        timer.lap(runner, st, Timed::Neighbors);
+        let water_vel = [&*vx, &*vy, &*vz];
+        let u = crate::classify::speed_scale(&params, water);
+        st.speed_scale = u;
+
+        if stages.contains(Stages::CLASSIFY) {
+            let cols = foam.live_mut();
+            let [mut wx, mut wy, mut wz] = water_vel.map(|c| chunks.shared(c).into_iter());
+            let [mut fx, mut fy, mut fz] =
+                [&*cols.vx, &*cols.vy, &*cols.vz].map(|c| chunks.shared(c).into_iter());
+            let mut nb = chunks.shared(&*count).into_iter();
+            let mut kinds = chunks.split(cols.kind).into_iter();
+            let mut jobs: [Job<ClassifyJob, ClassifyStats>; MAX_CHUNKS] =
+                core::array::from_fn(|_| {
+                    Job::new(ClassifyJob {
+                        input: ClassifyInput {
+                            water_vel: [take(&mut wx), take(&mut wy), take(&mut wz)],
+                            neighbors: take(&mut nb),
+                            foam_vel: [take(&mut fx), take(&mut fy), take(&mut fz)],
+                        },
+                        kind: take(&mut kinds),
+                    })
+                });
+            let jobs = &mut jobs[..chunks.used];
+            let p = &params;
+            st.classify = Some(run_jobs(
+                runner,
+                jobs,
+                |j| crate::classify::classify(p, u, &j.input, j.kind),
+                ClassifyStats::merge,
+            )?);
+            st.ran = st.ran.with(Stages::CLASSIFY);
+            timer.lap(runner, st, Timed::Classify);
+        }
+
+        if !stages.contains(Stages::ADVECT) {
+            st.skipped = st.skipped.with(wanted.without(Stages::CLASSIFY));
+            return Ok(());
+        }
+        let wave = FoamKind::Wave as u8;
+        let wave_alive = match st.classify {
+            Some(c) => c.by_kind[wave as usize] > 0,
+            None => foam.view().kind.contains(&wave),
+        };
+        if !wave_alive {
+            params.vorticity_confinement = 0.0;
+            params.curvature_force = 0.0;
+            params.position_blend = 0.0;
+            params.angular_momentum = 0.0;
+            st.skipped = st.skipped.with(wanted.without(Stages::CLASSIFY).without(Stages::ADVECT));
+        } else {
+            for s in [Stages::WAVE_CORRECTION, Stages::ANGULAR_MOMENTUM] {
+                if wanted.contains(s) {
+                    st.ran = st.ran.with(s);
+                }
+            }
+        }
+        // Curvature for the wave force; the sources may have made it this frame already.
+        let curvature_force = params.curvature_force > 0.0 && stages.contains(Stages::CURVATURE);
+        if !curvature_force {
+            params.curvature_force = 0.0;
+        } else if st.curvature.is_none() {
+            let maps = parts.maps;
+            st.curvature =
+                Some(crate::curvature::curvature(camera, &params, &maps, parts.curvature)?);
+            timer.lap(runner, st, Timed::Curvature);
+        }
+        // f_vc needs η = ∇|ω|, which no stage provides yet.
+        params.vorticity_confinement = 0.0;
+        let maps = parts.maps;
+        let shape = curvature_force.then_some(SurfaceShape {
+            curvature: &*parts.curvature.curvature,
+            normal: [
+                &*parts.curvature.normal_x,
+                &*parts.curvature.normal_y,
+                &*parts.curvature.normal_z,
+            ],
+        });
+        let [mut wx, mut wy, mut wz] = water_vel.map(|c| chunks.shared(c).into_iter());
+        let [mut ax, mut ay, mut az] = [&*ox, &*oy, &*oz].map(|c| chunks.shared(c).into_iter());
+        let mut foam_chunks = split_foam(foam.live_mut(), &chunks);
+        let mut jobs: [Job<AdvectJob, AdvectStats>; MAX_CHUNKS] = core::array::from_fn(|_| {
+            let water_vel = [take(&mut wx), take(&mut wy), take(&mut wz)];
+            let omega = [take(&mut ax), take(&mut ay), take(&mut az)];
+            Job::new(AdvectJob {
+                input: AdvectInput {
+                    water_vel,
+                    vorticity: None,
+                    vorticity_gradient: None,
+                    angular_velocity: angular.then_some(omega),
+                    maps,
+                    shape,
+                },
+                foam: take(&mut foam_chunks),
+            })
+        });
+        let jobs = &mut jobs[..chunks.used];
+        let (p, frame) = (&params, self.frame);
+        st.advect = Some(run_jobs(
+            runner,
+            jobs,
+            |j| crate::advect::advect(camera, p, u, frame, dt, &j.input, &mut j.foam),
+            AdvectStats::merge,
+        )?);
+        st.ran = st.ran.with(Stages::ADVECT);
+        timer.lap(runner, st, Timed::Advect);
+        Ok(())
+    }
+}
+
+/// f32 columns per foam particle of the workspace's water samples: velocity (3), kernel weight,
+/// angular velocity ω_L (3) and centre offset (3).
+pub(crate) const SAMPLE_COLUMNS: usize = 10;
+
+/// Laps of the runner's clock.
+struct Timer(Option<u64>);
+
+impl Timer {
+    fn start<R: Runner>(runner: &R) -> Self {
+        Self(runner.now_ns())
+    }
+
+    fn lap<R: Runner>(&mut self, runner: &R, st: &mut FrameStats, stage: Timed) {
+        let now = runner.now_ns();
+        if let (Some(t0), Some(t1)) = (self.0, now) {
+            st.times_ns[stage as usize] += t1.saturating_sub(t0);
+        }
+        self.0 = now;
+    }
+}
+
+/// A chunk's input and, once run, its result.
+struct Job<T, S> {
+    input: T,
+    out: Option<Result<S>>,
+}
+
+impl<T, S> Job<T, S> {
+    fn new(input: T) -> Self {
+        Self { input, out: None }
+    }
+}
+
+/// Runs `f` on every job through `runner` and merges the results in chunk order (the first
+/// error wins).
+fn run_jobs<R: Runner, T: Send, S: Send + Default>(
+    runner: &mut R,
+    jobs: &mut [Job<T, S>],
+    f: impl Fn(&mut T) -> Result<S> + Sync,
+    merge: fn(S, S) -> S,
+) -> Result<S> {
+    runner.for_each(jobs, |j| j.out = Some(f(&mut j.input)));
+    jobs.iter_mut()
+        .try_fold(S::default(), |acc, j| Ok(merge(acc, j.out.take().expect("every job ran")?)))
+}
+
+struct SampleJob<'a> {
+    points: [&'a [f32]; 3],
+    out: SamplesMut<'a>,
+}
+
+struct ClassifyJob<'a> {
+    input: ClassifyInput<'a>,
+    kind: &'a mut [u8],
+}
+
+struct AdvectJob<'a> {
+    input: AdvectInput<'a>,
+    foam: FoamColumns<'a>,
+}
+
+/// A cut of `0..n` into at most [`MAX_CHUNKS`] ranges of a multiple of [`CHUNK_ALIGN`].
+#[derive(Clone, Copy, Debug)]
+struct Chunks {
+    per: usize,
+    used: usize,
+}
+
+impl Chunks {
+    fn new(n: usize, want: usize) -> Self {
+        let per =
+            n.div_ceil(want.clamp(1, MAX_CHUNKS)).next_multiple_of(CHUNK_ALIGN).max(CHUNK_ALIGN);
+        Self { per, used: n.div_ceil(per) }
+    }
+
+    fn split<'a, T>(&self, s: &'a mut [T]) -> [&'a mut [T]; MAX_CHUNKS] {
+        let mut rest = s;
+        core::array::from_fn(|_| {
+            let k = self.per.min(rest.len());
+            let (a, b) = core::mem::take(&mut rest).split_at_mut(k);
+            rest = b;
+            a
+        })
+    }
+
+    fn shared<'a, T>(&self, s: &'a [T]) -> [&'a [T]; MAX_CHUNKS] {
+        let mut rest = s;
+        core::array::from_fn(|_| {
+            let (a, b) = rest.split_at(self.per.min(rest.len()));
+            rest = b;
+            a
+        })
+    }
+}
+
+/// The next chunk (every split has [`MAX_CHUNKS`]).
+fn take<I: Iterator>(it: &mut I) -> I::Item {
+    it.next().expect("MAX_CHUNKS chunks")
+}
+
+/// The live foam columns cut into `chunks`.
+fn split_foam<'a>(c: FoamColumns<'a>, chunks: &Chunks) -> impl Iterator<Item = FoamColumns<'a>> {
+    let [x, y, z, vx, vy, vz, life, age] =
+        [c.x, c.y, c.z, c.vx, c.vy, c.vz, c.life, c.age].map(|c| chunks.split(c).into_iter());
+    let mut f = [x, y, z, vx, vy, vz, life, age];
+    let (mut kind, mut id) = (chunks.split(c.kind).into_iter(), chunks.split(c.id).into_iter());
+    core::iter::from_fn(move || {
+        let mut next = |i: usize| f[i].next();
+        Some(FoamColumns {
+            x: next(0)?,
+            y: next(1)?,
+            z: next(2)?,
+            vx: next(3)?,
+            vy: next(4)?,
+            vz: next(5)?,
+            life: next(6)?,
+            age: next(7)?,
+            kind: kind.next()?,
+            id: id.next()?,
+        })
+    })
 }

@@ -8,19 +8,15 @@
 //! in the [`Workspace`] value, so a caller that keeps the block can drop the view and carve it
 //! again each frame with [`Workspace::resume`] (which checks the live foam, O(foam)).
 
-use crate::advect::{AdvectInput, AdvectStats, SurfaceShape};
 use crate::camera::Camera;
-use crate::classify::{ClassifyInput, ClassifyStats};
 use crate::curvature::{CurvatureMut, CurvatureStats};
 use crate::error::{Error, Result};
-use crate::foam::{FoamColumns, FoamKind, FoamPool, FoamView};
+use crate::foam::{FoamColumns, FoamPool, FoamView};
 use crate::grid::{Maps, MapsMut, ScreenGrid};
 use crate::lifetime::{Domain, LifetimeStats};
-use crate::neighbors::{
-    AngularMut, GridLayout, GridStats, NeighborBuffers, NeighborGrid, NeighborParams, SampleStats,
-    SamplesMut,
-};
+use crate::neighbors::GridLayout;
 use crate::params::{Capacities, Params};
+use crate::pipeline::SAMPLE_COLUMNS;
 use crate::project::ProjectStats;
 use crate::source::{
     CandidateMut, Candidates, SourceInput, SourceStats, TRIANGLE_F32_COLUMNS, Triangles,
@@ -81,9 +77,6 @@ enum Count {
 fn grid_cells(water: usize) -> u32 {
     (2 * water).clamp(4096, 1 << 21) as u32
 }
-/// f32 columns per foam particle of the neighbour samples: water velocity (3), kernel weight,
-/// angular velocity ω_L (3) and centre offset (3).
-const SAMPLE_COLUMNS: usize = 10;
 
 /// Every region in carving order: name, length unit, elements per unit, bytes per element.
 const REGIONS: [(&str, Count, usize, usize); 30] = [
@@ -332,26 +325,6 @@ pub struct Workspace<'a> {
     sample_count: &'a mut [u32],
 }
 
-/// What [`Workspace::dynamics`] did (METHOD §7–9, §11).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct DynamicsStats {
-    /// No foam was alive: nothing ran.
-    pub skipped: bool,
-    /// Whether the curvature map was computed for the wave-foam force (α_κ > 0 and wave foam
-    /// alive).
-    pub curvature: bool,
-    /// The neighbour grid.
-    pub grid: GridStats,
-    /// Water sampling at the foam.
-    pub samples: SampleStats,
-    /// Classification.
-    pub classify: ClassifyStats,
-    /// Advection.
-    pub advect: AdvectStats,
-    /// Lifetime.
-    pub lifetime: LifetimeStats,
-}
-
 impl<'a> Workspace<'a> {
     /// Carves a workspace for `layout` out of `bytes` and initialises every region to empty.
     /// Errors with [`Error::BufferTooSmall`] when `bytes` is shorter than [`Layout::bytes`].
@@ -591,91 +564,45 @@ impl<'a> Workspace<'a> {
     }
 }
 
-impl Workspace<'_> {
-    /// Moves the live foam one frame of `dt` seconds through `water` (METHOD §7–9, §11): the
-    /// neighbour grid over the water, the water velocity and neighbour count at every foam
-    /// particle, classification, advection per type (with the curvature force when α_κ > 0
-    /// and wave foam is alive, and the angular-momentum term when α_L > 0), then ageing and
-    /// deletion of the dead and of foam outside `domain`. Nothing runs when no foam is alive.
-    /// The vorticity-confinement term needs ∇|ω|, which no stage provides yet, so it is off.
-    pub fn dynamics(
-        &mut self,
-        camera: &Camera,
-        params: &Params,
-        water: &WaterView,
-        frame: u64,
-        dt: f32,
-        domain: &Domain,
-    ) -> Result<DynamicsStats> {
-        self.check(&camera.grid(), water.len())?;
-        if self.foam.is_empty() {
-            return Ok(DynamicsStats { skipped: true, ..DynamicsStats::default() });
+impl<'a> Workspace<'a> {
+    /// Every region the foam dynamics of [`crate::Pipeline`] read and write.
+    pub(crate) fn dynamics_parts(&mut self) -> DynamicsParts<'_, 'a> {
+        DynamicsParts {
+            foam: &mut self.foam,
+            grid_u32: self.grid_u32,
+            grid_f32: self.grid_f32,
+            samples: self.samples,
+            sample_count: self.sample_count,
+            maps: self.maps.as_maps(),
+            curvature: &mut self.curvature,
         }
-        let Some(grid_layout) = self.layout.grid_layout() else {
-            return Ok(DynamicsStats { skipped: true, ..DynamicsStats::default() });
-        };
-        let np = NeighborParams::from_params(params, grid_layout.max_cells as u32);
-        let bufs = NeighborBuffers::carve(grid_layout, self.grid_u32, self.grid_f32)?;
-        let (grid, grid_stats) = NeighborGrid::build(&np, water, bufs)?;
-        let n = self.foam.len();
-        let cap = self.layout.capacities.foam;
-        let mut cols = self.samples.chunks_exact_mut(cap).map(|c| &mut c[..n]);
-        let mut col = || cols.next().expect("SAMPLE_COLUMNS columns");
-        let (vx, vy, vz, weight) = (col(), col(), col(), col());
-        let angular = (params.angular_momentum > 0.0).then(|| AngularMut {
-            omega: [col(), col(), col()],
-            centre_offset: [col(), col(), col()],
-        });
-        let count = &mut self.sample_count[..n];
-        let view = self.foam.view();
-        let mut out = SamplesMut { vel: [vx, vy, vz], count, weight, vorticity: None, angular };
-        let samples = grid.sample([view.x, view.y, view.z], &mut out)?;
-        let SamplesMut { vel: [vx, vy, vz], count, angular, .. } = out;
-        let water_vel = [&*vx, &*vy, &*vz];
-        let u = crate::classify::speed_scale(params, water);
-        let cols = self.foam.live_mut();
-        let input =
-            ClassifyInput { water_vel, neighbors: count, foam_vel: [cols.vx, cols.vy, cols.vz] };
-        let classify = crate::classify::classify(params, u, &input, cols.kind)?;
-        let maps = self.maps.as_maps();
-        let wave_alive = classify.by_kind[FoamKind::Wave as usize] > 0;
-        let curvature = params.curvature_force > 0.0 && wave_alive;
-        if curvature {
-            crate::curvature::curvature(camera, params, &maps, &mut self.curvature)?;
-        }
-        let shape = curvature.then_some(SurfaceShape {
-            curvature: &*self.curvature.curvature,
-            normal: [
-                &*self.curvature.normal_x,
-                &*self.curvature.normal_y,
-                &*self.curvature.normal_z,
-            ],
-        });
-        let input = AdvectInput {
-            water_vel,
-            vorticity: None,
-            vorticity_gradient: None,
-            angular_velocity: angular.map(|a| {
-                let [x, y, z] = a.omega;
-                [&*x, &*y, &*z]
-            }),
-            maps,
-            shape,
-        };
-        let advect =
-            crate::advect::advect(camera, params, u, frame, dt, &input, &mut self.foam.live_mut())?;
-        let lifetime = crate::lifetime::age(params, dt, domain, &mut self.foam)?;
-        self.header[H_FOAM_LEN] = self.foam.len() as u64;
-        Ok(DynamicsStats {
-            skipped: false,
-            curvature,
-            grid: grid_stats,
-            samples,
-            classify,
-            advect,
-            lifetime,
-        })
     }
+
+    /// Empties the candidate mask and the triangle list, for a frame whose sources did not run.
+    pub(crate) fn clear_sources(&mut self) {
+        self.candidates.clear_all();
+        self.triangles.set_len(0);
+        self.header[H_TRIANGLES] = 0;
+    }
+
+    /// Ages the foam by `dt` and deletes the dead and the foam outside `domain` (METHOD §11,
+    /// [`crate::lifetime::age`]).
+    pub fn age(&mut self, params: &Params, dt: f32, domain: &Domain) -> Result<LifetimeStats> {
+        let stats = crate::lifetime::age(params, dt, domain, &mut self.foam);
+        self.header[H_FOAM_LEN] = self.foam.len() as u64;
+        stats
+    }
+}
+
+/// The regions of [`Workspace::dynamics_parts`].
+pub(crate) struct DynamicsParts<'w, 'a> {
+    pub(crate) foam: &'w mut FoamPool<'a>,
+    pub(crate) grid_u32: &'w mut [u32],
+    pub(crate) grid_f32: &'w mut [f32],
+    pub(crate) samples: &'w mut [f32],
+    pub(crate) sample_count: &'w mut [u32],
+    pub(crate) maps: Maps<'w>,
+    pub(crate) curvature: &'w mut CurvatureMut<'a>,
 }
 
 fn check_len(layout: &Layout, got: usize) -> Result<()> {

@@ -5,7 +5,8 @@
 use froth_core::curvature::{CurvatureMut, curvature};
 use froth_core::source::{CandidateMut, SourceInput, TRIANGLE_F32_COLUMNS, TrianglesMut, sources};
 use froth_core::{
-    AccelSource, Camera, Capacities, FoamColumns, FoamPool, Layout, Params, WaterView, Workspace,
+    AccelSource, Camera, Capacities, FoamColumns, FoamPool, Layout, Params, Pipeline, Stages,
+    WaterView, Workspace,
 };
 use glam::Vec3;
 
@@ -148,7 +149,7 @@ fn frame_state_survives_resume_and_ids_keep_counting() {
 }
 
 #[test]
-fn dynamics_moves_ages_and_removes_foam_and_skips_when_none_is_alive() {
+fn pipeline_moves_ages_and_removes_foam_and_skips_what_nobody_reads() {
     let (cam, s) = (camera(), scene());
     let params = Params { lifetime_min: 0.05, lifetime_max: 0.1, ..Params::for_radius(0.05) };
     let n = s.x.len();
@@ -159,25 +160,32 @@ fn dynamics_moves_ages_and_removes_foam_and_skips_when_none_is_alive() {
     let mut block = vec![0u64; layout.bytes().div_ceil(8)];
     let mut ws = Workspace::from_pod(layout, &mut block).unwrap();
     let domain = froth_core::lifetime::Domain { min: [-5.0; 3], max: [5.0; 3] };
-    ws.project_and_splat(&cam, &params, &water).unwrap();
-    let none = ws.dynamics(&cam, &params, &water, 0, 0.01, &domain).unwrap();
-    assert!(none.skipped, "no foam alive: nothing runs");
-    let emitted = ws.sources(&cam, &params, 1, None, false).unwrap().1.emit.emitted;
+    let pipe = Pipeline::new(cam, params).unwrap().with_domain(domain);
+    let no_sources = Stages::ALL.without(Stages::SOURCES);
+    let quiet = pipe.with_stages(no_sources).step(&mut ws, &water, 0.01).unwrap();
+    assert_eq!(quiet.ran, Stages::NONE, "no foam alive and none born: nothing runs");
+    assert!(quiet.skipped.contains(Stages::CLASSIFY.with(Stages::ADVECT).with(Stages::LIFETIME)));
+    assert!(quiet.grid.is_none() && quiet.sources.is_none() && quiet.project.kept == n);
+
+    let mut pipe = pipe.with_frame(1);
+    let first = pipe.step(&mut ws, &water, 0.01).unwrap();
+    let emitted = first.emitted();
     assert!(emitted > 100);
+    assert!(first.ran.contains(Stages::SOURCES.with(Stages::CLASSIFY).with(Stages::ADVECT)));
+    assert_eq!(first.grid.unwrap().inserted, n);
+    assert_eq!(first.samples.unwrap().queries, emitted);
+    assert!(first.samples.unwrap().empty < emitted / 10, "foam sits in the water: {first:?}");
+    assert_eq!(first.classify.unwrap().by_kind.iter().sum::<usize>(), emitted);
+    assert_eq!((ws.foam().len(), first.foam_after()), (emitted, emitted), "none died in 0.01 s");
+    assert!(ws.foam().age.iter().all(|&a| a == 0.01));
     let before: Vec<f32> = ws.foam().x.to_vec();
-    let d = ws.dynamics(&cam, &params, &water, 1, 0.01, &domain).unwrap();
-    assert!(!d.skipped);
-    assert_eq!(d.grid.inserted, n);
-    assert_eq!(d.samples.queries, emitted);
-    assert!(d.samples.empty < emitted / 10, "foam sits in the water: {d:?}");
-    assert_eq!(d.classify.by_kind.iter().sum::<usize>(), emitted);
-    let foam = ws.foam();
-    assert_eq!(foam.len(), emitted, "nothing died in 0.01 s");
-    assert!(foam.x.iter().zip(&before).any(|(a, b)| a != b), "foam moved");
-    assert!(foam.age.iter().all(|&a| a == 0.01));
+    let mut pipe = pipe.with_stages(no_sources);
+    let second = pipe.step(&mut ws, &water, 0.01).unwrap();
+    assert_eq!((second.frame, second.foam_before, second.emitted()), (2, emitted, 0));
+    assert!(ws.foam().x.iter().zip(&before).any(|(a, b)| a != b), "foam moved");
     // Lifetimes are at most 0.1 s: ten more frames of 0.01 s remove every particle.
-    for frame in 2..14 {
-        ws.dynamics(&cam, &params, &water, frame, 0.01, &domain).unwrap();
+    for _ in 0..12 {
+        pipe.step(&mut ws, &water, 0.01).unwrap();
     }
     assert!(ws.foam().is_empty());
     let bytes: &mut [u8] = bytemuck::cast_slice_mut(&mut block);

@@ -13,11 +13,14 @@ pub mod owned;
 pub mod par;
 pub mod picture;
 pub mod ply;
+pub mod report;
 pub mod scene;
+pub mod sim;
 pub mod water;
 
 pub use error::{Error, Result};
 pub use froth_core as core;
 pub use owned::OwnedWorkspace;
 pub use par::{ProjectSplat, StageTimes};
+pub use sim::{FoamSim, RayonRunner};
 pub use water::WaterFrame;

@@ -80,35 +80,28 @@ fn main() -> ExitCode {
         ProgressStyle::with_template("{bar:40} {pos}/{len} frames, {msg} [{elapsed_precise}]")
             .expect("valid progress template"),
     );
-    let result = run_demo(&opts, |r| {
-        let ms = r.times.total().as_secs_f64() * 1e3;
-        bar.set_message(format!("{ms:.1} ms/frame"));
+    let result = run_demo(&opts, |s| {
+        bar.set_message(format!(
+            "{} foam, {:.1} ms/frame",
+            s.foam_after(),
+            s.total_ns() as f64 * 1e-6
+        ));
         if !quiet {
+            let line = froth::report::frame_line(s);
             // A hidden bar (stderr is not a terminal) prints nothing, so print directly.
-            if bar.is_hidden() { println!("{}", r.summary()) } else { bar.println(r.summary()) }
+            if bar.is_hidden() { println!("{line}") } else { bar.println(line) }
         }
         bar.inc(1);
     });
     bar.finish_and_clear();
     match result {
         Ok(s) => {
-            let per = |d: std::time::Duration| d.as_secs_f64() * 1e3 / s.frames as f64;
-            let t = &s.times.project_splat;
             println!(
-                "{} frames, {} foam emitted, {} pictures and {} foam files in {}, workspace {:.1} MiB; \
-                 mean per frame: project+bin {:.2} ms, compact {:.2} ms, splat {:.2} ms, sources {:.2} ms, \
-                 dynamics {:.2} ms",
-                s.frames,
-                s.emitted,
+                "{} pictures and {} foam files in {}\n\n{}",
                 s.pictures,
                 s.foam_files,
                 opts.out.display(),
-                s.workspace_bytes as f64 / (1 << 20) as f64,
-                per(t.project),
-                per(t.compact),
-                per(t.splat),
-                per(s.times.sources),
-                per(s.times.dynamics)
+                s.run.text()
             );
             ExitCode::SUCCESS
         }

@@ -20,17 +20,17 @@ fn demo_writes_pictures_foam_and_stats() {
     };
     let mut reports = Vec::new();
     let summary = run_demo(&opts, |r| reports.push(*r)).unwrap();
-    assert_eq!((summary.frames, summary.pictures, summary.foam_files), (3, 6, 2));
+    assert_eq!((summary.run.frames, summary.pictures, summary.foam_files), (3, 6, 2));
     assert_eq!(reports.len(), 3);
-    assert!(reports.iter().all(|r| r.project.kept > 10_000 && r.sources.emit.emitted > 0));
-    assert_eq!(summary.emitted, reports.iter().map(|r| r.sources.emit.emitted).sum::<usize>());
+    assert!(reports.iter().all(|r| r.project.kept > 10_000 && r.emitted() > 0));
+    assert_eq!(summary.run.emitted, reports.iter().map(|r| r.emitted() as u64).sum::<u64>());
     // Lifetimes are seconds and the run is 3 frames: foam accumulates and is advected.
-    assert!(
-        reports[0].dynamics.classify.by_kind.iter().sum::<usize>()
-            == reports[0].sources.emit.emitted
-    );
-    assert!(reports[2].alive > reports[0].alive);
-    assert!(reports.iter().all(|r| r.dynamics.advect.non_finite == 0 && !r.dynamics.skipped));
+    assert_eq!(reports[0].classify.unwrap().by_kind.iter().sum::<usize>(), reports[0].emitted());
+    assert!(reports[2].foam_after() > reports[0].foam_after());
+    assert!(reports.iter().all(|r| r.advect.is_some_and(|a| a.non_finite == 0)));
+    assert!(reports.iter().all(|r| r.times_ns[froth::core::Timed::ProjectSplat as usize] > 0));
+    let summary_txt = std::fs::read_to_string(out.join("summary.txt")).unwrap();
+    assert!(summary_txt.contains("peak foam") && summary_txt.contains("project_splat"));
 
     let csv = std::fs::read_to_string(out.join("stats.csv")).unwrap();
     assert_eq!(csv.lines().count(), 4, "header and one row per frame");
@@ -41,7 +41,7 @@ fn demo_writes_pictures_foam_and_stats() {
             assert_eq!((info.info().width, info.info().height), (161, 91), "{name}");
         }
         let ply = std::fs::read(out.join(format!("foam_{frame:04}.ply"))).unwrap();
-        let alive = reports[frame - 1].alive;
+        let alive = reports[frame - 1].foam_after();
         let header = froth::ply::foam_header(alive);
         assert!(ply.starts_with(header.as_bytes()));
         assert_eq!(ply.len() - header.len(), alive * 37);

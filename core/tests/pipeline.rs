@@ -1,0 +1,282 @@
+//! The whole frame: `Pipeline::step` over a moving scene — determinism under any chunking and
+//! order, stage skipping (asserted through `FrameStats`), the foam balance of every frame, and
+//! rejected input that leaves the workspace untouched.
+
+use froth_core::lifetime::Domain;
+use froth_core::{
+    AccelSource, Camera, Capacities, Error, FoamKind, Frame, FrameStats, Layout, Params, Pipeline,
+    Runner, Serial, Stages, WaterView, Workspace,
+};
+use glam::Vec3;
+
+/// A travelling wave, its height growing along z, over a 60 × 60 sheet of water four layers deep, with exact velocities
+/// from the closed form, so |Δv| comes from the previous frame's velocities.
+struct Wave {
+    pos: [Vec<f32>; 3],
+    vel: [Vec<f32>; 3],
+    prev: [Vec<f32>; 3],
+}
+
+const SPACING: f32 = 0.04;
+
+impl Wave {
+    fn new() -> Self {
+        Self { pos: Default::default(), vel: Default::default(), prev: Default::default() }
+    }
+
+    /// Frame `f` at 60 Hz; `amplitude` 0 is still water.
+    fn frame(&mut self, f: u32, amplitude: f32) {
+        let t = f as f32 / 60.0;
+        let (k, w) = (4.0f32, 5.0f32);
+        let state = |x0: f32, y0: f32, z0: f32, t: f32| {
+            // Calm at one end, fast at the other: all three kinds of foam.
+            let a = amplitude * (1.0 + 0.8 * (2.0 * z0).sin()) * (k * y0).exp();
+            let ph = k * x0 - w * t + 0.5 * z0;
+            let p = [x0 - a * ph.sin(), y0 + a * ph.cos(), z0];
+            let v = [a * w * ph.cos(), a * w * ph.sin(), 0.0];
+            (p, v)
+        };
+        for c in self.pos.iter_mut().chain(&mut self.vel).chain(&mut self.prev) {
+            c.clear();
+        }
+        for i in 0..60 {
+            for j in 0..60 {
+                for l in 0..4 {
+                    let (x0, z0) = (-1.2 + i as f32 * SPACING, -1.2 + j as f32 * SPACING);
+                    let y0 = -(l as f32) * SPACING;
+                    let (p, v) = state(x0, y0, z0, t);
+                    let (_, v_prev) = state(x0, y0, z0, t - 1.0 / 60.0);
+                    for a in 0..3 {
+                        self.pos[a].push(p[a]);
+                        self.vel[a].push(v[a]);
+                        self.prev[a].push(v_prev[a]);
+                    }
+                }
+            }
+        }
+    }
+
+    fn view(&self) -> WaterView<'_> {
+        let [x, y, z] = &self.pos;
+        let [vx, vy, vz] = &self.vel;
+        let [px, py, pz] = &self.prev;
+        WaterView::new(
+            [x, y, z],
+            [vx, vy, vz],
+            AccelSource::PrevVelocity { vx: px, vy: py, vz: pz },
+        )
+        .unwrap()
+    }
+}
+
+fn camera() -> Camera {
+    Camera::look_at_perspective(
+        Vec3::new(0.0, 1.6, 2.6),
+        Vec3::new(0.0, 0.0, 0.0),
+        Vec3::Y,
+        50f32.to_radians(),
+        0.1,
+        20.0,
+        320,
+        200,
+        2.0,
+    )
+    .unwrap()
+}
+
+fn params() -> Params {
+    Params { speed_scale: 0.25, lifetime_min: 0.3, lifetime_max: 0.8, ..Params::for_radius(0.02) }
+}
+
+fn block(water: usize) -> (Layout, Vec<u64>) {
+    let layout =
+        Layout::new(camera().grid(), Capacities { water, triangles: 40_000, foam: 30_000 });
+    (layout, vec![0u64; layout.bytes().div_ceil(8)])
+}
+
+/// Cuts particle ranges into seven chunks and runs them last to first.
+struct Reversed;
+
+impl Runner for Reversed {
+    fn chunks(&self) -> usize {
+        7
+    }
+
+    fn for_each<T: Send, F: Fn(&mut T) + Sync>(&mut self, items: &mut [T], task: F) {
+        items.iter_mut().rev().for_each(task);
+    }
+}
+
+/// FNV-1a over every live foam column.
+fn foam_hash(ws: &Workspace) -> u64 {
+    let f = ws.foam();
+    let mut h = 0xcbf2_9ce4_8422_2325u64;
+    let mut eat = |bytes: &[u8]| {
+        for &b in bytes {
+            h = (h ^ b as u64).wrapping_mul(0x100_0000_01b3);
+        }
+    };
+    for c in [f.x, f.y, f.z, f.vx, f.vy, f.vz, f.life, f.age] {
+        eat(bytemuck::cast_slice(c));
+    }
+    eat(f.kind);
+    eat(bytemuck::cast_slice(f.id));
+    h
+}
+
+fn run<R: Runner>(runner: &mut R, frames: u32) -> (Vec<u64>, Vec<FrameStats>) {
+    let mut wave = Wave::new();
+    wave.frame(0, 0.05);
+    let (layout, mut mem) = block(wave.pos[0].len());
+    let mut ws = Workspace::from_pod(layout, &mut mem).unwrap();
+    let domain = Domain { min: [-3.0; 3], max: [3.0; 3] };
+    let mut pipe = Pipeline::new(camera(), params()).unwrap().with_domain(domain);
+    let (mut hashes, mut stats) = (vec![], vec![]);
+    for f in 1..=frames {
+        wave.frame(f, 0.05);
+        let frame = Frame { water: wave.view(), dt: 1.0 / 60.0, control: None };
+        stats.push(pipe.step_with(runner, &mut ws, &frame).unwrap());
+        hashes.push(foam_hash(&ws));
+    }
+    (hashes, stats)
+}
+
+#[test]
+fn any_chunking_and_order_give_bit_identical_foam() {
+    let (serial, s_stats) = run(&mut Serial, 40);
+    let (reversed, r_stats) = run(&mut Reversed, 40);
+    assert_eq!(serial, reversed);
+    assert_eq!(s_stats, r_stats);
+    let peak = s_stats.iter().map(|s| s.foam_after()).max().unwrap();
+    assert!(peak > 1000, "the wave makes foam: peak {peak}");
+    let kinds = s_stats.iter().fold([0; FoamKind::COUNT], |mut k, s| {
+        k.iter_mut().zip(s.foam_by_kind).for_each(|(a, b)| *a += b);
+        k
+    });
+    assert!(kinds.iter().all(|&k| k > 0), "every kind appears: {kinds:?}");
+}
+
+#[test]
+fn every_frame_balances_emitted_and_died_against_the_change_in_alive() {
+    let (_, stats) = run(&mut Serial, 60);
+    assert!(stats.iter().any(|s| s.died() > 0), "lifetimes under 1 s end within 60 frames");
+    for s in &stats {
+        let expected = s.foam_before + s.emitted() - s.died();
+        assert_eq!(s.foam_after(), expected, "frame {}: {s:?}", s.frame);
+        assert!(s.ran.contains(Stages::SOURCES) || s.skipped.contains(Stages::SOURCES));
+    }
+    for pair in stats.windows(2) {
+        assert_eq!(pair[1].foam_before, pair[0].foam_after());
+        assert_eq!(pair[1].frame, pair[0].frame + 1);
+    }
+}
+
+#[test]
+fn still_water_runs_no_source_neighbour_or_wave_stage() {
+    let mut wave = Wave::new();
+    wave.frame(1, 0.0);
+    let (layout, mut mem) = block(wave.pos[0].len());
+    let mut ws = Workspace::from_pod(layout, &mut mem).unwrap();
+    let mut pipe = Pipeline::new(camera(), params()).unwrap();
+    for _ in 0..3 {
+        let s = pipe.step(&mut ws, &wave.view(), 1.0 / 60.0).unwrap();
+        assert!(s.project.kept > 0 && s.splat.node_writes > 0, "the water is on screen");
+        assert_eq!(s.ran, Stages::NONE, "{s:?}");
+        let idle = Stages::SOURCES.with(Stages::CLASSIFY).with(Stages::ADVECT);
+        assert!(s.skipped.contains(idle.with(Stages::WAVE_CORRECTION).with(Stages::LIFETIME)));
+        assert!(s.sources.is_none() && s.grid.is_none() && s.samples.is_none());
+        assert_eq!((s.emitted(), s.foam_after()), (0, 0));
+    }
+    assert!(ws.triangles().is_empty());
+}
+
+#[test]
+fn wave_forces_are_skipped_when_no_wave_foam_is_alive() {
+    let mut wave = Wave::new();
+    wave.frame(4, 0.05);
+    let (layout, mut mem) = block(wave.pos[0].len());
+    let mut ws = Workspace::from_pod(layout, &mut mem).unwrap();
+    // Nothing is ever fast enough to be wave foam.
+    let slow = Params { wave_speed_high: 1e3, wave_speed_low: 1e3, ..params() };
+    let s = Pipeline::new(camera(), slow).unwrap().step(&mut ws, &wave.view(), 0.01).unwrap();
+    assert!(s.emitted() > 0 && s.ran.contains(Stages::ADVECT), "{s:?}");
+    assert_eq!(s.foam_by_kind[FoamKind::Wave as usize], 0);
+    assert!(
+        s.skipped.contains(Stages::WAVE_CORRECTION) && !s.ran.contains(Stages::WAVE_CORRECTION)
+    );
+    assert!(s.curvature.is_none(), "no wave force, no curvature threshold: no curvature map");
+}
+
+#[test]
+fn a_stage_turned_off_does_not_run() {
+    let mut wave = Wave::new();
+    let (layout, mut mem) = block(60 * 60 * 4);
+    for off in [Stages::CLASSIFY, Stages::ADVECT, Stages::LIFETIME, Stages::SOURCES] {
+        let mut ws = Workspace::from_pod(layout, &mut mem).unwrap();
+        let mut pipe = Pipeline::new(camera(), params()).unwrap();
+        // A first frame with every stage on gives foam to work on.
+        wave.frame(1, 0.05);
+        pipe.step(&mut ws, &wave.view(), 0.01).unwrap();
+        let before = foam_hash(&ws);
+        assert!(!ws.foam().is_empty());
+        let mut pipe = pipe.with_stages(Stages::ALL.without(off).without(Stages::SOURCES));
+        wave.frame(2, 0.05);
+        let s = pipe.step(&mut ws, &wave.view(), 0.01).unwrap();
+        assert!(!s.ran.contains(off) && !s.skipped.contains(off), "{off:?}: {s:?}");
+        match off {
+            Stages::CLASSIFY => assert!(s.classify.is_none() && s.advect.is_some()),
+            Stages::ADVECT => assert!(s.advect.is_none() && s.classify.is_some()),
+            Stages::LIFETIME => {
+                assert!(s.lifetime.is_none());
+                assert!(ws.foam().age.iter().all(|&a| a == 0.01), "nothing aged");
+            }
+            _ => assert!(s.sources.is_none() && s.emitted() == 0),
+        }
+        if off == Stages::SOURCES {
+            assert_ne!(foam_hash(&ws), before, "the rest still runs");
+        }
+    }
+    // With classification, advection and lifetime all off the foam does not change at all.
+    let mut ws = Workspace::from_pod(layout, &mut mem).unwrap();
+    let mut pipe = Pipeline::new(camera(), params()).unwrap();
+    wave.frame(1, 0.05);
+    pipe.step(&mut ws, &wave.view(), 0.01).unwrap();
+    let before = foam_hash(&ws);
+    let mut frozen = pipe.with_stages(Stages::CURVATURE);
+    let s = frozen.step(&mut ws, &wave.view(), 0.01).unwrap();
+    assert_eq!(foam_hash(&ws), before);
+    assert!(s.grid.is_none(), "nobody reads the neighbour grid: it is not built");
+}
+
+#[test]
+fn rejected_input_leaves_the_workspace_untouched() {
+    let mut wave = Wave::new();
+    wave.frame(3, 0.05);
+    let (layout, mut mem) = block(wave.pos[0].len());
+    let mut ws = Workspace::from_pod(layout, &mut mem).unwrap();
+    let mut pipe = Pipeline::new(camera(), params()).unwrap();
+    pipe.step(&mut ws, &wave.view(), 0.01).unwrap();
+    let before = foam_hash(&ws);
+    for dt in [f32::NAN, -0.01, f32::INFINITY] {
+        let err = pipe.step(&mut ws, &wave.view(), dt).unwrap_err();
+        assert!(matches!(err, Error::InvalidParam { name: "dt", .. }), "{err:?}");
+    }
+    let other = Camera::look_at_perspective(
+        Vec3::new(0.0, 1.6, 2.6),
+        Vec3::ZERO,
+        Vec3::Y,
+        0.8,
+        0.1,
+        20.0,
+        400,
+        200,
+        2.0,
+    )
+    .unwrap();
+    pipe.set_camera(other);
+    assert!(matches!(pipe.step(&mut ws, &wave.view(), 0.01), Err(Error::WorkspaceMismatch { .. })));
+    assert_eq!(foam_hash(&ws), before);
+    assert_eq!(pipe.frame(), 2, "rejected frames do not count");
+    let bad = Params { density_max: -1.0, ..params() };
+    assert!(matches!(pipe.set_params(bad), Err(Error::InvalidParam { name: "density_max", .. })));
+}
