@@ -28,6 +28,17 @@ pub enum Error {
         /// What is wrong and where.
         error: FormatError,
     },
+    /// A config file is malformed or has a value out of range (see [`crate::config`]).
+    Config {
+        /// The file.
+        path: PathBuf,
+        /// Line and column, both counted from 1, when the fault has a place in the file.
+        at: Option<(usize, usize)>,
+        /// The dotted key at fault (e.g. `params.weber_weight`), when known.
+        key: Option<String>,
+        /// What is wrong.
+        message: String,
+    },
     /// A command-line or scene setting is out of range.
     Setting {
         /// Setting name.
@@ -121,6 +132,16 @@ impl fmt::Display for Error {
             Error::Core(e) => e.fmt(f),
             Error::Io { path, source } => write!(f, "{}: {source}", path.display()),
             Error::Format { path, error } => write!(f, "{}: {error}", path.display()),
+            Error::Config { path, at, key, message } => {
+                write!(f, "{}", path.display())?;
+                if let Some((line, column)) = at {
+                    write!(f, ":{line}:{column}")?;
+                }
+                if let Some(key) = key {
+                    write!(f, ": `{key}`")?;
+                }
+                write!(f, ": {message}")
+            }
             Error::Setting { name, message } => write!(f, "setting `{name}`: {message}"),
         }
     }
@@ -132,7 +153,7 @@ impl std::error::Error for Error {
             Error::Core(e) => Some(e),
             Error::Io { source, .. } => Some(source),
             Error::Format { error, .. } => Some(error),
-            Error::Setting { .. } => None,
+            Error::Config { .. } | Error::Setting { .. } => None,
         }
     }
 }

@@ -6,6 +6,7 @@
 //! pictures and the `froth` command-line tool. Every stage's math lives in `froth-core`; this
 //! crate only drives it.
 
+pub mod config;
 pub mod demo;
 pub mod error;
 pub mod io;

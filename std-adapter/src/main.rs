@@ -1,6 +1,7 @@
 //! The `froth` command-line tool.
 
-use clap::{Parser, Subcommand};
+use clap::{ArgGroup, Parser, Subcommand};
+use froth::config::Config;
 use froth::demo::{DemoOptions, run_demo};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
@@ -49,38 +50,58 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Write the default config file, or check one and print what it resolves to.
+    #[command(group(ArgGroup::new("action").required(true).args(["print_default", "check"])))]
+    Config {
+        /// Write the full default config (every key, with a comment each) to stdout.
+        #[arg(long)]
+        print_default: bool,
+        /// Validate this config file and print its camera, screen grid, stages and capacities.
+        #[arg(long, value_name = "FILE")]
+        check: Option<PathBuf>,
+    },
 }
 
 fn main() -> ExitCode {
-    let Command::Demo {
-        out,
-        frames,
-        particles,
-        width,
-        height,
-        spacing,
-        threads,
-        picture_every,
-        foam_every,
-        quiet,
-    } = Cli::parse().command;
-    let opts = DemoOptions {
-        out,
-        frames,
-        particles,
-        width,
-        height,
-        spacing,
-        threads,
-        picture_every,
-        foam_every,
-    };
+    match Cli::parse().command {
+        Command::Demo {
+            out,
+            frames,
+            particles,
+            width,
+            height,
+            spacing,
+            threads,
+            picture_every,
+            foam_every,
+            quiet,
+        } => {
+            let opts = DemoOptions {
+                out,
+                frames,
+                particles,
+                width,
+                height,
+                spacing,
+                threads,
+                picture_every,
+                foam_every,
+            };
+            demo(&opts, quiet)
+        }
+        Command::Config { print_default, check } => config(print_default, check),
+    }
+}
+
+/// `froth demo`: the built-in scene with a progress bar and a final summary.
+fn demo(opts: &DemoOptions, quiet: bool) -> ExitCode {
+    let frames = opts.frames;
     let bar = ProgressBar::new(frames as u64);
     bar.set_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} frames, {msg} [{elapsed_precise}]")
             .expect("valid progress template"),
     );
-    let result = run_demo(&opts, |r| {
+    let result = run_demo(opts, |r| {
         let ms = r.times.total().as_secs_f64() * 1e3;
         bar.set_message(format!("{ms:.1} ms/frame"));
         if !quiet {
@@ -110,6 +131,25 @@ fn main() -> ExitCode {
                 per(s.times.sources),
                 per(s.times.dynamics)
             );
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("froth: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// `froth config`: `--print-default` or `--check FILE` (clap requires exactly one).
+fn config(print_default: bool, check: Option<PathBuf>) -> ExitCode {
+    if print_default {
+        print!("{}", Config::default_toml());
+        return ExitCode::SUCCESS;
+    }
+    let path = check.expect("clap requires --print-default or --check");
+    match Config::load(&path).and_then(|c| c.summary()) {
+        Ok(summary) => {
+            println!("{}: valid\n{summary}", path.display());
             ExitCode::SUCCESS
         }
         Err(e) => {
