@@ -331,3 +331,40 @@ fn cli_prints_the_default_and_checks_files() {
     assert!(!Command::new(froth).arg("config").output().unwrap().status.success());
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(256))]
+    /// Edits of the default file (cut, duplicated or replaced by TOML-ish tokens) give a config
+    /// or an error, never a panic; an error with a place names a line inside the file.
+    #[test]
+    fn edited_files_are_configs_or_errors(
+        edits in proptest::collection::vec(
+            (0.0f64..1.0, 0usize..40, proptest::sample::select(vec![
+                "", "=", "[", "]", "\n", "\"", "nan", "-1", "1e39", "0", "{", "}", ",", "x = 1\n",
+                "[camera.matrices]\n", "[params]\n", "true", "#", "'", "0x", "ε",
+            ])),
+            1..6,
+        )
+    ) {
+        let mut text = Config::default_toml();
+        for (at, cut, token) in edits {
+            let mut i = (at * text.len() as f64) as usize;
+            while !text.is_char_boundary(i) {
+                i -= 1;
+            }
+            let mut j = (i + cut).min(text.len());
+            while !text.is_char_boundary(j) {
+                j -= 1;
+            }
+            text.replace_range(i..j, token);
+        }
+        match parse(&text) {
+            Ok(c) => { c.camera().unwrap(); }
+            Err(Error::Config { at: Some((line, column)), .. }) => {
+                proptest::prop_assert!(line >= 1 && line <= text.lines().count() + 1 && column >= 1);
+            }
+            Err(Error::Config { at: None, .. }) => {}
+            Err(e) => proptest::prop_assert!(false, "not a config error: {e}"),
+        }
+    }
+}
