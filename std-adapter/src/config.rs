@@ -281,7 +281,7 @@ impl Config {
         let p = &self.params;
         writeln!(
             s,
-            "params: r = {}, z_max = {}, ε_z = {}, κ_ref = {}, seed = {:#x}",
+            "params: r = {}, z_max = {}, ε_z = {}, κ_ref = {}, seed = {}",
             p.particle_radius, p.depth_jump, p.surface_tolerance, p.curvature_ref, p.seed
         )
         .unwrap();
