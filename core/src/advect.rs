@@ -143,10 +143,8 @@ pub struct AdvectConsts<R> {
     pub tolerance: R,
     /// Rows of the linear part of the view matrix's transpose: view-space normal → world.
     pub normal_to_world: [[R; 3]; 3],
-    /// The seed and frame of the diffusion numbers.
-    pub seed: u64,
-    /// Frame number.
-    pub frame: u64,
+    /// [`rng::frame_key`] of the diffusion numbers (seed, [`DOMAIN_DIFFUSE`], frame).
+    pub diffusion_key: u64,
     /// Whether dt was clamped.
     pub dt_clamped: bool,
 }
@@ -212,8 +210,7 @@ impl<R: Real> AdvectConsts<R> {
             blend: f(params.position_blend),
             tolerance: f(params.surface_tolerance),
             normal_to_world,
-            seed: params.seed,
-            frame,
+            diffusion_key: rng::frame_key(params.seed, DOMAIN_DIFFUSE, frame),
             dt_clamped: dt_eff < dt,
         })
     }
@@ -263,15 +260,17 @@ impl<R: Real> AdvectConsts<R> {
     }
 }
 
-/// The diffusion sample of particle `id` on `axis`: a unit-variance Irwin–Hall sum of four
-/// hash uniforms, (u₁ + u₂ + u₃ + u₄ − 2)·√3. Exact in f32 and f64 before the final scaling.
+/// The diffusion sample of particle `id`: per axis a unit-variance Irwin–Hall sum of four
+/// 16-bit uniforms cut from one 64-bit hash, (u₁ + u₂ + u₃ + u₄ − 2)·√3 (one hash per axis
+/// keeps it cheap; the sum is exact in f32 and f64 before the final scaling).
 #[inline]
-pub fn diffusion_sample(seed: u64, frame: u64, id: u32, axis: usize) -> f32 {
-    let key = rng::key(seed, DOMAIN_DIFFUSE, frame, id as u64);
-    let c = 4 * axis as u64;
-    let s =
-        rng::unit(key, c) + rng::unit(key, c + 1) + rng::unit(key, c + 2) + rng::unit(key, c + 3);
-    (s - 2.0) * 1.732_050_8
+pub fn diffusion_sample(diffusion_key: u64, id: u32) -> [f32; 3] {
+    let key = rng::stream_key(diffusion_key, id as u64);
+    core::array::from_fn(|axis| {
+        let b = rng::bits(key, axis as u64);
+        let s = (b & 0xffff) + ((b >> 16) & 0xffff) + ((b >> 32) & 0xffff) + (b >> 48);
+        (s as f32 * (1.0 / 65536.0) - 2.0) * 1.732_050_8
+    })
 }
 
 /// Per-particle look-ups of one frame, made before the arithmetic: the surface foam's
@@ -308,9 +307,8 @@ impl<R: Real> AdvectConsts<R> {
                 }
             }
             if self.diffusion > R::ZERO {
-                l.noise = core::array::from_fn(|a| {
-                    self.diffusion * R::from_f32(diffusion_sample(self.seed, self.frame, id, a))
-                });
+                l.noise = diffusion_sample(self.diffusion_key, id)
+                    .map(|n| self.diffusion * R::from_f32(n));
             }
         } else if let (Some((n, _)), Some(shape)) = (node, input.shape) {
             let h = R::from_f32(shape.curvature[n]);
