@@ -61,6 +61,7 @@ pub mod advect;
 pub mod camera;
 pub mod classify;
 pub mod curvature;
+pub mod density;
 pub mod error;
 pub mod foam;
 pub mod grid;

@@ -6,6 +6,7 @@
 mod advect;
 mod classify;
 mod curvature;
+pub mod density;
 mod lifetime;
 mod neighbors;
 mod project;

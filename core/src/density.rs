@@ -1,0 +1,779 @@
+//! Screen-space foam density (METHOD §10): hidden ageing, redundancy removal and clump
+//! spreading, from the number of foam particles projected onto the node grid.
+//!
+//! Every frame, for each live foam particle f:
+//!
+//! 1. **Project** f (eq. 1–2) to (xp, yp, zp). It is *outside* when it is behind the camera,
+//!    a projected value is not finite or its nearest node is off the grid; otherwise it is
+//!    *visible* when zp ≤ Z + ε_z, with Z the depth at its nearest node (the surface test of
+//!    [`crate::advect`]; an empty node has Z = +∞), and *hidden* when not. Hidden foam ages
+//!    faster: life −= (λ_hidden − 1)·dt, never below 0 (the lifetime stage deletes life ≤ 0).
+//!    Outside foam is left alone: it is not under the water, and the camera may turn to it.
+//! 2. A visible particle with life ≤ T_out (`fade_out`) is already **fading**: it neither
+//!    counts nor is tested. Otherwise particles removed with a fade keep counting during their
+//!    fade and make the stage remove their neighbours too (over-removal): with ρ_max = 4 and a
+//!    clump of 8, half fade, and next frame the 4 survivors would still see ρ_f ≈ 8. The
+//!    visible, non-fading particles are *counted*.
+//! 3. **Density** ρ_ij = Σ_f K(q) over counted f, q = |(ih, jh) − (xp, yp)|/r_s,
+//!    K(q) = (1 − q²)³ for q < 1, r_s = `density_radius`·h, so one isolated particle gives
+//!    ρ = 1 on its centre. ρ_f is the bilinear read of ρ at (xp, yp) (nodes clamped to the
+//!    grid).
+//! 4. **Removal** of counted particles ([`DensityRemoval`]): `Random` removes f with
+//!    probability 1 − ρ_max/ρ_f (when ρ_f > ρ_max) from the hash of (seed, frame, id);
+//!    `KeepLongest { per_node: N }` keeps, among the counted particles whose nearest node is
+//!    the same, the N with the longest remaining life (ties: lower id) and removes the rest.
+//!    "Remove" fades (life ← min(life, T_out), counted as `faded`) when `removal_fade`, else
+//!    deletes the particle from the pool by stable compaction (`removed`).
+//! 5. **Spreading** of counted particles: Δs = −λ_ρ·h·∇ρ/(ρ_f + 1) in pixels, ∇ρ per pixel
+//!    by central differences of the bilinear field one node spacing either side; the world
+//!    displacement is Δx = Q(xp + Δsx, yp + Δsy, zp) − Q(xp, yp, zp) (eq. 7–8, the difference
+//!    of two back-projections, so there is no round-trip drift); x += Δx and, when k_v > 0 and
+//!    dt > 0, v += (k_v/dt)·Δx. A particle whose Δs is 0 is not written, so λ_ρ = 0 leaves
+//!    positions and velocities bit-identical.
+//! 6. Nothing non-finite is written: a particle whose new position or velocity is not finite
+//!    keeps its old one and is counted in [`DensityStats::guarded`].
+//!
+//! dt is clamped to `max_dt` as in the other foam stages.
+//!
+//! ## Phases
+//!
+//! [`density`] runs everything on one thread. A threaded driver runs the same phases:
+//! [`project_range`] over disjoint particle ranges, [`splat_rows`] over disjoint row bands
+//! (each band visits every counted particle in index order and writes only its rows, so every
+//! node sums its particles in index order whatever the banding), [`keep_longest`] (one
+//! task), [`adjust_range`] over disjoint particle ranges (ρ is read-only there) and
+//! [`compact`]; any split gives the bits of [`density`].
+//!
+//! ## Tolerance contract
+//!
+//! The fast path performs the operations of [`crate::reference::density`]`::<f32>` in the
+//! same order (the projection and the spreading arithmetic in lanes, the grid reads and the
+//! hash per lane, ρ summed per node in particle index order), so the pool, the scratch
+//! columns, ρ and the stats are bit-identical to it. Against `reference::<f64>`, ρ and ρ_f
+//! agree to a relative 2⁻²⁰ (each sum rounds to f32 per term in both), so the removal
+//! decisions agree except for particles whose ρ_f lies within that band of ρ_max/(1 − u)
+//! (Random) or whose node or visibility test sits on a rounding tie; positions agree to
+//! 2⁻¹⁸ of the displacement scale.
+
+use crate::advect::AdvectConsts;
+use crate::camera::Camera;
+use crate::error::{Error, Result};
+use crate::foam::{FoamColumns, FoamPool, FoamView};
+use crate::grid::{Maps, ScreenGrid};
+use crate::lane::{Lane, Wide};
+use crate::params::{DensityRemoval, Params};
+use crate::real::Real;
+use crate::rng;
+use crate::splat::SplatConsts;
+
+/// Stream domain of the removal numbers (METHOD §10 step 4); the stream id is the particle id.
+pub const DOMAIN_DENSITY: u64 = 4;
+
+/// f32 scratch columns per foam particle: xp, yp, zp and ρ_f.
+pub const DENSITY_F32_COLUMNS: usize = 4;
+/// u32 scratch columns per foam particle: the state and the KeepLongest order.
+pub const DENSITY_U32_COLUMNS: usize = 2;
+
+/// State of a particle outside the screen or behind the camera.
+pub const STATE_OUTSIDE: u32 = u32::MAX;
+/// State of a particle hidden under the visible water surface.
+pub const STATE_HIDDEN: u32 = u32::MAX - 1;
+/// State of a visible particle that is already fading (life ≤ T_out).
+pub const STATE_FADING: u32 = u32::MAX - 2;
+/// Bit set in the state of a counted particle chosen for removal.
+pub const STATE_REMOVE: u32 = 1 << 30;
+/// A state below this is a counted particle: its nearest node index (< [`crate::MAX_NODES`]),
+/// possibly with [`STATE_REMOVE`].
+pub const STATE_COUNTED_BELOW: u32 = 1 << 31;
+
+/// Whether `state` is that of a counted particle.
+#[inline]
+pub fn is_counted(state: u32) -> bool {
+    state < STATE_COUNTED_BELOW
+}
+
+/// What the density stage did (METHOD §10). Counts are particles; sums over disjoint
+/// particle ranges with [`DensityStats::merge`].
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct DensityStats {
+    /// Visible particles (zp ≤ Z + ε_z), fading ones included.
+    pub visible: usize,
+    /// Particles hidden under the visible surface (aged λ_hidden times faster).
+    pub hidden: usize,
+    /// Particles behind the camera, off the grid or with a non-finite projection.
+    pub outside: usize,
+    /// Visible particles already fading (life ≤ T_out): not counted, not tested.
+    pub fading: usize,
+    /// Visible, non-fading particles: they make ρ and are tested and spread.
+    pub counted: usize,
+    /// Removed particles that were set to fade out (life ← T_out).
+    pub faded: usize,
+    /// Removed particles deleted from the pool (`removal_fade` off).
+    pub removed: usize,
+    /// Counted particles moved by the spreading (Δs ≠ 0).
+    pub spread: usize,
+    /// Particles whose new position or velocity was not finite and were left unchanged.
+    pub guarded: usize,
+    /// Largest ρ_f over the counted particles (0 when none).
+    pub max_density: f32,
+}
+
+impl DensityStats {
+    /// Sums counts of disjoint particle ranges (the maximum of `max_density`).
+    pub fn merge(self, o: Self) -> Self {
+        Self {
+            visible: self.visible + o.visible,
+            hidden: self.hidden + o.hidden,
+            outside: self.outside + o.outside,
+            fading: self.fading + o.fading,
+            counted: self.counted + o.counted,
+            faded: self.faded + o.faded,
+            removed: self.removed + o.removed,
+            spread: self.spread + o.spread,
+            guarded: self.guarded + o.guarded,
+            max_density: self.max_density.max(o.max_density),
+        }
+    }
+}
+
+/// The per-particle scratch columns of the stage, all of the same length.
+#[derive(Debug)]
+pub struct DensityColumnsMut<'a> {
+    /// xp (pixels).
+    pub xp: &'a mut [f32],
+    /// yp (pixels).
+    pub yp: &'a mut [f32],
+    /// zp = z'.
+    pub zp: &'a mut [f32],
+    /// ρ_f, the bilinear density at (xp, yp) (counted particles only).
+    pub rho_f: &'a mut [f32],
+    /// The state: a node index for counted particles, else a `STATE_*` code.
+    pub state: &'a mut [u32],
+}
+
+impl<'a> DensityColumnsMut<'a> {
+    /// Length of the columns.
+    pub fn len(&self) -> usize {
+        self.state.len()
+    }
+
+    /// Whether the columns are empty.
+    pub fn is_empty(&self) -> bool {
+        self.state.is_empty()
+    }
+
+    /// The first `len` entries (at most the length).
+    pub fn prefix(&mut self, len: usize) -> DensityColumnsMut<'_> {
+        DensityColumnsMut {
+            xp: &mut self.xp[..len],
+            yp: &mut self.yp[..len],
+            zp: &mut self.zp[..len],
+            rho_f: &mut self.rho_f[..len],
+            state: &mut self.state[..len],
+        }
+    }
+
+    /// Splits the columns at `mid` (for disjoint per-thread particle ranges).
+    pub fn split_at(self, mid: usize) -> (DensityColumnsMut<'a>, DensityColumnsMut<'a>) {
+        let (xp0, xp1) = self.xp.split_at_mut(mid);
+        let (yp0, yp1) = self.yp.split_at_mut(mid);
+        let (zp0, zp1) = self.zp.split_at_mut(mid);
+        let (r0, r1) = self.rho_f.split_at_mut(mid);
+        let (s0, s1) = self.state.split_at_mut(mid);
+        (
+            DensityColumnsMut { xp: xp0, yp: yp0, zp: zp0, rho_f: r0, state: s0 },
+            DensityColumnsMut { xp: xp1, yp: yp1, zp: zp1, rho_f: r1, state: s1 },
+        )
+    }
+
+    /// Read-only view of the columns.
+    pub fn view(&self) -> DensityColumns<'_> {
+        DensityColumns {
+            xp: self.xp,
+            yp: self.yp,
+            zp: self.zp,
+            rho_f: self.rho_f,
+            state: self.state,
+        }
+    }
+}
+
+/// Read-only view of [`DensityColumnsMut`].
+#[derive(Clone, Copy, Debug)]
+pub struct DensityColumns<'a> {
+    /// xp (pixels).
+    pub xp: &'a [f32],
+    /// yp (pixels).
+    pub yp: &'a [f32],
+    /// zp = z'.
+    pub zp: &'a [f32],
+    /// ρ_f.
+    pub rho_f: &'a [f32],
+    /// The state.
+    pub state: &'a [u32],
+}
+
+/// The caller's scratch memory for the stage (see [`DensityBuffers::carve`]).
+#[derive(Debug)]
+pub struct DensityBuffers<'a> {
+    /// The grid the buffers were carved for.
+    pub grid: ScreenGrid,
+    /// ρ per node, row-major nx × ny.
+    pub rho: &'a mut [f32],
+    /// Per-particle columns, each of the foam capacity.
+    pub cols: DensityColumnsMut<'a>,
+    /// KeepLongest: per-node counters of the counting sort, one per node.
+    pub cell_start: &'a mut [u32],
+    /// KeepLongest: counted particle indices sorted by node, of the foam capacity.
+    pub order: &'a mut [u32],
+}
+
+impl<'a> DensityBuffers<'a> {
+    /// Carves the buffers for `grid` and `foam_capacity` particles: `f32_block` holds
+    /// [`DENSITY_F32_COLUMNS`]·capacity entries, `u32_block` [`DENSITY_U32_COLUMNS`]·capacity,
+    /// `rho` and `cell_start` one entry per node. Longer slices are cut. Errors with
+    /// [`Error::BufferTooSmall`] naming the short buffer.
+    pub fn carve(
+        grid: &ScreenGrid,
+        foam_capacity: usize,
+        f32_block: &'a mut [f32],
+        u32_block: &'a mut [u32],
+        rho: &'a mut [f32],
+        cell_start: &'a mut [u32],
+    ) -> Result<Self> {
+        let cap = foam_capacity;
+        let nodes = grid.nodes();
+        for (buffer, needed, got) in [
+            ("density.f32", DENSITY_F32_COLUMNS * cap, f32_block.len()),
+            ("density.u32", DENSITY_U32_COLUMNS * cap, u32_block.len()),
+            ("density.rho", nodes, rho.len()),
+            ("density.cell_start", nodes, cell_start.len()),
+        ] {
+            if got < needed {
+                return Err(Error::BufferTooSmall { buffer, needed, got });
+            }
+        }
+        let (xp, r) = f32_block.split_at_mut(cap);
+        let (yp, r) = r.split_at_mut(cap);
+        let (zp, r) = r.split_at_mut(cap);
+        let rho_f = &mut r[..cap];
+        let (state, r) = u32_block.split_at_mut(cap);
+        let order = &mut r[..cap];
+        Ok(Self {
+            grid: *grid,
+            rho: &mut rho[..nodes],
+            cols: DensityColumnsMut { xp, yp, zp, rho_f, state },
+            cell_start: &mut cell_start[..nodes],
+            order,
+        })
+    }
+
+    /// Foam particles the buffers hold.
+    pub fn capacity(&self) -> usize {
+        self.cols.len()
+    }
+}
+
+/// Per-frame constants of the stage in precision `R`, shared by the fast path and the
+/// reference.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DensityConsts<R> {
+    /// Projection, back-projection and nearest-node look-up (those of the advection).
+    pub geom: AdvectConsts<R>,
+    /// The footprint ranges (those of the splat).
+    pub span: SplatConsts<R>,
+    /// r_s = `density_radius`·h in pixels.
+    pub radius: R,
+    /// 1/r_s².
+    pub inv_radius2: R,
+    /// 1/(2h), the central-difference factor.
+    pub inv_two_h: R,
+    /// ρ_max.
+    pub max: R,
+    /// λ_ρ·h, pixels.
+    pub spread: R,
+    /// k_v/dt (0 when k_v = 0 or dt = 0).
+    pub velocity: R,
+    /// (λ_hidden − 1)·dt.
+    pub hidden_extra: R,
+    /// T_out.
+    pub fade_out: R,
+    /// The removal rule.
+    pub removal: DensityRemoval,
+    /// Removal fades instead of deleting.
+    pub removal_fade: bool,
+    /// [`rng::frame_key`] of the removal numbers.
+    pub frame_key: u64,
+}
+
+impl<R: Real> DensityConsts<R> {
+    /// Constants for frame `frame` of `dt` seconds. Errors on invalid parameters, a bad dt,
+    /// or an r_s whose square over- or underflows.
+    pub fn new(camera: &Camera, params: &Params, frame: u64, dt: f32) -> Result<Self> {
+        let geom = AdvectConsts::<R>::new(camera, params, params.speed_scale, frame, dt)?;
+        let g = camera.grid();
+        let f = R::from_f32;
+        let h = f(g.spacing);
+        let radius = f(params.density_radius) * h;
+        let inv_radius2 = R::ONE / (radius * radius);
+        if !(inv_radius2.is_finite() && inv_radius2 > R::ZERO) {
+            return Err(Error::InvalidParam {
+                name: "density_radius·spacing",
+                value: params.density_radius as f64 * g.spacing as f64,
+                expected: "a radius whose square is a normal f32 (about 1e-19 to 1e19 px)",
+            });
+        }
+        let dt = geom.dt;
+        let kv = f(params.density_velocity);
+        Ok(Self {
+            geom,
+            span: SplatConsts { grid: g, spacing: h, radius_z: R::ZERO },
+            radius,
+            inv_radius2,
+            inv_two_h: R::ONE / (f(2.0) * h),
+            max: f(params.density_max),
+            spread: f(params.density_spread) * h,
+            velocity: if kv > R::ZERO && dt > R::ZERO { kv / dt } else { R::ZERO },
+            hidden_extra: (f(params.hidden_ageing) - R::ONE) * dt,
+            fade_out: f(params.fade_out),
+            removal: params.density_removal,
+            removal_fade: params.removal_fade,
+            frame_key: rng::frame_key(params.seed, DOMAIN_DENSITY, frame),
+        })
+    }
+
+    /// Steps 1–2: the state of a particle of remaining life `life` projected to `s` (`None`
+    /// behind the camera).
+    #[inline]
+    pub fn classify(&self, maps: &Maps, s: Option<[R; 3]>, life: R) -> u32 {
+        let Some([xp, yp, zp]) = s else { return STATE_OUTSIDE };
+        if !(xp.is_finite() && yp.is_finite() && zp.is_finite()) {
+            return STATE_OUTSIDE;
+        }
+        let Some(n) = self.geom.node(xp, yp) else { return STATE_OUTSIDE };
+        if !(zp <= R::from_f32(maps.depth[n]) + self.geom.tolerance) {
+            STATE_HIDDEN
+        } else if life <= self.fade_out {
+            STATE_FADING
+        } else {
+            n as u32
+        }
+    }
+
+    /// K(q) of a node `(dx, dy)` pixels from a particle: (1 − q²)³ for q < 1, else 0.
+    #[inline]
+    pub fn kernel(&self, dx: R, dy: R) -> R {
+        let q2 = (dx * dx + dy * dy) * self.inv_radius2;
+        if q2 < R::ONE {
+            let t = R::ONE - q2;
+            t * t * t
+        } else {
+            R::ZERO
+        }
+    }
+
+    /// The bilinear read of `rho` (nx × ny nodes) at pixel (x, y), clamped to the grid.
+    #[inline]
+    pub fn bilinear(&self, rho: &[f32], x: R, y: R) -> R {
+        let (nx, ny) = self.geom.nodes;
+        let h = self.geom.screen[2];
+        let axis = |v: R, n: usize| {
+            let top = R::from_usize(n - 1);
+            let u = v / h;
+            let u = if u > top {
+                top
+            } else if u > R::ZERO {
+                u
+            } else {
+                R::ZERO
+            };
+            let i = (u.floor_i64() as usize).min(n.saturating_sub(2));
+            let t = u - R::from_usize(i);
+            (i, (i + 1).min(n - 1), t)
+        };
+        let (i0, i1, tx) = axis(x, nx);
+        let (j0, j1, ty) = axis(y, ny);
+        let at = |i: usize, j: usize| R::from_f32(rho[j * nx + i]);
+        let one = R::ONE;
+        let lo = (one - tx) * at(i0, j0) + tx * at(i1, j0);
+        let hi = (one - tx) * at(i0, j1) + tx * at(i1, j1);
+        (one - ty) * lo + ty * hi
+    }
+
+    /// Steps 3 and 5's inputs: ρ_f and ∇ρ (per pixel) at (xp, yp).
+    #[inline]
+    pub fn sample(&self, rho: &[f32], xp: R, yp: R) -> [R; 3] {
+        let h = self.geom.screen[2];
+        let b = |x, y| self.bilinear(rho, x, y);
+        let gx = (b(xp + h, yp) - b(xp - h, yp)) * self.inv_two_h;
+        let gy = (b(xp, yp + h) - b(xp, yp - h)) * self.inv_two_h;
+        [b(xp, yp), gx, gy]
+    }
+
+    /// Step 4, `Random`: whether particle `id` of density `rho_f` is removed.
+    #[inline]
+    pub fn random_remove(&self, id: u32, rho_f: R) -> bool {
+        if !(rho_f > self.max) {
+            return false;
+        }
+        let p = R::ONE - self.max / rho_f;
+        let u = R::from_f32(rng::unit(rng::stream_key(self.frame_key, id as u64), 0));
+        u < p
+    }
+
+    /// Whether the spreading runs (λ_ρ > 0).
+    #[inline]
+    pub fn spreads(&self) -> bool {
+        self.spread > R::ZERO
+    }
+
+    /// Step 1's hidden ageing, or step 4's fade of a removed particle: the new life of a
+    /// particle of state `st` and life `life`, and whether it was faded.
+    #[inline]
+    pub fn age_or_fade(&self, st: u32, life: R) -> (R, bool) {
+        if st == STATE_HIDDEN && self.hidden_extra > R::ZERO {
+            let l = life - self.hidden_extra;
+            (if l > R::ZERO { l } else { R::ZERO }, false)
+        } else if is_counted(st) && st & STATE_REMOVE != 0 && self.removal_fade {
+            (if life < self.fade_out { life } else { self.fade_out }, true)
+        } else {
+            (life, false)
+        }
+    }
+}
+
+/// Errors unless `maps` and `bufs` fit `camera` and `bufs` holds `len` particles.
+pub(crate) fn check(camera: &Camera, maps: &Maps, bufs: &DensityBuffers, len: usize) -> Result<()> {
+    let grid = camera.grid();
+    if maps.grid != grid || bufs.grid != grid {
+        return Err(Error::WorkspaceMismatch {
+            what: "screen grid of the density buffers or maps",
+        });
+    }
+    if maps.depth.len() < grid.nodes() {
+        return Err(Error::BufferTooSmall {
+            buffer: "maps.depth",
+            needed: grid.nodes(),
+            got: maps.depth.len(),
+        });
+    }
+    if bufs.capacity() < len {
+        return Err(Error::BufferTooSmall {
+            buffer: "density.f32",
+            needed: DENSITY_F32_COLUMNS * len,
+            got: DENSITY_F32_COLUMNS * bufs.capacity(),
+        });
+    }
+    Ok(())
+}
+
+/// Runs every phase of the stage on one thread with the fast path (see the module docs) on
+/// the live foam of `pool`, against the depth map of `maps`.
+pub fn density(
+    camera: &Camera,
+    params: &Params,
+    frame: u64,
+    dt: f32,
+    maps: &Maps,
+    bufs: &mut DensityBuffers,
+    pool: &mut FoamPool,
+) -> Result<DensityStats> {
+    let n = pool.len();
+    check(camera, maps, bufs, n)?;
+    let k = DensityConsts::<f32>::new(camera, params, frame, dt)?;
+    let mut cols = bufs.cols.prefix(n);
+    let mut stats = project_range(&k, maps, &pool.view(), &mut cols);
+    splat_rows(&k, &cols.view(), 0, bufs.rho);
+    if let DensityRemoval::KeepLongest { per_node } = k.removal {
+        let v = pool.view();
+        keep_longest(per_node, v.life, v.id, cols.state, bufs.cell_start, bufs.order);
+    }
+    stats = stats.merge(adjust_range(&k, bufs.rho, &mut cols, &mut pool.live_mut()));
+    stats.removed = compact(&k, cols.state, pool);
+    Ok(stats)
+}
+
+/// Phase 1: projects the particles of `foam` and writes xp, yp, zp and the state of each
+/// into `out` (of the same length); returns the visible / hidden / outside / fading /
+/// counted counts.
+pub fn project_range(
+    k: &DensityConsts<f32>,
+    maps: &Maps,
+    foam: &FoamView,
+    out: &mut DensityColumnsMut,
+) -> DensityStats {
+    debug_assert_eq!(out.len(), foam.len());
+    let mut stats = DensityStats::default();
+    let len = foam.len();
+    let mut i = 0;
+    while i + <Wide as Lane>::WIDTH <= len {
+        project_lanes::<Wide>(k, maps, foam, out, i, &mut stats);
+        i += <Wide as Lane>::WIDTH;
+    }
+    while i < len {
+        project_lanes::<f32>(k, maps, foam, out, i, &mut stats);
+        i += 1;
+    }
+    stats
+}
+
+#[inline(always)]
+fn project_lanes<L: Lane>(
+    k: &DensityConsts<f32>,
+    maps: &Maps,
+    foam: &FoamView,
+    out: &mut DensityColumnsMut,
+    i: usize,
+    stats: &mut DensityStats,
+) {
+    let s = L::splat;
+    let (x, y, z) = (L::load(&foam.x[i..]), L::load(&foam.y[i..]), L::load(&foam.z[i..]));
+    // The arithmetic of AdvectConsts::project, in lanes.
+    let row = |r: [f32; 4]| s(r[0]) * x + s(r[1]) * y + s(r[2]) * z + s(r[3]);
+    let p = &k.geom.p;
+    let (xc, yc, zc, w) = (row(p[0]), row(p[1]), row(p[2]), row(p[3]));
+    let two_w = s(2.0) * w;
+    let xp = s(k.geom.screen[0]) * (s(0.5) + xc / two_w);
+    let yp = s(k.geom.screen[1]) * (s(0.5) + yc / two_w);
+    let front = L::bits(w.gt(s(0.0)));
+    xp.store(&mut out.xp[i..]);
+    yp.store(&mut out.yp[i..]);
+    zc.store(&mut out.zp[i..]);
+    for lane in 0..L::WIDTH {
+        let j = i + lane;
+        let sp = (front >> lane & 1 == 1).then(|| [out.xp[j], out.yp[j], out.zp[j]]);
+        let st = k.classify(maps, sp, foam.life[j]);
+        out.state[j] = st;
+        count_state(st, stats);
+    }
+}
+
+/// Adds a particle of state `st` to the phase-1 counts.
+#[inline]
+pub(crate) fn count_state(st: u32, stats: &mut DensityStats) {
+    match st {
+        STATE_OUTSIDE => stats.outside += 1,
+        STATE_HIDDEN => stats.hidden += 1,
+        STATE_FADING => {
+            stats.visible += 1;
+            stats.fading += 1;
+        }
+        _ => {
+            stats.visible += 1;
+            stats.counted += 1;
+        }
+    }
+}
+
+/// Phase 2: ρ over node rows `row0 .. row0 + rho.len()/nx` (`rho` holds exactly those rows),
+/// from every counted particle of `cols` in index order. Scalar per particle over its
+/// footprint (see the crate's benchmark notes).
+pub fn splat_rows(k: &DensityConsts<f32>, cols: &DensityColumns, row0: usize, rho: &mut [f32]) {
+    let nx = k.geom.nodes.0;
+    let rows = rho.len() / nx;
+    rho.fill(0.0);
+    if rows == 0 {
+        return;
+    }
+    let h = k.span.spacing;
+    for (f, &st) in cols.state.iter().enumerate() {
+        if !is_counted(st) {
+            continue;
+        }
+        let (xp, yp) = (cols.xp[f], cols.yp[f]);
+        let Some((j0, j1)) = k.span.node_span(yp, k.radius, row0, row0 + rows - 1) else {
+            continue;
+        };
+        let Some((i0, i1)) = k.span.node_span(xp, k.radius, 0, nx - 1) else { continue };
+        for j in j0..=j1 {
+            let dy = j as f32 * h - yp;
+            let line = &mut rho[(j - row0) * nx..(j - row0 + 1) * nx];
+            for (i, r) in line.iter_mut().enumerate().take(i1 + 1).skip(i0) {
+                *r += k.kernel(i as f32 * h - xp, dy);
+            }
+        }
+    }
+}
+
+/// Phase 3, `KeepLongest { per_node }`: among the counted particles with the same nearest
+/// node, keeps the `per_node` with the longest `life` (ties: lower `id`) and sets
+/// [`STATE_REMOVE`] on the rest. A counting sort by node into `order` (stable, so each node's
+/// particles stay in index order), then each node's run is ordered by (life desc, id asc).
+/// `cell_start` has one entry per node, `order` one per particle. Returns the number marked.
+pub fn keep_longest(
+    per_node: u32,
+    life: &[f32],
+    id: &[u32],
+    state: &mut [u32],
+    cell_start: &mut [u32],
+    order: &mut [u32],
+) -> usize {
+    cell_start.fill(0);
+    for &st in state.iter() {
+        if is_counted(st) {
+            cell_start[(st & !STATE_REMOVE) as usize] += 1;
+        }
+    }
+    let mut total = 0;
+    for c in cell_start.iter_mut() {
+        (*c, total) = (total, total + *c);
+    }
+    for (f, &st) in state.iter().enumerate() {
+        if is_counted(st) {
+            let c = &mut cell_start[(st & !STATE_REMOVE) as usize];
+            order[*c as usize] = f as u32;
+            *c += 1;
+        }
+    }
+    // cell_start[n] is now the end of node n's run; the runs are contiguous in node order.
+    let order = &mut order[..total as usize];
+    let mut marked = 0;
+    let mut start = 0;
+    while start < order.len() {
+        let node_of = |f: u32| state[f as usize] & !STATE_REMOVE;
+        let node = node_of(order[start]);
+        let end = start + order[start..].iter().take_while(|&&f| node_of(f) == node).count();
+        let run = &mut order[start..end];
+        if run.len() > per_node as usize {
+            run.sort_unstable_by(|&a, &b| {
+                let (a, b) = (a as usize, b as usize);
+                life[b].total_cmp(&life[a]).then(id[a].cmp(&id[b]))
+            });
+            for &f in &run[per_node as usize..] {
+                state[f as usize] |= STATE_REMOVE;
+                marked += 1;
+            }
+        }
+        start = end;
+    }
+    marked
+}
+
+/// Phase 4 over a particle range: ρ_f, the `Random` removal decision, the spreading, hidden
+/// ageing and the fade of removed particles (`rho` is the whole grid, `cols` and `foam` the
+/// same particles). Counts `faded`, `spread`, `guarded` and `max_density`.
+pub fn adjust_range(
+    k: &DensityConsts<f32>,
+    rho: &[f32],
+    cols: &mut DensityColumnsMut,
+    foam: &mut FoamColumns,
+) -> DensityStats {
+    debug_assert_eq!(cols.len(), foam.id.len());
+    let mut stats = DensityStats::default();
+    let len = cols.len();
+    let mut i = 0;
+    while i + <Wide as Lane>::WIDTH <= len {
+        adjust_lanes::<Wide>(k, rho, cols, foam, i, &mut stats);
+        i += <Wide as Lane>::WIDTH;
+    }
+    while i < len {
+        adjust_lanes::<f32>(k, rho, cols, foam, i, &mut stats);
+        i += 1;
+    }
+    stats
+}
+
+/// Eq. 7–8 in lanes: the arithmetic of [`AdvectConsts::unproject`].
+#[inline(always)]
+fn unproject_lanes<L: Lane>(k: &AdvectConsts<f32>, s: [L; 3]) -> [L; 3] {
+    let c = L::splat;
+    let nx = c(0.0) - c(1.0) + c(2.0) * s[0] / c(k.screen[0]);
+    let ny = c(0.0) - c(1.0) + c(2.0) * s[1] / c(k.screen[1]);
+    let q = &k.q;
+    let den = c(q[3][0]) * nx + c(q[3][1]) * ny + c(q[3][3]);
+    let w = (c(1.0) - c(q[3][2]) * s[2]) / den;
+    let (a, b) = (nx * w, ny * w);
+    core::array::from_fn(|r| c(q[r][0]) * a + c(q[r][1]) * b + c(q[r][2]) * s[2] + c(q[r][3]) * w)
+}
+
+#[inline(always)]
+fn adjust_lanes<L: Lane>(
+    k: &DensityConsts<f32>,
+    rho: &[f32],
+    cols: &mut DensityColumnsMut,
+    foam: &mut FoamColumns,
+    i: usize,
+    stats: &mut DensityStats,
+) {
+    // Grid reads and decisions per lane.
+    let mut counted = [0.0f32; 8];
+    let mut grad = [[0.0f32; 8]; 2];
+    let mut dens = [0.0f32; 8];
+    for lane in 0..L::WIDTH {
+        let j = i + lane;
+        let st = cols.state[j];
+        if !is_counted(st) {
+            continue;
+        }
+        let [r, gx, gy] = k.sample(rho, cols.xp[j], cols.yp[j]);
+        cols.rho_f[j] = r;
+        stats.max_density = stats.max_density.max(r);
+        if k.removal == DensityRemoval::Random && k.random_remove(foam.id[j], r) {
+            cols.state[j] = st | STATE_REMOVE;
+        }
+        (counted[lane], grad[0][lane], grad[1][lane], dens[lane]) = (1.0, gx, gy, r);
+    }
+    if k.spreads() {
+        let s = L::splat;
+        let zero = s(0.0);
+        let counted = L::load(&counted).gt(zero);
+        let scale = s(0.0) - s(k.spread) / (L::load(&dens) + s(1.0));
+        let ds = [L::load(&grad[0]) * scale, L::load(&grad[1]) * scale];
+        let nonzero = |v: L| !(v.le(zero) & v.ge(zero));
+        let moving = counted & (nonzero(ds[0]) | nonzero(ds[1]));
+        if L::bits(moving) != 0 {
+            let sp = [L::load(&cols.xp[i..]), L::load(&cols.yp[i..]), L::load(&cols.zp[i..])];
+            let a = unproject_lanes(&k.geom, [sp[0] + ds[0], sp[1] + ds[1], sp[2]]);
+            let b = unproject_lanes(&k.geom, sp);
+            let d: [L; 3] = core::array::from_fn(|c| a[c] - b[c]);
+            let x = [L::load(&foam.x[i..]), L::load(&foam.y[i..]), L::load(&foam.z[i..])];
+            let v = [L::load(&foam.vx[i..]), L::load(&foam.vy[i..]), L::load(&foam.vz[i..])];
+            let nx: [L; 3] = core::array::from_fn(|c| x[c] + d[c]);
+            let nv: [L; 3] = if k.velocity > 0.0 {
+                core::array::from_fn(|c| v[c] + s(k.velocity) * d[c])
+            } else {
+                v
+            };
+            let ok = nx[0].finite()
+                & nx[1].finite()
+                & nx[2].finite()
+                & nv[0].finite()
+                & nv[1].finite()
+                & nv[2].finite();
+            let write = moving & ok;
+            stats.spread += L::bits(write).count_ones() as usize;
+            stats.guarded += L::bits(moving & !ok).count_ones() as usize;
+            let nx: [L; 3] = core::array::from_fn(|c| L::select(write, nx[c], x[c]));
+            let nv: [L; 3] = core::array::from_fn(|c| L::select(write, nv[c], v[c]));
+            nx[0].store(&mut foam.x[i..]);
+            nx[1].store(&mut foam.y[i..]);
+            nx[2].store(&mut foam.z[i..]);
+            nv[0].store(&mut foam.vx[i..]);
+            nv[1].store(&mut foam.vy[i..]);
+            nv[2].store(&mut foam.vz[i..]);
+        }
+    }
+    for lane in 0..L::WIDTH {
+        let j = i + lane;
+        let (life, faded) = k.age_or_fade(cols.state[j], foam.life[j]);
+        foam.life[j] = life;
+        stats.faded += faded as usize;
+    }
+}
+
+/// Phase 5: when removal deletes (`removal_fade` off), deletes the particles whose state
+/// carries [`STATE_REMOVE`] by stable compaction of `pool` (whose live particles match
+/// `state`); returns how many.
+pub fn compact<R: Real>(k: &DensityConsts<R>, state: &[u32], pool: &mut FoamPool) -> usize {
+    if k.removal_fade || k.removal == DensityRemoval::Off {
+        return 0;
+    }
+    debug_assert_eq!(state.len(), pool.len());
+    // `retain` visits the live particles once each, in order.
+    let mut f = 0;
+    pool.retain(|_| {
+        let st = state[f];
+        f += 1;
+        !(is_counted(st) && st & STATE_REMOVE != 0)
+    })
+}
