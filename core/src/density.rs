@@ -46,14 +46,16 @@
 //!
 //! ## Tolerance contract
 //!
-//! The fast path performs the operations of [`crate::reference::density`]`::<f32>` in the
+//! The fast path performs the operations of [`crate::reference::density::density`]`::<f32>` in the
 //! same order (the projection and the spreading arithmetic in lanes, the grid reads and the
 //! hash per lane, ρ summed per node in particle index order), so the pool, the scratch
-//! columns, ρ and the stats are bit-identical to it. Against `reference::<f64>`, ρ and ρ_f
-//! agree to a relative 2⁻²⁰ (each sum rounds to f32 per term in both), so the removal
-//! decisions agree except for particles whose ρ_f lies within that band of ρ_max/(1 − u)
-//! (Random) or whose node or visibility test sits on a rounding tie; positions agree to
-//! 2⁻¹⁸ of the displacement scale.
+//! columns, ρ and the stats are bit-identical to it, for any particle chunking and row
+//! banding. Against `reference::<f64>` (which rounds to f32 where it stores, so its xp, yp, zp
+//! and ρ columns are f32 too): ρ_f agrees to a relative 2⁻²⁰; states agree except for
+//! particles on a rounding tie of the node look-up, the screen edge or zp = Z + ε_z; removal
+//! decisions agree except for those ties and for Random draws u within 2⁻²⁰ of
+//! 1 − ρ_max/ρ_f; and moved positions agree to 2⁻¹⁸ of the distance to the camera (the f32
+//! back-projection of eq. 7–8 carries about 2⁻²⁰ of it), velocities to k_v/dt times that.
 
 use crate::advect::AdvectConsts;
 use crate::camera::Camera;
@@ -566,8 +568,9 @@ pub(crate) fn count_state(st: u32, stats: &mut DensityStats) {
 }
 
 /// Phase 2: ρ over node rows `row0 .. row0 + rho.len()/nx` (`rho` holds exactly those rows),
-/// from every counted particle of `cols` in index order. Scalar per particle over its
-/// footprint (see the crate's benchmark notes).
+/// from every counted particle of `cols` in index order. Per particle, the rows of its
+/// footprint that the kernel reaches, each in lanes of consecutive nodes (2.3× fewer
+/// instructions than a scalar loop over the footprint at r_s = 2h).
 pub fn splat_rows(k: &DensityConsts<f32>, cols: &DensityColumns, row0: usize, rho: &mut [f32]) {
     let nx = k.geom.nodes.0;
     let rows = rho.len() / nx;
@@ -587,12 +590,38 @@ pub fn splat_rows(k: &DensityConsts<f32>, cols: &DensityColumns, row0: usize, rh
         let Some((i0, i1)) = k.span.node_span(xp, k.radius, 0, nx - 1) else { continue };
         for j in j0..=j1 {
             let dy = j as f32 * h - yp;
-            let line = &mut rho[(j - row0) * nx..(j - row0 + 1) * nx];
-            for (i, r) in line.iter_mut().enumerate().take(i1 + 1).skip(i0) {
-                *r += k.kernel(i as f32 * h - xp, dy);
+            // Every q² of the row is at least fl(fl(dy²)·(1/r_s²)) (rounding is monotonic),
+            // so a row where that is ≥ 1 gets only zeros.
+            if !(dy * dy * k.inv_radius2 < 1.0) {
+                continue;
+            }
+            let line = &mut rho[(j - row0) * nx..][..nx];
+            let mut i = i0;
+            while i <= i1 {
+                if i + <Wide as Lane>::WIDTH <= nx {
+                    splat_lanes::<Wide>(k, line, i, xp, dy);
+                    i += <Wide as Lane>::WIDTH;
+                } else {
+                    splat_lanes::<f32>(k, line, i, xp, dy);
+                    i += 1;
+                }
             }
         }
     }
+}
+
+/// Adds K of the nodes `i .. i + WIDTH` of one row to `line`: [`DensityConsts::kernel`] in
+/// lanes. Nodes past the footprint's span get K = 0 (they are farther than r_s), and
+/// r + 0 = r, so covering them changes nothing.
+#[inline(always)]
+fn splat_lanes<L: Lane>(k: &DensityConsts<f32>, line: &mut [f32], i: usize, xp: f32, dy: f32) {
+    let s = L::splat;
+    let dx = L::ramp(i as f32) * s(k.span.spacing) - s(xp);
+    let dy = s(dy);
+    let q2 = (dx * dx + dy * dy) * s(k.inv_radius2);
+    let t = s(1.0) - q2;
+    let w = L::select(q2.lt(s(1.0)), t * t * t, s(0.0));
+    (L::load(&line[i..]) + w).store(&mut line[i..]);
 }
 
 /// Phase 3, `KeepLongest { per_node }`: among the counted particles with the same nearest
@@ -726,31 +755,21 @@ fn adjust_lanes<L: Lane>(
             let a = unproject_lanes(&k.geom, [sp[0] + ds[0], sp[1] + ds[1], sp[2]]);
             let b = unproject_lanes(&k.geom, sp);
             let d: [L; 3] = core::array::from_fn(|c| a[c] - b[c]);
-            let x = [L::load(&foam.x[i..]), L::load(&foam.y[i..]), L::load(&foam.z[i..])];
-            let v = [L::load(&foam.vx[i..]), L::load(&foam.vy[i..]), L::load(&foam.vz[i..])];
-            let nx: [L; 3] = core::array::from_fn(|c| x[c] + d[c]);
-            let nv: [L; 3] = if k.velocity > 0.0 {
-                core::array::from_fn(|c| v[c] + s(k.velocity) * d[c])
-            } else {
-                v
-            };
-            let ok = nx[0].finite()
-                & nx[1].finite()
-                & nx[2].finite()
-                & nv[0].finite()
-                & nv[1].finite()
-                & nv[2].finite();
-            let write = moving & ok;
+            let FoamColumns { x, y, z, vx, vy, vz, .. } = foam;
+            let mut out = [x, y, z, vx, vy, vz];
+            let old: [L; 6] = core::array::from_fn(|c| L::load(&out[c][i..]));
+            // Position x + Δx, then velocity v + (k_v/dt)·Δx.
+            let new: [L; 6] = core::array::from_fn(|c| match c {
+                0..3 => old[c] + d[c],
+                _ if k.velocity > 0.0 => old[c] + s(k.velocity) * d[c - 3],
+                _ => old[c],
+            });
+            let write = new.iter().fold(moving, |m, c| m & c.finite());
             stats.spread += L::bits(write).count_ones() as usize;
-            stats.guarded += L::bits(moving & !ok).count_ones() as usize;
-            let nx: [L; 3] = core::array::from_fn(|c| L::select(write, nx[c], x[c]));
-            let nv: [L; 3] = core::array::from_fn(|c| L::select(write, nv[c], v[c]));
-            nx[0].store(&mut foam.x[i..]);
-            nx[1].store(&mut foam.y[i..]);
-            nx[2].store(&mut foam.z[i..]);
-            nv[0].store(&mut foam.vx[i..]);
-            nv[1].store(&mut foam.vy[i..]);
-            nv[2].store(&mut foam.vz[i..]);
+            stats.guarded += L::bits(moving & !write).count_ones() as usize;
+            for (c, col) in out.iter_mut().enumerate() {
+                L::select(write, new[c], old[c]).store(&mut col[i..]);
+            }
         }
     }
     for lane in 0..L::WIDTH {

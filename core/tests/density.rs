@@ -245,11 +245,6 @@ fn cover(frame: &mut Frame, camera: &Camera, params: &Params, seed: u64) {
     }
 }
 
-/// Whether a camera keeps f32 projection accurate enough to compare decisions with f64.
-fn cam_spec_ok(spec: &CameraSpec) -> bool {
-    !matches!(spec.lens, Lens::Perspective { fov_y } if !(0.1..3.0).contains(&fov_y))
-}
-
 proptest! {
     #![proptest_config(config(200, 0xde_0001))]
 
@@ -260,7 +255,6 @@ proptest! {
         dt in prop::sample::select(&[0.0f32, 1.0 / 60.0, 0.05, 1.0][..]),
         frame_no in 0u64..4,
     ) {
-        let spec = cam.spec.clone();
         let cam = &cam.camera;
         let mut a = Frame::new(cam, &parts);
         cover(&mut a, cam, &params, seed);
@@ -278,16 +272,12 @@ proptest! {
         prop_assert!(sa.faded + sa.removed <= sa.counted);
         prop_assert_eq!(a.len, n - sa.removed);
 
-        // Against f64: finite too, and on a well-conditioned camera (not the 1e-3 rad or
-        // 179° lenses, where f32 projection loses most digits) the same visibility but for
-        // rounding ties at node edges and at Z + ε_z (the covered depths sit exactly there).
+        // The f64 reference keeps the pool finite too (its agreement is tested on a
+        // well-conditioned scene below: edge placements here sit on rounding ties).
         let mut c = Frame::new(cam, &parts);
         cover(&mut c, cam, &params, seed);
-        let sc = c.reference::<f64>(cam, &params, frame_no, dt);
+        c.reference::<f64>(cam, &params, frame_no, dt);
         prop_assert!(c.live().iter().all(|p| p.is_finite()));
-        if cam_spec_ok(&spec) {
-            prop_assert!(sc.visible.abs_diff(sa.visible) <= 1 + n / 10, "{:?} vs {:?}", sa, sc);
-        }
     }
 
     #[test]
@@ -327,8 +317,13 @@ proptest! {
             splat_rows(&k, &cols, w[0], &mut banded[w[0] * g.nx..w[1] * g.nx]);
         }
         prop_assert_eq!(bits(&whole), bits(&banded));
-        let counted = cols.state.iter().filter(|&&s| is_counted(s)).count();
-        prop_assert!(counted == 0 || whole.iter().any(|&r| r > 0.0));
+        // A counted particle well inside r_s of its nearest node puts density there.
+        let r_s = params.density_radius as f64 * g.spacing as f64;
+        for (f, &st) in cols.state.iter().enumerate().filter(|(_, s)| is_counted(**s)) {
+            let (x, y) = node_xy(&g, st as usize);
+            let d = (x - cols.xp[f] as f64).hypot(y - cols.yp[f] as f64);
+            prop_assert!(d >= 0.9 * r_s || whole[st as usize] > 0.0, "particle {}", f);
+        }
     }
 }
 
@@ -602,6 +597,9 @@ fn extreme_inputs_stay_finite() {
             f.depth[3] = -f32::MAX;
             f.depth[g.nodes() - 1] = f32::MAX;
             let s = f.fast(&cam, &params, 3, dt);
+            if params.density_velocity == 1e30 && dt > 0.0 {
+                assert!(s.guarded > 0, "the guard runs: {s:?}");
+            }
             assert!(s.outside >= 5, "{s:?}");
             assert!(s.max_density.is_finite());
             assert!(f.live().iter().all(|p| p.is_finite()), "{params:?} dt {dt}");
@@ -655,4 +653,73 @@ fn short_buffers_and_bad_settings_are_typed_errors() {
         assert!(matches!(e, Err(Error::BufferTooSmall { buffer: "density.f32", .. })), "{e:?}");
         Ok(DensityStats::default())
     });
+}
+
+#[test]
+fn reference_f64_agrees_on_a_well_conditioned_scene() {
+    // Clumps in the middle of the dam-break screen, half of them under a surface 1 m in
+    // front: no particle sits near a node edge, the screen border or Z + ε_z by more than
+    // f32 rounding, so the states agree exactly and the removal decisions agree but for
+    // particles whose u lies within 2⁻²⁰ of 1 − ρ_max/ρ_f (none here, with 400 draws).
+    let cam = dambreak_camera(320, 180, 2.0);
+    let mut parts = vec![];
+    for c in 0..40 {
+        let centre = Vec3::new(-0.8 + 0.04 * c as f32, 0.9, (c % 5) as f32 * 0.1);
+        for k in 0..10 {
+            let a = k as f32 * 2.4;
+            parts.push(foam(
+                (centre + 0.004 * Vec3::new(a.cos(), 0.0, a.sin())).to_array(),
+                2.0 + 0.1 * k as f32,
+            ));
+        }
+    }
+    for removal in [DensityRemoval::Random, DensityRemoval::KeepLongest { per_node: 2 }] {
+        let params = Params {
+            density_removal: removal,
+            density_spread: 1.0,
+            density_velocity: 0.5,
+            ..Params::for_radius(0.05)
+        };
+        let mut a = Frame::new(&cam, &parts);
+        let zs: Vec<f32> =
+            a.live().iter().map(|p| cam.project_point(Vec3::from(p.pos)).unwrap().z).collect();
+        let zmin = zs.iter().cloned().fold(f32::INFINITY, f32::min);
+        // Cover the right half of the screen with water 1 m nearer than any foam.
+        let nx = a.grid.nx;
+        for (n, d) in a.depth.iter_mut().enumerate() {
+            if n % nx > nx / 2 {
+                *d = zmin - 1.0;
+            }
+        }
+        let mut b = a.clone();
+        let sa = a.fast(&cam, &params, 2, 1.0 / 60.0);
+        let sb = b.reference::<f64>(&cam, &params, 2, 1.0 / 60.0);
+        assert!(sa.hidden > 50 && sa.counted > 50, "{sa:?}");
+        assert_eq!(
+            a.state().iter().map(|s| s & !froth_core::density::STATE_REMOVE).collect::<Vec<_>>(),
+            b.state().iter().map(|s| s & !froth_core::density::STATE_REMOVE).collect::<Vec<_>>()
+        );
+        assert_eq!(
+            (sa.visible, sa.hidden, sa.counted, sa.faded),
+            (sb.visible, sb.hidden, sb.counted, sb.faded)
+        );
+        assert_approx_eq!(
+            sa.max_density,
+            sb.max_density,
+            rel = 1.0 / (1u32 << 20) as f64,
+            abs = 0.0
+        );
+        let eye = Vec3::new(0.0, 1.5, 5.0);
+        let (mut worst_x, mut worst_v) = (0.0f32, 0.0f32);
+        for (p, q) in a.live().iter().zip(b.live()) {
+            assert_eq!(p.life, q.life);
+            let dist = (Vec3::from(q.pos) - eye).length();
+            worst_x = worst_x.max((Vec3::from(p.pos) - Vec3::from(q.pos)).length() / dist);
+            worst_v = worst_v.max((Vec3::from(p.vel) - Vec3::from(q.vel)).length() / dist);
+        }
+        // Back-projection (eq. 7–8) in f32 carries about 2⁻²⁰ of the distance to the camera;
+        // the velocity change is k_v/dt = 30 times the displacement.
+        let bound = 1.0 / (1u32 << 18) as f32;
+        assert!(worst_x < bound && worst_v < 30.0 * bound, "{worst_x:e} {worst_v:e}");
+    }
 }
