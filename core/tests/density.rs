@@ -129,16 +129,13 @@ impl Frame {
         self.live()
             .iter()
             .map(|p| {
-                let f = [p.pos, p.vel, [p.life, p.age, 0.0]].concat();
-                core::array::from_fn(|k| {
-                    if k < 8 {
-                        f[k].to_bits()
-                    } else if k == 8 {
-                        p.kind as u32
-                    } else {
-                        p.id
-                    }
-                })
+                let f = [p.pos[0], p.pos[1], p.pos[2], p.vel[0], p.vel[1], p.vel[2], p.life, p.age];
+                let mut b = [0u32; 10];
+                for (b, v) in b.iter_mut().zip(f) {
+                    *b = v.to_bits();
+                }
+                [b[8], b[9]] = [p.kind as u32, p.id];
+                b
             })
             .collect()
     }
