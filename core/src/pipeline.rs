@@ -12,13 +12,14 @@ use crate::advect::{AdvectInput, AdvectStats, SurfaceShape};
 use crate::camera::Camera;
 use crate::classify::{ClassifyInput, ClassifyStats};
 use crate::curvature::CurvatureStats;
+use crate::density::{DensityColumnsMut, DensityStats};
 use crate::error::{Error, Result};
-use crate::foam::{FoamColumns, FoamKind};
+use crate::foam::{FoamColumns, FoamKind, FoamView};
 use crate::lifetime::{Domain, LifetimeStats};
 use crate::neighbors::{
     AngularMut, GridStats, NeighborBuffers, NeighborGrid, NeighborParams, SampleStats, SamplesMut,
 };
-use crate::params::Params;
+use crate::params::{DensityRemoval, Params};
 use crate::project::ProjectStats;
 use crate::source::SourceStats;
 use crate::splat::SplatStats;
@@ -230,6 +231,8 @@ pub struct FrameStats {
     pub classify: Option<ClassifyStats>,
     /// Advection (METHOD §8–9).
     pub advect: Option<AdvectStats>,
+    /// Screen-space density: removal, spreading, hidden ageing (METHOD §10).
+    pub density: Option<DensityStats>,
     /// Ageing and deletion (METHOD §11).
     pub lifetime: Option<LifetimeStats>,
     /// Optional stages that ran.
@@ -259,6 +262,7 @@ impl FrameStats {
             speed_scale: 0.0,
             classify: None,
             advect: None,
+            density: None,
             lifetime: None,
             ran: Stages::NONE,
             skipped: Stages::NONE,
@@ -281,6 +285,12 @@ impl FrameStats {
     /// Foam the sources wanted but could not store (pool full or non-finite).
     pub fn dropped(&self) -> usize {
         self.sources.map_or(0, |s| s.emit.dropped())
+    }
+
+    /// Foam the density stage deleted at once (`removal_fade` off; with the fade, removed foam
+    /// dies in the lifetime stage once its fade is over).
+    pub fn removed(&self) -> usize {
+        self.density.map_or(0, |d| d.removed)
     }
 
     /// Foam deleted by the lifetime stage: life ran out or it left the domain.
@@ -425,6 +435,17 @@ impl Pipeline {
 
         self.dynamics(runner, ws, water, dt, &mut st, &mut timer)?;
 
+        let n = ws.foam().len();
+        if !stages.contains(Stages::DENSITY) {
+        } else if n == 0 || n <= params.density_budget as usize {
+            st.skipped = st.skipped.with(Stages::DENSITY);
+        } else {
+            st.density = Some(self.density(runner, ws, dt)?);
+            ws.sync_foam_len();
+            st.ran = st.ran.with(Stages::DENSITY);
+            timer.lap(runner, &mut st, Timed::Density);
+        }
+
         if !stages.contains(Stages::LIFETIME) {
         } else if ws.foam().is_empty() {
             st.skipped = st.skipped.with(Stages::LIFETIME);
@@ -439,6 +460,84 @@ impl Pipeline {
         st.foam_by_kind = ws.foam().count_by_kind();
         self.frame += 1;
         Ok(st)
+    }
+
+    /// The screen-space density (METHOD §10): projection and adjustment in particle chunks,
+    /// the density splat in row bands, the KeepLongest sort and the compaction on this thread.
+    fn density<R: Runner>(
+        &self,
+        runner: &mut R,
+        ws: &mut Workspace,
+        dt: f32,
+    ) -> Result<DensityStats> {
+        use crate::density as d;
+        let (camera, params) = (&self.camera, &self.params);
+        let (mut bufs, pool, maps) = ws.density_parts()?;
+        let k = d::DensityConsts::<f32>::new(camera, params, self.frame, dt)?;
+        let n = pool.len();
+        let chunks = Chunks::new(n, runner.chunks());
+        let mut cols = bufs.cols.prefix(n);
+        let stats = {
+            let view = pool.view();
+            let mut parts = split_density(cols.prefix(n), &chunks);
+            let mut views = split_view(&view, &chunks);
+            let mut jobs: [Job<(FoamView, d::DensityColumnsMut), DensityStats>; MAX_CHUNKS] =
+                core::array::from_fn(|_| Job::new((take(&mut views), take(&mut parts))));
+            let k = &k;
+            run_jobs(
+                runner,
+                &mut jobs[..chunks.used],
+                |(f, c)| Ok(d::project_range(k, &maps, f, c)),
+                DensityStats::merge,
+            )?
+        };
+        {
+            let nx = maps.grid.nx;
+            let rows = maps.grid.ny;
+            let bands = runner.chunks().clamp(1, MAX_CHUNKS).min(rows);
+            let per = rows.div_ceil(bands);
+            let band_chunks = Chunks { per: per * nx, used: rows.div_ceil(per) };
+            let mut rho = band_chunks.split(&mut *bufs.rho).into_iter();
+            let view = cols.view();
+            let mut row0 = 0;
+            let mut jobs: [Job<(usize, &mut [f32]), ()>; MAX_CHUNKS] = core::array::from_fn(|_| {
+                let band = take(&mut rho);
+                let r = row0;
+                row0 += per;
+                Job::new((r, band))
+            });
+            let k = &k;
+            run_jobs(
+                runner,
+                &mut jobs[..band_chunks.used],
+                |(r, band)| {
+                    d::splat_rows(k, &view, *r, band);
+                    Ok(())
+                },
+                |_, _| (),
+            )?;
+        }
+        if let DensityRemoval::KeepLongest { per_node } = params.density_removal {
+            let v = pool.view();
+            d::keep_longest(per_node, v.life, v.id, cols.state, bufs.cell_start, bufs.order);
+        }
+        let adjusted = {
+            let rho = &*bufs.rho;
+            let mut parts = split_density(cols.prefix(n), &chunks);
+            let mut foam = split_foam(pool.live_mut(), &chunks);
+            let mut jobs: [Job<(d::DensityColumnsMut, FoamColumns), DensityStats>; MAX_CHUNKS] =
+                core::array::from_fn(|_| Job::new((take(&mut parts), take(&mut foam))));
+            let k = &k;
+            run_jobs(
+                runner,
+                &mut jobs[..chunks.used],
+                |(c, f)| Ok(d::adjust_range(k, rho, c, f)),
+                DensityStats::merge,
+            )?
+        };
+        let mut stats = stats.merge(adjusted);
+        stats.removed = d::compact(&k, cols.state, pool);
+        Ok(stats)
     }
 
     /// Neighbours, classification and advection (METHOD §7–9).
@@ -726,6 +825,46 @@ impl Chunks {
             a
         })
     }
+}
+
+/// The density scratch columns cut into `chunks`.
+fn split_density<'a>(
+    c: DensityColumnsMut<'a>,
+    chunks: &Chunks,
+) -> impl Iterator<Item = DensityColumnsMut<'a>> {
+    let [mut xp, mut yp, mut zp, mut rho_f] =
+        [c.xp, c.yp, c.zp, c.rho_f].map(|c| chunks.split(c).into_iter());
+    let mut state = chunks.split(c.state).into_iter();
+    core::iter::from_fn(move || {
+        Some(DensityColumnsMut {
+            xp: xp.next()?,
+            yp: yp.next()?,
+            zp: zp.next()?,
+            rho_f: rho_f.next()?,
+            state: state.next()?,
+        })
+    })
+}
+
+/// A foam view cut into `chunks`.
+fn split_view<'a>(v: &FoamView<'a>, chunks: &Chunks) -> impl Iterator<Item = FoamView<'a>> {
+    let [mut x, mut y, mut z, mut vx, mut vy, mut vz, mut life, mut age] =
+        [v.x, v.y, v.z, v.vx, v.vy, v.vz, v.life, v.age].map(|c| chunks.shared(c).into_iter());
+    let (mut kind, mut id) = (chunks.shared(v.kind).into_iter(), chunks.shared(v.id).into_iter());
+    core::iter::from_fn(move || {
+        Some(FoamView {
+            x: x.next()?,
+            y: y.next()?,
+            z: z.next()?,
+            vx: vx.next()?,
+            vy: vy.next()?,
+            vz: vz.next()?,
+            life: life.next()?,
+            age: age.next()?,
+            kind: kind.next()?,
+            id: id.next()?,
+        })
+    })
 }
 
 /// The next chunk (every split has [`MAX_CHUNKS`]).

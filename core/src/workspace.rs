@@ -10,6 +10,7 @@
 
 use crate::camera::Camera;
 use crate::curvature::{CurvatureMut, CurvatureStats};
+use crate::density::{DENSITY_F32_COLUMNS, DENSITY_U32_COLUMNS, DensityBuffers};
 use crate::error::{Error, Result};
 use crate::foam::{FoamColumns, FoamPool, FoamView};
 use crate::grid::{Maps, MapsMut, ScreenGrid};
@@ -68,6 +69,8 @@ enum Count {
     TileWords,
     Triangles,
     Foam,
+    /// One per node when there is foam capacity (the density stage's grids).
+    FoamNodes,
     GridU32,
     GridF32,
 }
@@ -79,7 +82,7 @@ fn grid_cells(water: usize) -> u32 {
 }
 
 /// Every region in carving order: name, length unit, elements per unit, bytes per element.
-const REGIONS: [(&str, Count, usize, usize); 30] = [
+const REGIONS: [(&str, Count, usize, usize); 34] = [
     ("header", Count::Header, 1, 8),
     ("projected.xp", Count::Water, 1, 4),
     ("projected.yp", Count::Water, 1, 4),
@@ -109,6 +112,10 @@ const REGIONS: [(&str, Count, usize, usize); 30] = [
     ("neighbors.f32", Count::GridF32, 1, 4),
     ("samples.f32", Count::Foam, SAMPLE_COLUMNS, 4),
     ("samples.count", Count::Foam, 1, 4),
+    ("density.f32", Count::Foam, DENSITY_F32_COLUMNS, 4),
+    ("density.u32", Count::Foam, DENSITY_U32_COLUMNS, 4),
+    ("density.rho", Count::FoamNodes, 1, 4),
+    ("density.cell_start", Count::FoamNodes, 1, 4),
     ("end", Count::Header, 0, 1),
 ];
 
@@ -128,6 +135,7 @@ impl Layout {
                 Count::TileWords => self.grid.tile_words(),
                 Count::Triangles => self.capacities.triangles,
                 Count::Foam => self.capacities.foam,
+                Count::FoamNodes => (self.capacities.foam > 0) as usize * self.grid.nodes(),
                 Count::GridU32 => self.grid_layout().map_or(0, |g| g.u32s()),
                 Count::GridF32 => self.grid_layout().map_or(0, |g| g.f32s()),
             };
@@ -323,6 +331,10 @@ pub struct Workspace<'a> {
     grid_f32: &'a mut [f32],
     samples: &'a mut [f32],
     sample_count: &'a mut [u32],
+    density_f32: &'a mut [f32],
+    density_u32: &'a mut [u32],
+    density_rho: &'a mut [f32],
+    density_cell_start: &'a mut [u32],
 }
 
 impl<'a> Workspace<'a> {
@@ -395,6 +407,10 @@ impl<'a> Workspace<'a> {
         let grid_f32 = c.take::<f32>(next())?;
         let samples = c.take::<f32>(next())?;
         let sample_count = c.take::<u32>(next())?;
+        let density_f32 = c.take::<f32>(next())?;
+        let density_u32 = c.take::<u32>(next())?;
+        let density_rho = c.take::<f32>(next())?;
+        let density_cell_start = c.take::<u32>(next())?;
         debug_assert_eq!(next().name, "end");
         let grid = layout.grid;
         let (n_tri, n_foam, next_id) = (
@@ -437,6 +453,10 @@ impl<'a> Workspace<'a> {
             grid_f32,
             samples,
             sample_count,
+            density_f32,
+            density_u32,
+            density_rho,
+            density_cell_start,
         })
     }
 
@@ -576,6 +596,26 @@ impl<'a> Workspace<'a> {
             maps: self.maps.as_maps(),
             curvature: &mut self.curvature,
         }
+    }
+
+    /// The density stage's scratch, the foam pool and the maps (METHOD §10).
+    pub(crate) fn density_parts(
+        &mut self,
+    ) -> Result<(DensityBuffers<'_>, &mut FoamPool<'a>, Maps<'_>)> {
+        let bufs = DensityBuffers::carve(
+            &self.layout.grid,
+            self.layout.capacities.foam,
+            self.density_f32,
+            self.density_u32,
+            self.density_rho,
+            self.density_cell_start,
+        )?;
+        Ok((bufs, &mut self.foam, self.maps.as_maps()))
+    }
+
+    /// Writes the foam pool's length to the header (after a stage that deleted foam).
+    pub(crate) fn sync_foam_len(&mut self) {
+        self.header[H_FOAM_LEN] = self.foam.len() as u64;
     }
 
     /// Empties the candidate mask and the triangle list, for a frame whose sources did not run.

@@ -4,8 +4,8 @@
 
 use froth_core::lifetime::Domain;
 use froth_core::{
-    AccelSource, Camera, Capacities, Error, FoamKind, Frame, FrameStats, Layout, Params, Pipeline,
-    Runner, Serial, Stages, WaterView, Workspace,
+    AccelSource, Camera, Capacities, DensityRemoval, Error, FoamKind, Frame, FrameStats, Layout,
+    Params, Pipeline, Runner, Serial, Stages, WaterView, Workspace,
 };
 use glam::Vec3;
 
@@ -125,12 +125,16 @@ fn foam_hash(ws: &Workspace) -> u64 {
 }
 
 fn run<R: Runner>(runner: &mut R, frames: u32) -> (Vec<u64>, Vec<FrameStats>) {
+    run_with(runner, frames, params())
+}
+
+fn run_with<R: Runner>(runner: &mut R, frames: u32, params: Params) -> (Vec<u64>, Vec<FrameStats>) {
     let mut wave = Wave::new();
     wave.frame(0, 0.05);
     let (layout, mut mem) = block(wave.pos[0].len());
     let mut ws = Workspace::from_pod(layout, &mut mem).unwrap();
     let domain = Domain { min: [-3.0; 3], max: [3.0; 3] };
-    let mut pipe = Pipeline::new(camera(), params()).unwrap().with_domain(domain);
+    let mut pipe = Pipeline::new(camera(), params).unwrap().with_domain(domain);
     let (mut hashes, mut stats) = (vec![], vec![]);
     for f in 1..=frames {
         wave.frame(f, 0.05);
@@ -154,14 +158,23 @@ fn any_chunking_and_order_give_bit_identical_foam() {
         k
     });
     assert!(kinds.iter().all(|&k| k > 0), "every kind appears: {kinds:?}");
+    let faded: usize = s_stats.iter().filter_map(|s| s.density).map(|d| d.faded).sum();
+    assert!(faded > 0, "the density stage thins the foam");
+    // Deleting at once (compaction) and keeping the longest-lived per node: the same.
+    for removal in [DensityRemoval::Random, DensityRemoval::KeepLongest { per_node: 2 }] {
+        let p = Params { removal_fade: false, density_removal: removal, ..params() };
+        let (serial, s_stats) = run_with(&mut Serial, 25, p);
+        assert_eq!(run_with(&mut Reversed, 25, p), (serial, s_stats.clone()), "{removal:?}");
+        assert!(s_stats.iter().map(|s| s.removed()).sum::<usize>() > 0, "{removal:?}");
+    }
 }
 
 #[test]
-fn every_frame_balances_emitted_and_died_against_the_change_in_alive() {
+fn every_frame_balances_emitted_removed_and_died_against_the_change_in_alive() {
     let (_, stats) = run(&mut Serial, 60);
     assert!(stats.iter().any(|s| s.died() > 0), "lifetimes under 1 s end within 60 frames");
     for s in &stats {
-        let expected = s.foam_before + s.emitted() - s.died();
+        let expected = s.foam_before + s.emitted() - s.removed() - s.died();
         assert_eq!(s.foam_after(), expected, "frame {}: {s:?}", s.frame);
         assert!(s.ran.contains(Stages::SOURCES) || s.skipped.contains(Stages::SOURCES));
     }
@@ -211,7 +224,9 @@ fn wave_forces_are_skipped_when_no_wave_foam_is_alive() {
 fn a_stage_turned_off_does_not_run() {
     let mut wave = Wave::new();
     let (layout, mut mem) = block(60 * 60 * 4);
-    for off in [Stages::CLASSIFY, Stages::ADVECT, Stages::LIFETIME, Stages::SOURCES] {
+    for off in
+        [Stages::CLASSIFY, Stages::ADVECT, Stages::DENSITY, Stages::LIFETIME, Stages::SOURCES]
+    {
         let mut ws = Workspace::from_pod(layout, &mut mem).unwrap();
         let mut pipe = Pipeline::new(camera(), params()).unwrap();
         // A first frame with every stage on gives foam to work on.
@@ -226,6 +241,7 @@ fn a_stage_turned_off_does_not_run() {
         match off {
             Stages::CLASSIFY => assert!(s.classify.is_none() && s.advect.is_some()),
             Stages::ADVECT => assert!(s.advect.is_none() && s.classify.is_some()),
+            Stages::DENSITY => assert!(s.density.is_none() && s.lifetime.is_some()),
             Stages::LIFETIME => {
                 assert!(s.lifetime.is_none());
                 assert!(ws.foam().age.iter().all(|&a| a == 0.01), "nothing aged");

@@ -30,7 +30,8 @@ impl StatsCsv {
     pub const COLUMNS: &'static str = "frame,dt,particles,kept,invalid,behind,degenerate,outside,\
         node_hits,node_writes,tiles_occupied,candidates,triangles,triangles_rejected,\
         triangles_overflowed,foam_requested,foam_emitted,foam_dropped,foam_before,foam_alive,wave,\
-        surface,spray,died,left_domain,speed_scale,ran,skipped";
+        surface,spray,died,left_domain,density_visible,density_hidden,density_counted,density_faded,\
+        density_removed,density_max,speed_scale,ran,skipped";
 
     /// Creates `path` and writes the header: [`StatsCsv::COLUMNS`] then `<stage>_ms` for every
     /// [`Timed`] stage and `total_ms`.
@@ -55,9 +56,10 @@ impl StatsCsv {
         let (p, sp) = (&s.project, &s.splat);
         let src = s.sources.unwrap_or_default();
         let life = s.lifetime.unwrap_or_default();
+        let d = s.density.unwrap_or_default();
         let k = &s.foam_by_kind;
         let mut row = format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             s.frame,
             s.dt,
             p.input,
@@ -83,6 +85,12 @@ impl StatsCsv {
             k[FoamKind::Spray as usize],
             life.died.iter().sum::<usize>(),
             life.left_domain,
+            d.visible,
+            d.hidden,
+            d.counted,
+            d.faded,
+            d.removed,
+            d.max_density,
             s.speed_scale,
             stage_names(s.ran),
             stage_names(s.skipped),
@@ -104,8 +112,8 @@ impl StatsCsv {
 pub fn frame_line(s: &FrameStats) -> String {
     let k = &s.foam_by_kind;
     let mut line = format!(
-        "frame {:4}: {} water ({} culled), {} nodes, {} triangles, +{} foam ({} dropped) -{} died, \
-         {} alive ({} wave, {} surface, {} spray);",
+        "frame {:4}: {} water ({} culled), {} nodes, {} triangles, +{} foam ({} dropped) -{} died \
+         -{} removed, {} thinned, {} alive ({} wave, {} surface, {} spray);",
         s.frame,
         s.project.input,
         s.project.culled(),
@@ -114,6 +122,8 @@ pub fn frame_line(s: &FrameStats) -> String {
         s.emitted(),
         s.dropped(),
         s.died(),
+        s.removed(),
+        s.density.map_or(0, |d| d.faded),
         s.foam_after(),
         k[FoamKind::Wave as usize],
         k[FoamKind::Surface as usize],
@@ -142,6 +152,10 @@ pub struct RunSummary {
     pub dropped: u64,
     /// Foam deleted by the lifetime stage.
     pub died: u64,
+    /// Foam the density stage deleted at once.
+    pub removed: u64,
+    /// Foam the density stage set to fade out.
+    pub thinned: u64,
     /// Most foam alive at the end of a frame, and that frame.
     pub peak_foam: (usize, u64),
     /// Foam alive at the end.
@@ -164,6 +178,8 @@ impl RunSummary {
         self.emitted += s.emitted() as u64;
         self.dropped += s.dropped() as u64;
         self.died += s.died() as u64;
+        self.removed += s.removed() as u64;
+        self.thinned += s.density.map_or(0, |d| d.faded) as u64;
         if s.foam_after() > self.peak_foam.0 || self.frames == 1 {
             self.peak_foam = (s.foam_after(), s.frame);
         }
@@ -180,6 +196,7 @@ impl RunSummary {
         let mut t = format!(
             "frames            {}\nthreads           {}\nworkspace         {:.1} MiB\n\
              water per frame   {}\nfoam emitted      {}\nfoam dropped      {}\nfoam died         {}\n\
+             foam removed      {}\nfoam thinned      {}\n\
              peak foam         {} (frame {})\nfinal foam        {}\n\nms per frame\n",
             self.frames,
             self.threads,
@@ -188,6 +205,8 @@ impl RunSummary {
             self.emitted,
             self.dropped,
             self.died,
+            self.removed,
+            self.thinned,
             self.peak_foam.0,
             self.peak_foam.1,
             self.final_foam,

@@ -5,7 +5,8 @@
 //! cuts the chunks so that the result does not depend on their number); the sources,
 //! the neighbour-grid build and the lifetime compaction run on one thread. Every stage's wall
 //! time lands in [`FrameStats::times_ns`]. The foam is bit-identical for every thread count and
-//! every run, and after the first frames a step allocates nothing.
+//! every run. After the first frames froth allocates nothing; the frame enters the pool once,
+//! and rayon's job injector allocates one small block per 63 entries (one per 63 frames).
 
 use crate::error::{Error, Result};
 use crate::owned::OwnedWorkspace;
@@ -16,6 +17,7 @@ use froth_core::{
     Stages, WaterView, Workspace,
 };
 use rayon::prelude::*;
+use std::sync::Arc;
 use std::time::Instant;
 
 /// Chunks per thread, so a thread that finishes early takes another.
@@ -25,7 +27,7 @@ const CHUNKS_PER_THREAD: usize = 4;
 /// clock.
 #[derive(Debug)]
 pub struct RayonRunner {
-    pool: rayon::ThreadPool,
+    pool: Arc<rayon::ThreadPool>,
     driver: ProjectSplat,
     origin: Instant,
 }
@@ -37,7 +39,7 @@ impl RayonRunner {
             .num_threads(threads)
             .build()
             .map_err(|e| Error::Setting { name: "threads", message: e.to_string() })?;
-        Ok(Self { pool, driver: ProjectSplat::new(), origin: Instant::now() })
+        Ok(Self { pool: Arc::new(pool), driver: ProjectSplat::new(), origin: Instant::now() })
     }
 
     /// Worker threads.
@@ -51,6 +53,18 @@ impl RayonRunner {
     }
 }
 
+impl RayonRunner {
+    fn in_pool<T: Send>(&self, f: impl FnOnce() -> T + Send) -> T {
+        in_pool(&self.pool, f)
+    }
+}
+
+/// Runs `f` on `pool`: directly when this thread is one of its workers, else by injecting it
+/// (rayon's injector allocates a block per 63 injected jobs, so a frame injects once).
+fn in_pool<T: Send>(pool: &rayon::ThreadPool, f: impl FnOnce() -> T + Send) -> T {
+    if pool.current_thread_index().is_some() { f() } else { pool.install(f) }
+}
+
 impl Runner for RayonRunner {
     fn chunks(&self) -> usize {
         self.threads() * CHUNKS_PER_THREAD
@@ -58,7 +72,7 @@ impl Runner for RayonRunner {
 
     fn for_each<T: Send, F: Fn(&mut T) + Sync>(&mut self, items: &mut [T], task: F) {
         let task = &task;
-        self.pool.install(|| items.par_iter_mut().for_each(task));
+        self.in_pool(|| items.par_iter_mut().for_each(task));
     }
 
     fn now_ns(&self) -> Option<u64> {
@@ -72,8 +86,9 @@ impl Runner for RayonRunner {
         params: &Params,
         water: &WaterView,
     ) -> froth_core::Result<(ProjectStats, SplatStats)> {
+        let pool = Arc::clone(&self.pool);
         let driver = &mut self.driver;
-        self.pool.install(|| driver.run(ws, camera, params, water))
+        in_pool(&pool, || driver.run(ws, camera, params, water))
     }
 }
 
@@ -121,7 +136,10 @@ impl FoamSim {
     /// Runs one frame with a control mask (METHOD §13).
     pub fn step_frame(&mut self, frame: &Frame) -> Result<FrameStats> {
         let mut ws = self.owned.workspace();
-        Ok(self.pipeline.step_with(&mut self.runner, &mut ws, frame)?)
+        let (pipeline, runner) = (&mut self.pipeline, &mut self.runner);
+        // One entry into the pool per frame; every stage inside runs on its workers.
+        let pool = Arc::clone(&runner.pool);
+        Ok(in_pool(&pool, || pipeline.step_with(runner, &mut ws, frame))?)
     }
 
     /// The workspace after the last step: maps, candidates, triangles, foam.

@@ -57,6 +57,11 @@ fn foam_is_bit_identical_for_every_thread_count_and_run() {
 fn every_frame_balances() {
     let (_, stats) = run(2, 12);
     for s in &stats {
-        assert_eq!(s.foam_after(), s.foam_before + s.emitted() - s.died(), "frame {}", s.frame);
+        assert_eq!(
+            s.foam_after(),
+            s.foam_before + s.emitted() - s.removed() - s.died(),
+            "frame {}",
+            s.frame
+        );
     }
 }
