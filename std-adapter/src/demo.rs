@@ -269,7 +269,8 @@ pub fn run_demo(opts: &DemoOptions, mut on_frame: impl FnMut(&FrameReport)) -> R
         }
         if foam_file {
             let path = opts.out.join(format!("foam_{frame:04}.ply"));
-            crate::ply::write_foam(&path, &ws.foam())?;
+            let fade = crate::io::Fade::from_params(&params);
+            crate::io::write_foam(&path, crate::io::FoamFormat::Ply, &ws.foam(), fade)?;
             summary.foam_files += 1;
         }
         summary.frames = frame;

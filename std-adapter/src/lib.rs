@@ -12,7 +12,6 @@ pub mod io;
 pub mod owned;
 pub mod par;
 pub mod picture;
-pub mod ply;
 pub mod scene;
 pub mod water;
 

@@ -1,4 +1,10 @@
 //! Owned water particle frames: the Vec-backed columns behind a [`WaterView`].
+//!
+//! Two owned forms exist because the two sources of water differ: a generator that knows
+//! both velocities of every particle in the same order (the built-in scene, an engine) fills
+//! a [`WaterFrame`] and froth-core forms |Δv| itself; a solver's files hold one velocity per
+//! frame in an order that changes, so they are read into a [`crate::io::ParticleFrame`] and
+//! |Δv| is formed by matching ids ([`crate::io::DvMatcher`], [`crate::io::Sequence`]).
 
 use froth_core::{AccelSource, Result, WaterView};
 

@@ -42,9 +42,9 @@ fn demo_writes_pictures_foam_and_stats() {
         }
         let ply = std::fs::read(out.join(format!("foam_{frame:04}.ply"))).unwrap();
         let alive = reports[frame - 1].alive;
-        let header = froth::ply::foam_header(alive);
+        let header = froth::io::foam::ply_header(alive, false);
         assert!(ply.starts_with(header.as_bytes()));
-        assert_eq!(ply.len() - header.len(), alive * 37);
+        assert_eq!(ply.len() - header.len(), alive * froth::io::foam::PLY_RECORD_BYTES);
     }
     assert!(!out.join("depth_0002.png").exists());
     std::fs::remove_dir_all(&out).unwrap();

@@ -574,7 +574,13 @@ fn foam_ply_from_the_writer_reads_back() {
     let dir = std::env::temp_dir().join(format!("froth-readers-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("foam.ply");
-    froth::ply::write_foam(&path, &foam).unwrap();
+    froth::io::write_foam(
+        &path,
+        io::FoamFormat::Ply,
+        &foam,
+        io::Fade { fade_in: 0.1, fade_out: 0.3 },
+    )
+    .unwrap();
     let mut out = ParticleFrame::default();
     let info = read_frame(&path, &mut out).unwrap();
     assert_eq!(

@@ -37,12 +37,20 @@
 //! - a BGEO stream may have at most [`BGEO_MAX_TRAILING`] bytes after its end marker.
 
 pub mod bgeo;
+pub mod foam;
+pub mod matcher;
 pub mod ply;
+pub mod sequence;
 mod source;
 pub mod vtk;
 
+pub use foam::{Fade, FoamFormat, write_atomic, write_foam};
+pub use matcher::{DvMatcher, DvSource, MatchStats};
+pub use sequence::{FramePattern, FrameRange, Sequence, SequenceError, SequenceFrame};
+
 use crate::error::{Error, FormatError, Location, Result};
 use flate2::read::MultiGzDecoder;
+use froth_core::{AccelSource, WaterView};
 use source::Src;
 use std::io::Read;
 use std::path::Path;
@@ -100,6 +108,40 @@ impl ParticleFrame {
     /// Whether the acceleration columns are filled.
     pub fn has_acceleration(&self) -> bool {
         !self.ax.is_empty()
+    }
+
+    /// Errors with [`froth_core::Error::LengthMismatch`] naming the first column whose length
+    /// differs from `x` (the acceleration columns may also all be empty). The readers always
+    /// produce consistent frames; this guards frames built by hand.
+    pub fn check(&self) -> froth_core::Result<()> {
+        let n = self.len();
+        let a = if self.has_acceleration() { n } else { 0 };
+        for (column, want, got) in [
+            ("y", n, self.y.len()),
+            ("z", n, self.z.len()),
+            ("vx", n, self.vx.len()),
+            ("vy", n, self.vy.len()),
+            ("vz", n, self.vz.len()),
+            ("id", n, self.id.len()),
+            ("ax", a, self.ax.len()),
+            ("ay", a, self.ay.len()),
+            ("az", a, self.az.len()),
+        ] {
+            if got != want {
+                return Err(froth_core::Error::LengthMismatch { column, expected: want, got });
+            }
+        }
+        Ok(())
+    }
+
+    /// The core's view of this frame with the per-particle |Δv| `dv` (from a
+    /// [`DvMatcher`] or a [`Sequence`]) as the acceleration source of METHOD §1.
+    pub fn view<'a>(&'a self, dv: &'a [f32]) -> froth_core::Result<WaterView<'a>> {
+        WaterView::new(
+            [&self.x, &self.y, &self.z],
+            [&self.vx, &self.vy, &self.vz],
+            AccelSource::Magnitude(dv),
+        )
     }
 
     /// Empties every column, keeping the allocations.

@@ -1,0 +1,347 @@
+//! Writers for foam frames: classic BGEO v5, PLY and legacy VTK.
+//!
+//! Every format stores one point per live foam particle with the attributes
+//!
+//! | attribute  | meaning                                          | BGEO           | PLY            | VTK                          |
+//! | ---------- | ------------------------------------------------ | -------------- | -------------- | ---------------------------- |
+//! | position   | x y z                                            | `P` (record)   | `x y z` float  | `POINTS float`               |
+//! | `velocity` | vx vy vz (m/s)                                   | vector 3       | `vx vy vz` float | `VECTORS velocity float`   |
+//! | `life`     | remaining lifetime (s, METHOD §11)               | float          | float          | `SCALARS life float`         |
+//! | `age`      | time since emission (s, METHOD §11)              | float          | float          | `SCALARS age float`          |
+//! | `alpha`    | fade alpha of METHOD §11, [`froth_core::lifetime::fade`] | float  | float          | `SCALARS alpha float`        |
+//! | `kind`     | [`froth_core::FoamKind`]: 0 surface, 1 wave, 2 spray | int        | uchar          | `SCALARS kind unsigned_char` |
+//! | `id`       | stable foam id                                   | int            | uint           | `SCALARS id unsigned_int`    |
+//!
+//! - **BGEO**: Houdini classic BGEO version 5 as partio writes it (the layout is in
+//!   [`super::bgeo`]): no primitives, no groups, point attributes in the order `id kind
+//!   velocity life age alpha` (records of 12 words), gzip-compressed when the file name ends in
+//!   `.gz`. Houdini's ints are signed 32-bit: an id ≥ 2³¹ is stored as its two's-complement
+//!   bit pattern and shows as negative there (foam ids are a wrapping u32 counter, so this
+//!   takes 2³¹ emitted particles). Houdini's own velocity name is `v`: rename the attribute
+//!   (Attribute Rename SOP) for motion blur.
+//! - **PLY**: one `vertex` element, properties `x y z vx vy vz life age alpha` (float), `kind`
+//!   (uchar), `id` (uint); binary little endian ([`FoamFormat::Ply`], [`PLY_RECORD_BYTES`]
+//!   per particle) or ASCII ([`FoamFormat::PlyAscii`], shortest round-trip decimals).
+//! - **VTK**: legacy `DataFile Version 3.0`, BINARY (big-endian), `DATASET POLYDATA` with one
+//!   `VERTICES` cell per point (so ParaView draws them without a Glyph), the attributes as
+//!   `POINT_DATA` arrays.
+//!
+//! froth's readers ([`super::read_frame`]) read every one of these files back (position,
+//! velocity and id; the other attributes are skipped). [`write_foam`] writes to a temporary
+//! name in the target directory and renames it ([`write_atomic`]), so a failed write leaves
+//! no file with the final name and no temporary file.
+
+use crate::error::{Error, Result};
+use flate2::Compression;
+use flate2::write::GzEncoder;
+use froth_core::lifetime::fade;
+use froth_core::{FoamView, Params};
+use std::io::{self, BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+/// A foam file format.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FoamFormat {
+    /// Houdini classic BGEO version 5 (big-endian).
+    Bgeo,
+    /// PLY, binary little endian.
+    Ply,
+    /// PLY, ASCII.
+    PlyAscii,
+    /// Legacy VTK, BINARY (big-endian) POLYDATA.
+    Vtk,
+}
+
+impl FoamFormat {
+    /// The format for a file name's extension, ignoring a final `.gz` (case-insensitive):
+    /// `.bgeo` and `.bhclassic` are BGEO, `.ply` binary PLY, `.vtk` VTK; `None` otherwise.
+    /// ASCII PLY is never chosen by name.
+    pub fn from_path(path: &Path) -> Option<FoamFormat> {
+        let name = path.file_name()?.to_str()?.to_ascii_lowercase();
+        let base = name.strip_suffix(".gz").unwrap_or(&name);
+        let ext = Path::new(base).extension()?.to_str()?;
+        match ext {
+            "bgeo" | "bhclassic" => Some(FoamFormat::Bgeo),
+            "ply" => Some(FoamFormat::Ply),
+            "vtk" => Some(FoamFormat::Vtk),
+            _ => None,
+        }
+    }
+
+    /// The usual file extension (without the dot).
+    pub fn extension(self) -> &'static str {
+        match self {
+            FoamFormat::Bgeo => "bgeo",
+            FoamFormat::Ply | FoamFormat::PlyAscii => "ply",
+            FoamFormat::Vtk => "vtk",
+        }
+    }
+}
+
+/// The fade times of the written alpha: T_in and T_out of METHOD §11 (s).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Fade {
+    /// T_in, the fade-in time after emission.
+    pub fade_in: f32,
+    /// T_out, the fade-out time before death.
+    pub fade_out: f32,
+}
+
+impl Fade {
+    /// The fade times of `params` (`fade_in`, `fade_out`).
+    pub fn from_params(params: &Params) -> Self {
+        Fade { fade_in: params.fade_in, fade_out: params.fade_out }
+    }
+
+    /// The alpha of a particle of this `age` and remaining `life` (METHOD §11).
+    pub fn alpha(self, age: f32, life: f32) -> f32 {
+        fade(age, life, self.fade_in, self.fade_out)
+    }
+}
+
+/// Bytes per particle of binary foam PLY: nine floats, a uchar and a uint.
+pub const PLY_RECORD_BYTES: usize = 9 * 4 + 1 + 4;
+
+/// The PLY header of a foam file of `n` particles, binary little endian or ASCII.
+pub fn ply_header(n: usize, ascii: bool) -> String {
+    let format = if ascii { "ascii" } else { "binary_little_endian" };
+    let mut h = format!("ply\nformat {format} 1.0\ncomment froth foam\nelement vertex {n}\n");
+    for p in ["x", "y", "z", "vx", "vy", "vz", "life", "age", "alpha"] {
+        h.push_str(&format!("property float {p}\n"));
+    }
+    h.push_str("property uchar kind\nproperty uint id\nend_header\n");
+    h
+}
+
+/// Writes `foam` to `path` in `format` (gzip-compressed when the name ends in `.gz`), with
+/// the alpha of `fade`; see the module docs for the attributes.
+///
+/// The data goes to a temporary file in the same directory, which is renamed to `path` only
+/// when everything is written and synced: on any error no file with the final name is
+/// created (an existing one is left as it was) and the temporary file is removed.
+pub fn write_foam(path: &Path, format: FoamFormat, foam: &FoamView, fade: Fade) -> Result<()> {
+    check(foam)?;
+    let gz = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("gz"));
+    write_atomic(path, |w| {
+        if gz {
+            // Level 1: foam frames are written every frame, and level 6 is several times
+            // slower for files only slightly smaller.
+            let mut e = GzEncoder::new(w, Compression::fast());
+            write_foam_to(&mut e, format, foam, fade)?;
+            e.finish().map(drop)
+        } else {
+            write_foam_to(w, format, foam, fade)
+        }
+    })
+}
+
+/// Writes `foam` in `format` (uncompressed) to a stream. Columns of different lengths are an
+/// `InvalidInput` error before anything is written.
+pub fn write_foam_to(
+    w: impl Write,
+    format: FoamFormat,
+    foam: &FoamView,
+    fade: Fade,
+) -> io::Result<()> {
+    check(foam).map_err(|e| io::Error::new(io::ErrorKind::InvalidInput, e.to_string()))?;
+    let mut w = BufWriter::with_capacity(1 << 18, w);
+    match format {
+        FoamFormat::Bgeo => bgeo(&mut w, foam, fade)?,
+        FoamFormat::Ply => ply_binary(&mut w, foam, fade)?,
+        FoamFormat::PlyAscii => ply_ascii(&mut w, foam, fade)?,
+        FoamFormat::Vtk => vtk(&mut w, foam, fade)?,
+    }
+    w.flush()
+}
+
+/// Creates `path` through a temporary file in the same directory: `write` fills it, then it is
+/// synced and renamed to `path`. On any error (creating, writing, syncing, renaming) the
+/// temporary file is removed and `path` is untouched. The error names the temporary file
+/// for a failed write and `path` for a failed rename.
+pub fn write_atomic(
+    path: &Path,
+    write: impl FnOnce(&mut dyn Write) -> io::Result<()>,
+) -> Result<()> {
+    let tmp = temp_name(path).ok_or_else(|| {
+        Error::io(path, io::Error::new(io::ErrorKind::InvalidInput, "not a file name"))
+    })?;
+    let file = std::fs::File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
+    let fill = || -> io::Result<()> {
+        let mut file = file;
+        write(&mut file)?;
+        file.sync_all()
+    };
+    let cleanup = |e: io::Error, at: &Path| {
+        let _ = std::fs::remove_file(&tmp);
+        Error::io(at, e)
+    };
+    fill().map_err(|e| cleanup(e, &tmp))?;
+    std::fs::rename(&tmp, path).map_err(|e| cleanup(e, path))
+}
+
+/// `.NAME.PID.tmp` beside `path`: hidden, and never matched by a sequence pattern ending in
+/// the format's extension.
+fn temp_name(path: &Path) -> Option<PathBuf> {
+    let name = path.file_name()?.to_str()?;
+    Some(path.with_file_name(format!(".{name}.{}.tmp", std::process::id())))
+}
+
+/// The particle count, or the first column whose length differs from `x`.
+fn check(foam: &FoamView) -> froth_core::Result<usize> {
+    let n = foam.len();
+    for (column, got) in [
+        ("foam.y", foam.y.len()),
+        ("foam.z", foam.z.len()),
+        ("foam.vx", foam.vx.len()),
+        ("foam.vy", foam.vy.len()),
+        ("foam.vz", foam.vz.len()),
+        ("foam.life", foam.life.len()),
+        ("foam.age", foam.age.len()),
+        ("foam.kind", foam.kind.len()),
+        ("foam.id", foam.id.len()),
+    ] {
+        if got != n {
+            return Err(froth_core::Error::LengthMismatch { column, expected: n, got });
+        }
+    }
+    Ok(n)
+}
+
+/// One BGEO point attribute definition with zero defaults (type 0 float, 1 int, 5 vector).
+fn bgeo_attr(w: &mut impl Write, name: &str, comps: u16, ty: i32) -> io::Result<()> {
+    w.write_all(&(name.len() as i16).to_be_bytes())?;
+    w.write_all(name.as_bytes())?;
+    w.write_all(&comps.to_be_bytes())?;
+    w.write_all(&ty.to_be_bytes())?;
+    w.write_all(&vec![0u8; 4 * comps as usize])
+}
+
+fn bgeo(w: &mut impl Write, f: &FoamView, fade: Fade) -> io::Result<()> {
+    let n = i32::try_from(f.len()).map_err(|_| {
+        io::Error::new(io::ErrorKind::InvalidInput, "BGEO holds at most 2^31 - 1 points")
+    })?;
+    w.write_all(b"BgeoV")?;
+    // version, points, primitives, point groups, primitive groups, point / vertex / primitive
+    // / detail attributes.
+    for word in [5, n, 0, 0, 0, 6, 0, 0, 0] {
+        w.write_all(&i32::to_be_bytes(word))?;
+    }
+    for (name, comps, ty) in [
+        ("id", 1, 1),
+        ("kind", 1, 1),
+        ("velocity", 3, 5),
+        ("life", 1, 0),
+        ("age", 1, 0),
+        ("alpha", 1, 0),
+    ] {
+        bgeo_attr(w, name, comps, ty)?;
+    }
+    for i in 0..f.len() {
+        let mut rec = [0u8; 48];
+        let words = [
+            f.x[i].to_bits(),
+            f.y[i].to_bits(),
+            f.z[i].to_bits(),
+            1f32.to_bits(),
+            f.id[i],
+            f.kind[i] as u32,
+            f.vx[i].to_bits(),
+            f.vy[i].to_bits(),
+            f.vz[i].to_bits(),
+            f.life[i].to_bits(),
+            f.age[i].to_bits(),
+            fade.alpha(f.age[i], f.life[i]).to_bits(),
+        ];
+        for (b, v) in rec.chunks_exact_mut(4).zip(words) {
+            b.copy_from_slice(&v.to_be_bytes());
+        }
+        w.write_all(&rec)?;
+    }
+    w.write_all(&[0x00, 0xff])
+}
+
+/// The nine float properties of particle `i`, in PLY order.
+fn ply_floats(f: &FoamView, fade: Fade, i: usize) -> [f32; 9] {
+    let (life, age) = (f.life[i], f.age[i]);
+    [f.x[i], f.y[i], f.z[i], f.vx[i], f.vy[i], f.vz[i], life, age, fade.alpha(age, life)]
+}
+
+fn ply_binary(w: &mut impl Write, f: &FoamView, fade: Fade) -> io::Result<()> {
+    w.write_all(ply_header(f.len(), false).as_bytes())?;
+    for i in 0..f.len() {
+        let mut rec = [0u8; PLY_RECORD_BYTES];
+        for (b, v) in rec.chunks_exact_mut(4).zip(ply_floats(f, fade, i)) {
+            b.copy_from_slice(&v.to_le_bytes());
+        }
+        rec[36] = f.kind[i];
+        rec[37..].copy_from_slice(&f.id[i].to_le_bytes());
+        w.write_all(&rec)?;
+    }
+    Ok(())
+}
+
+fn ply_ascii(w: &mut impl Write, f: &FoamView, fade: Fade) -> io::Result<()> {
+    w.write_all(ply_header(f.len(), true).as_bytes())?;
+    for i in 0..f.len() {
+        for v in ply_floats(f, fade, i) {
+            // `{}` prints the shortest decimal that reads back to the same f32.
+            write!(w, "{v} ")?;
+        }
+        writeln!(w, "{} {}", f.kind[i], f.id[i])?;
+    }
+    Ok(())
+}
+
+/// Writes one big-endian f32 column.
+fn vtk_floats(w: &mut impl Write, col: impl Iterator<Item = f32>) -> io::Result<()> {
+    for v in col {
+        w.write_all(&v.to_be_bytes())?;
+    }
+    w.write_all(b"\n")
+}
+
+fn vtk(w: &mut impl Write, f: &FoamView, fade: Fade) -> io::Result<()> {
+    let n = f.len();
+    if 2 * n as u64 > i32::MAX as u64 {
+        return Err(io::Error::new(
+            io::ErrorKind::InvalidInput,
+            "legacy VTK cell lists hold at most 2^31 - 1 values",
+        ));
+    }
+    write!(w, "# vtk DataFile Version 3.0\nfroth foam\nBINARY\nDATASET POLYDATA\n")?;
+    writeln!(w, "POINTS {n} float")?;
+    for i in 0..n {
+        for v in [f.x[i], f.y[i], f.z[i]] {
+            w.write_all(&v.to_be_bytes())?;
+        }
+    }
+    writeln!(w)?;
+    writeln!(w, "VERTICES {n} {}", 2 * n)?;
+    for i in 0..n as u32 {
+        w.write_all(&1u32.to_be_bytes())?;
+        w.write_all(&i.to_be_bytes())?;
+    }
+    writeln!(w)?;
+    writeln!(w, "POINT_DATA {n}")?;
+    writeln!(w, "SCALARS id unsigned_int 1\nLOOKUP_TABLE default")?;
+    for &id in f.id {
+        w.write_all(&id.to_be_bytes())?;
+    }
+    writeln!(w)?;
+    writeln!(w, "SCALARS kind unsigned_char 1\nLOOKUP_TABLE default")?;
+    w.write_all(f.kind)?;
+    writeln!(w)?;
+    writeln!(w, "VECTORS velocity float")?;
+    for i in 0..n {
+        for v in [f.vx[i], f.vy[i], f.vz[i]] {
+            w.write_all(&v.to_be_bytes())?;
+        }
+    }
+    writeln!(w)?;
+    writeln!(w, "SCALARS life float 1\nLOOKUP_TABLE default")?;
+    vtk_floats(w, f.life.iter().copied())?;
+    writeln!(w, "SCALARS age float 1\nLOOKUP_TABLE default")?;
+    vtk_floats(w, f.age.iter().copied())?;
+    writeln!(w, "SCALARS alpha float 1\nLOOKUP_TABLE default")?;
+    vtk_floats(w, f.age.iter().zip(f.life).map(|(&a, &l)| fade.alpha(a, l)))
+}

@@ -1,0 +1,380 @@
+//! Numbered frame sequences: a file-name pattern, the frames of a range that exist, and a
+//! reader that yields the frames in order with their |Δv| (METHOD §1).
+//!
+//! A pattern such as `sim/ParticleData_Fluid_#.bgeo` names frame k by replacing its one run
+//! of `#` with k, zero-padded to the run's width (`####` gives `0007`, a single `#` gives
+//! `7`; a number wider than the run is written in full, `12345`). Frame numbers are u32.
+
+use super::matcher::{DvMatcher, MatchStats};
+use super::{FrameInfo, ParticleFrame, read_frame};
+use crate::error::{Error, Result};
+use froth_core::WaterView;
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+/// A bad pattern or frame range.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum SequenceError {
+    /// The pattern has no `#`.
+    NoFrameNumber {
+        /// The pattern.
+        pattern: String,
+    },
+    /// The pattern has more than one run of `#`.
+    SeveralRuns {
+        /// The pattern.
+        pattern: String,
+        /// How many runs it has.
+        runs: usize,
+    },
+    /// The run of `#` is in a directory name (only the file name may be numbered).
+    NumberInDirectory {
+        /// The pattern.
+        pattern: String,
+    },
+    /// A frame step of 0.
+    ZeroStep,
+    /// A range whose first frame is after its last.
+    Reversed {
+        /// First frame.
+        first: u32,
+        /// Last frame.
+        last: u32,
+    },
+}
+
+impl fmt::Display for SequenceError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            SequenceError::NoFrameNumber { pattern } => write!(
+                f,
+                "input pattern `{pattern}` has no `#`: mark the frame number with a run of `#` \
+                 (`#` for 7, `####` for 0007)"
+            ),
+            SequenceError::SeveralRuns { pattern, runs } => write!(
+                f,
+                "input pattern `{pattern}` has {runs} runs of `#`; it needs exactly one (the \
+                 frame number)"
+            ),
+            SequenceError::NumberInDirectory { pattern } => write!(
+                f,
+                "input pattern `{pattern}` numbers a directory; only the file name may hold the \
+                 frame number"
+            ),
+            SequenceError::ZeroStep => write!(f, "frame step 0; it must be at least 1"),
+            SequenceError::Reversed { first, last } => {
+                write!(
+                    f,
+                    "frame range {first}..={last} is empty: the first frame is after the last"
+                )
+            }
+        }
+    }
+}
+
+impl std::error::Error for SequenceError {}
+
+/// A file-name pattern with one run of `#` for the frame number.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct FramePattern {
+    /// Everything before the run.
+    prefix: String,
+    /// Everything after it (no path separator).
+    suffix: String,
+    /// The run's length: the zero-padding width.
+    width: usize,
+}
+
+impl FramePattern {
+    /// Parses `pattern`: exactly one run of `#`, in the file name (not a directory).
+    pub fn parse(pattern: &str) -> std::result::Result<Self, SequenceError> {
+        let owned = || pattern.to_string();
+        let b = pattern.as_bytes();
+        let starts: Vec<usize> =
+            (0..b.len()).filter(|&i| b[i] == b'#' && (i == 0 || b[i - 1] != b'#')).collect();
+        let start = match starts[..] {
+            [] => return Err(SequenceError::NoFrameNumber { pattern: owned() }),
+            [s] => s,
+            _ => return Err(SequenceError::SeveralRuns { pattern: owned(), runs: starts.len() }),
+        };
+        let width = b[start..].iter().take_while(|&&c| c == b'#').count();
+        let suffix = &pattern[start + width..];
+        if suffix.contains(std::path::is_separator) {
+            return Err(SequenceError::NumberInDirectory { pattern: owned() });
+        }
+        Ok(FramePattern { prefix: pattern[..start].to_string(), suffix: suffix.to_string(), width })
+    }
+
+    /// Where the file name starts in `prefix`.
+    fn name_start(&self) -> usize {
+        self.prefix.rfind(std::path::is_separator).map_or(0, |i| i + 1)
+    }
+
+    /// The zero-padding width (the length of the run of `#`).
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// The path of `frame`.
+    pub fn path(&self, frame: u32) -> PathBuf {
+        PathBuf::from(format!("{}{frame:0w$}{}", self.prefix, self.suffix, w = self.width))
+    }
+
+    /// The directory the frames are in (`.` for a bare file name).
+    pub fn dir(&self) -> &Path {
+        match self.name_start() {
+            0 => Path::new("."),
+            k => Path::new(&self.prefix[..k]),
+        }
+    }
+
+    /// The frame a file name (without directory) stands for: `Some(k)` exactly when
+    /// [`FramePattern::path`]`(k)` has this file name. So with `####`, `0007` and `12345` are
+    /// frames, `007`, `-007`, `+0007` and numbers above `u32::MAX` are not.
+    pub fn frame_of(&self, file_name: &str) -> Option<u32> {
+        let digits = file_name
+            .strip_prefix(&self.prefix[self.name_start()..])?
+            .strip_suffix(self.suffix.as_str())?;
+        if digits.is_empty() || !digits.bytes().all(|b| b.is_ascii_digit()) {
+            return None;
+        }
+        let k: u32 = digits.parse().ok()?;
+        (format!("{k:0w$}", w = self.width) == digits).then_some(k)
+    }
+
+    /// Every frame whose file exists in [`FramePattern::dir`] (as a file or a link to one),
+    /// in increasing order. An unreadable directory is an error naming it.
+    pub fn scan(&self) -> Result<Vec<u32>> {
+        let dir = self.dir();
+        let mut frames = Vec::new();
+        for entry in std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))? {
+            let entry = entry.map_err(|e| Error::io(dir, e))?;
+            let Some(k) = entry.file_name().to_str().and_then(|n| self.frame_of(n)) else {
+                continue;
+            };
+            if entry.path().is_file() {
+                frames.push(k);
+            }
+        }
+        frames.sort_unstable();
+        Ok(frames)
+    }
+
+    /// The frames of `range` to read, in order. Open bounds become the first and last frame
+    /// found by [`FramePattern::scan`]. A frame of the range without a file is an error naming
+    /// its path, unless `skip_missing`, which leaves it out. No frame at all is an error.
+    pub fn frames(&self, range: &FrameRange, skip_missing: bool) -> Result<Vec<u32>> {
+        if range.step == 0 {
+            return Err(setting(SequenceError::ZeroStep));
+        }
+        let found =
+            if range.first.is_none() || range.last.is_none() { Some(self.scan()?) } else { None };
+        let none_found = || {
+            Error::io(
+                self.dir(),
+                std::io::Error::new(
+                    std::io::ErrorKind::NotFound,
+                    format!("no file matches the input pattern `{self}`"),
+                ),
+            )
+        };
+        let bound = |b: Option<u32>, pick: fn(&[u32]) -> Option<&u32>| match b {
+            Some(k) => Ok(k),
+            None => found.as_deref().and_then(pick).copied().ok_or_else(none_found),
+        };
+        let first = bound(range.first, |f| f.first())?;
+        let last = bound(range.last, |f| f.last())?;
+        if first > last {
+            return Err(setting(SequenceError::Reversed { first, last }));
+        }
+        let mut out = Vec::new();
+        for k in (first..=last).step_by(range.step as usize) {
+            let exists = match &found {
+                Some(f) => f.binary_search(&k).is_ok(),
+                None => self.path(k).is_file(),
+            };
+            if exists {
+                out.push(k);
+            } else if !skip_missing {
+                let msg = format!(
+                    "frame {k} of {first}..={last} is missing (pass --skip-missing to skip \
+                     missing frames)"
+                );
+                return Err(Error::io(
+                    self.path(k),
+                    std::io::Error::new(std::io::ErrorKind::NotFound, msg),
+                ));
+            }
+        }
+        if out.is_empty() {
+            return Err(none_found());
+        }
+        Ok(out)
+    }
+}
+
+impl fmt::Display for FramePattern {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}{}{}", self.prefix, "#".repeat(self.width), self.suffix)
+    }
+}
+
+fn setting(e: SequenceError) -> Error {
+    Error::Setting { name: "frames", message: e.to_string() }
+}
+
+/// Which frames of a sequence to read: `first..=last` every `step` frames. An open bound
+/// (`None`) is the first or last frame that exists.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct FrameRange {
+    /// First frame, or the first that exists.
+    pub first: Option<u32>,
+    /// Last frame, or the last that exists.
+    pub last: Option<u32>,
+    /// Step between frames read (at least 1).
+    pub step: u32,
+}
+
+impl FrameRange {
+    /// `first..=last` every `step`; a zero step or a reversed range is an error.
+    pub fn new(
+        first: Option<u32>,
+        last: Option<u32>,
+        step: u32,
+    ) -> std::result::Result<Self, SequenceError> {
+        if step == 0 {
+            return Err(SequenceError::ZeroStep);
+        }
+        if let (Some(first), Some(last)) = (first, last)
+            && first > last
+        {
+            return Err(SequenceError::Reversed { first, last });
+        }
+        Ok(FrameRange { first, last, step })
+    }
+
+    /// Every frame that exists, step 1.
+    pub fn all() -> Self {
+        FrameRange { first: None, last: None, step: 1 }
+    }
+}
+
+/// Reads the frames of a sequence in order, with each particle's |Δv| (METHOD §1) formed by
+/// a [`DvMatcher`].
+///
+/// The particle columns, |Δv| and the matcher's tables are reused from frame to frame: once
+/// the largest frame has been read, no buffer grows (the file reader itself allocates a
+/// fixed-size stream buffer per file, never per particle).
+///
+/// |Δv| is formed between consecutive frames read. After a frame left out by
+/// `skip_missing` the next frame has no previous one (|Δv| = 0 unless the file has an
+/// acceleration, whose Δt is always `step · frame_dt`), since the velocity change over the
+/// gap would span several steps and overstate d.
+#[derive(Debug)]
+pub struct Sequence {
+    pattern: FramePattern,
+    frames: Vec<u32>,
+    step: u32,
+    frame_dt: f32,
+    next: usize,
+    particles: ParticleFrame,
+    dv: Vec<f32>,
+    matcher: DvMatcher,
+    path: PathBuf,
+}
+
+/// One frame of a [`Sequence`], borrowed until the next one is read.
+#[derive(Clone, Copy, Debug)]
+pub struct SequenceFrame<'a> {
+    /// The frame number.
+    pub number: u32,
+    /// Its file.
+    pub path: &'a Path,
+    /// The particles as read.
+    pub particles: &'a ParticleFrame,
+    /// |Δv| per particle (same order as `particles`).
+    pub dv: &'a [f32],
+    /// What the reader found.
+    pub info: FrameInfo,
+    /// How |Δv| was formed and how many particles had no partner.
+    pub matching: MatchStats,
+}
+
+impl<'a> SequenceFrame<'a> {
+    /// The core's view of the frame, with `dv` as the acceleration source.
+    pub fn view(&self) -> froth_core::Result<WaterView<'a>> {
+        self.particles.view(self.dv)
+    }
+}
+
+impl Sequence {
+    /// A sequence over the frames of `range` that exist ([`FramePattern::frames`]);
+    /// `frame_dt` is the time between consecutive frame numbers (s), used with a file's
+    /// acceleration attribute.
+    pub fn open(
+        pattern: FramePattern,
+        range: &FrameRange,
+        skip_missing: bool,
+        frame_dt: f32,
+    ) -> Result<Self> {
+        if !(frame_dt.is_finite() && frame_dt > 0.0) {
+            return Err(Error::Setting {
+                name: "frame_dt",
+                message: format!("{frame_dt}: must be a positive number of seconds"),
+            });
+        }
+        let frames = pattern.frames(range, skip_missing)?;
+        Ok(Sequence {
+            pattern,
+            frames,
+            step: range.step,
+            frame_dt,
+            next: 0,
+            particles: ParticleFrame::default(),
+            dv: Vec::new(),
+            matcher: DvMatcher::new(),
+            path: PathBuf::new(),
+        })
+    }
+
+    /// The frame numbers this sequence reads, in order.
+    pub fn frames(&self) -> &[u32] {
+        &self.frames
+    }
+
+    /// The pattern.
+    pub fn pattern(&self) -> &FramePattern {
+        &self.pattern
+    }
+
+    /// The time between two frames read (s): `step · frame_dt`.
+    pub fn dt(&self) -> f32 {
+        self.step as f32 * self.frame_dt
+    }
+
+    /// Reads the next frame, or `None` after the last. A read error names the file and the
+    /// byte or line; the sequence then stays at that frame (calling again retries it).
+    pub fn next_frame(&mut self) -> Result<Option<SequenceFrame<'_>>> {
+        let Some(&number) = self.frames.get(self.next) else {
+            return Ok(None);
+        };
+        self.path = self.pattern.path(number);
+        let info = read_frame(&self.path, &mut self.particles)?;
+        let follows =
+            self.next > 0 && self.frames[self.next - 1].checked_add(self.step) == Some(number);
+        if !follows {
+            self.matcher.reset();
+        }
+        let dt = self.dt();
+        let matching = self.matcher.next(&self.particles, info.has_ids, dt, &mut self.dv)?;
+        self.next += 1;
+        Ok(Some(SequenceFrame {
+            number,
+            path: &self.path,
+            particles: &self.particles,
+            dv: &self.dv,
+            info,
+            matching,
+        }))
+    }
+}
