@@ -123,8 +123,8 @@ impl DvMatcher {
                 None => MatchStats { source: DvSource::NoPrevious, matched: 0, unmatched: n },
                 Some(true) if has_ids => self.by_id(frame, dv),
                 Some(_) if n == self.prev_id.len() => {
-                    for i in 0..n {
-                        dv[i] = self.diff(frame, i, i);
+                    for (i, d) in dv.iter_mut().enumerate() {
+                        *d = self.diff(frame, i, i);
                     }
                     MatchStats { source: DvSource::Index, matched: n, unmatched: 0 }
                 }
