@@ -277,6 +277,13 @@ fn frame_lists_name_the_missing_path_unless_skipping() {
     assert!(p.frames(&r(Some(5), None, 1), false).is_err());
     // A missing end of an explicit range is missing too.
     assert!(p.frames(&r(Some(4), Some(6), 1), false).is_err());
+    // A huge range costs what the directory holds, not what the range spans.
+    let huge = r(Some(0), Some(u32::MAX), 1);
+    assert_eq!(p.frames(&huge, true).unwrap(), [1, 2, 4, 5, 1000]);
+    let e = p.frames(&huge, false).unwrap_err();
+    assert!(e.to_string().contains("frame 0 of 0..=4294967295 is missing"), "{e}");
+    let e = p.frames(&r(Some(1), Some(u32::MAX), 1), false).unwrap_err();
+    assert!(e.to_string().contains("frame 3 of"), "{e}");
     // Nothing at all: an error even when skipping.
     assert!(p.frames(&r(Some(6), Some(9), 1), true).is_err());
 

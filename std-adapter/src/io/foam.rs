@@ -156,8 +156,7 @@ pub fn write_foam_to(
 
 /// Creates `path` through a temporary file in the same directory: `write` fills it, then it is
 /// synced and renamed to `path`. On any error (creating, writing, syncing, renaming) the
-/// temporary file is removed and `path` is untouched. The error names the temporary file
-/// for a failed write and `path` for a failed rename.
+/// temporary file is removed, `path` is untouched, and the error names `path`.
 pub fn write_atomic(
     path: &Path,
     write: impl FnOnce(&mut dyn Write) -> io::Result<()>,
@@ -165,18 +164,16 @@ pub fn write_atomic(
     let tmp = temp_name(path).ok_or_else(|| {
         Error::io(path, io::Error::new(io::ErrorKind::InvalidInput, "not a file name"))
     })?;
-    let file = std::fs::File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
+    let file = std::fs::File::create(&tmp).map_err(|e| Error::io(path, e))?;
     let fill = || -> io::Result<()> {
         let mut file = file;
         write(&mut file)?;
         file.sync_all()
     };
-    let cleanup = |e: io::Error, at: &Path| {
+    fill().and_then(|()| std::fs::rename(&tmp, path)).map_err(|e| {
         let _ = std::fs::remove_file(&tmp);
-        Error::io(at, e)
-    };
-    fill().map_err(|e| cleanup(e, &tmp))?;
-    std::fs::rename(&tmp, path).map_err(|e| cleanup(e, path))
+        Error::io(path, e)
+    })
 }
 
 /// `.NAME.PID.tmp` beside `path`: hidden, and never matched by a sequence pattern ending in
@@ -213,7 +210,7 @@ fn bgeo_attr(w: &mut impl Write, name: &str, comps: u16, ty: i32) -> io::Result<
     w.write_all(name.as_bytes())?;
     w.write_all(&comps.to_be_bytes())?;
     w.write_all(&ty.to_be_bytes())?;
-    w.write_all(&vec![0u8; 4 * comps as usize])
+    w.write_all(&[0u8; 12][..4 * comps as usize])
 }
 
 fn bgeo(w: &mut impl Write, f: &FoamView, fade: Fade) -> io::Result<()> {

@@ -1,4 +1,14 @@
-//! Readers for water particle frames: Houdini classic BGEO v5, legacy VTK and PLY.
+//! Solver data in and foam out: readers for water particle frames (Houdini classic BGEO v5,
+//! legacy VTK and PLY), numbered sequences of them with |Δv| per particle (METHOD §1), and
+//! writers for foam frames.
+//!
+//! - Reading one frame: [`read_frame`] (below).
+//! - Sequences: [`FramePattern`] (`sim/ParticleData_Fluid_#.bgeo`), [`FrameRange`] and
+//!   [`Sequence`], which reads the frames in order and forms |Δv| with a [`DvMatcher`]
+//!   (matching particles by id, since solvers reorder them); [`SequenceFrame::view`] is the
+//!   core's [`WaterView`] with [`AccelSource::Magnitude`].
+//! - Writing foam: [`write_foam`] in the [`FoamFormat`] chosen by [`FoamFormat::from_path`],
+//!   through a temporary file and a rename ([`write_atomic`]); see [`foam`].
 //!
 //! [`read_frame`] opens a file, gunzips it (every gzip member) when it starts with the gzip
 //! magic bytes (any format may be gzipped), recognises the format by its content (the extension only improves

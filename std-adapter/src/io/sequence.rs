@@ -160,51 +160,46 @@ impl FramePattern {
         Ok(frames)
     }
 
-    /// The frames of `range` to read, in order. Open bounds become the first and last frame
-    /// found by [`FramePattern::scan`]. A frame of the range without a file is an error naming
-    /// its path, unless `skip_missing`, which leaves it out. No frame at all is an error.
+    /// The frames of `range` to read, in order, from one [`FramePattern::scan`] of the
+    /// directory (so the work is bounded by the files there, not by the range). Open bounds
+    /// become the first and last frame found. A frame of the range without a file is an
+    /// error naming its path, unless `skip_missing`, which leaves it out; no frame at all is
+    /// an error either way.
     pub fn frames(&self, range: &FrameRange, skip_missing: bool) -> Result<Vec<u32>> {
         if range.step == 0 {
             return Err(setting(SequenceError::ZeroStep));
         }
-        let found =
-            if range.first.is_none() || range.last.is_none() { Some(self.scan()?) } else { None };
+        let found = self.scan()?;
         let none_found = || {
-            Error::io(
-                self.dir(),
-                std::io::Error::new(
-                    std::io::ErrorKind::NotFound,
-                    format!("no file matches the input pattern `{self}`"),
-                ),
-            )
+            let msg = format!("no file matches the input pattern `{self}`");
+            Error::io(self.dir(), std::io::Error::new(std::io::ErrorKind::NotFound, msg))
         };
-        let bound = |b: Option<u32>, pick: fn(&[u32]) -> Option<&u32>| match b {
-            Some(k) => Ok(k),
-            None => found.as_deref().and_then(pick).copied().ok_or_else(none_found),
-        };
-        let first = bound(range.first, |f| f.first())?;
-        let last = bound(range.last, |f| f.last())?;
+        let first = range.first.or(found.first().copied()).ok_or_else(none_found)?;
+        let last = range.last.or(found.last().copied()).ok_or_else(none_found)?;
         if first > last {
             return Err(setting(SequenceError::Reversed { first, last }));
         }
-        let mut out = Vec::new();
-        for k in (first..=last).step_by(range.step as usize) {
-            let exists = match &found {
-                Some(f) => f.binary_search(&k).is_ok(),
-                None => self.path(k).is_file(),
-            };
-            if exists {
-                out.push(k);
-            } else if !skip_missing {
-                let msg = format!(
-                    "frame {k} of {first}..={last} is missing (pass --skip-missing to skip \
-                     missing frames)"
-                );
-                return Err(Error::io(
-                    self.path(k),
-                    std::io::Error::new(std::io::ErrorKind::NotFound, msg),
-                ));
-            }
+        let step = range.step;
+        let out: Vec<u32> = found
+            .into_iter()
+            .filter(|&k| (first..=last).contains(&k) && (k - first) % step == 0)
+            .collect();
+        let wanted = ((last - first) / step) as usize + 1;
+        if !skip_missing && out.len() < wanted {
+            // `out` is a sorted subset of the range: the first place it differs is the gap.
+            let k = (0..wanted)
+                .map(|j| first + j as u32 * step)
+                .zip(out.iter().map(Some).chain(std::iter::repeat(None)))
+                .find(|(k, got)| *got != Some(k))
+                .map_or(first, |(k, _)| k);
+            let msg = format!(
+                "frame {k} of {first}..={last} is missing (pass --skip-missing to skip missing \
+                 frames)"
+            );
+            return Err(Error::io(
+                self.path(k),
+                std::io::Error::new(std::io::ErrorKind::NotFound, msg),
+            ));
         }
         if out.is_empty() {
             return Err(none_found());
