@@ -35,8 +35,12 @@ pub fn read_bytes(data: &[u8], out: &mut ParticleFrame) -> Result<FrameInfo, For
 /// Largest primitive count accepted (particle files hold one or a few particle systems).
 const MAX_PRIMS: i32 = 1 << 20;
 
+/// The big-endian word at byte `o` (one bounds check and one load, inlined: it runs for
+/// every word of every record).
+#[inline(always)]
 fn be_u32(b: &[u8], o: usize) -> u32 {
-    u32::from_be_bytes([b[o], b[o + 1], b[o + 2], b[o + 3]])
+    let w: [u8; 4] = b[o..o + 4].try_into().expect("a 4-byte slice");
+    u32::from_be_bytes(w)
 }
 
 fn loc(gz: bool, off: u64) -> Location {
