@@ -29,7 +29,7 @@ pub struct DemoOptions {
     pub threads: usize,
     /// Write pictures every k-th frame (0: none).
     pub picture_every: u32,
-    /// Write the live foam as PLY every k-th frame (0: none). A full pool is 37 MiB a file.
+    /// Write the live foam as PLY every k-th frame (0: none). A full pool of 2²⁰ is 41 MiB a file.
     pub foam_every: u32,
 }
 
@@ -122,7 +122,8 @@ pub fn run_demo(opts: &DemoOptions, mut on_frame: impl FnMut(&FrameStats)) -> Re
         }
         if every(opts.foam_every) {
             let path = opts.out.join(format!("foam_{frame:04}.ply"));
-            crate::ply::write_foam(&path, &ws.foam())?;
+            let fade = crate::io::Fade::from_params(&params);
+            crate::io::write_foam(&path, crate::io::FoamFormat::Ply, &ws.foam(), fade)?;
             summary.foam_files += 1;
         }
         on_frame(&stats);

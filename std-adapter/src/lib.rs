@@ -13,7 +13,6 @@ pub mod io;
 pub mod owned;
 pub mod par;
 pub mod picture;
-pub mod ply;
 pub mod report;
 pub mod scene;
 pub mod sim;

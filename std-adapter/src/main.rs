@@ -43,7 +43,7 @@ enum Command {
         /// Write pictures every k-th frame (0: none).
         #[arg(long, default_value_t = 1)]
         picture_every: u32,
-        /// Write the live foam as PLY every k-th frame (0: none; a full pool is 37 MiB).
+        /// Write the live foam as PLY every k-th frame (0: none; a full pool of 2²⁰ is 41 MiB).
         #[arg(long, default_value_t = 10)]
         foam_every: u32,
         /// Print no per-frame lines.

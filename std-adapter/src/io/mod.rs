@@ -1,4 +1,14 @@
-//! Readers for water particle frames: Houdini classic BGEO v5, legacy VTK and PLY.
+//! Solver data in and foam out: readers for water particle frames (Houdini classic BGEO v5,
+//! legacy VTK and PLY), numbered sequences of them with |Δv| per particle (METHOD §1), and
+//! writers for foam frames.
+//!
+//! - Reading one frame: [`read_frame`] (below).
+//! - Sequences: [`FramePattern`] (`sim/ParticleData_Fluid_#.bgeo`), [`FrameRange`] and
+//!   [`Sequence`], which reads the frames in order and forms |Δv| with a [`DvMatcher`]
+//!   (matching particles by id, since solvers reorder them); [`SequenceFrame::view`] is the
+//!   core's [`WaterView`] with [`AccelSource::Magnitude`].
+//! - Writing foam: [`write_foam`] in the [`FoamFormat`] chosen by [`FoamFormat::from_path`],
+//!   through a temporary file and a rename ([`write_atomic`]); see [`foam`].
 //!
 //! [`read_frame`] opens a file, gunzips it (every gzip member) when it starts with the gzip
 //! magic bytes (any format may be gzipped), recognises the format by its content (the extension only improves
@@ -37,12 +47,20 @@
 //! - a BGEO stream may have at most [`BGEO_MAX_TRAILING`] bytes after its end marker.
 
 pub mod bgeo;
+pub mod foam;
+pub mod matcher;
 pub mod ply;
+pub mod sequence;
 mod source;
 pub mod vtk;
 
+pub use foam::{Fade, FoamFormat, write_atomic, write_foam};
+pub use matcher::{DvMatcher, DvSource, MatchStats};
+pub use sequence::{FramePattern, FrameRange, Sequence, SequenceError, SequenceFrame};
+
 use crate::error::{Error, FormatError, Location, Result};
 use flate2::read::MultiGzDecoder;
+use froth_core::{AccelSource, WaterView};
 use source::Src;
 use std::io::Read;
 use std::path::Path;
@@ -100,6 +118,40 @@ impl ParticleFrame {
     /// Whether the acceleration columns are filled.
     pub fn has_acceleration(&self) -> bool {
         !self.ax.is_empty()
+    }
+
+    /// Errors with [`froth_core::Error::LengthMismatch`] naming the first column whose length
+    /// differs from `x` (the acceleration columns may also all be empty). The readers always
+    /// produce consistent frames; this guards frames built by hand.
+    pub fn check(&self) -> froth_core::Result<()> {
+        let n = self.len();
+        let a = if self.has_acceleration() { n } else { 0 };
+        for (column, want, got) in [
+            ("y", n, self.y.len()),
+            ("z", n, self.z.len()),
+            ("vx", n, self.vx.len()),
+            ("vy", n, self.vy.len()),
+            ("vz", n, self.vz.len()),
+            ("id", n, self.id.len()),
+            ("ax", a, self.ax.len()),
+            ("ay", a, self.ay.len()),
+            ("az", a, self.az.len()),
+        ] {
+            if got != want {
+                return Err(froth_core::Error::LengthMismatch { column, expected: want, got });
+            }
+        }
+        Ok(())
+    }
+
+    /// The core's view of this frame with the per-particle |Δv| `dv` (from a
+    /// [`DvMatcher`] or a [`Sequence`]) as the acceleration source of METHOD §1.
+    pub fn view<'a>(&'a self, dv: &'a [f32]) -> froth_core::Result<WaterView<'a>> {
+        WaterView::new(
+            [&self.x, &self.y, &self.z],
+            [&self.vx, &self.vy, &self.vz],
+            AccelSource::Magnitude(dv),
+        )
     }
 
     /// Empties every column, keeping the allocations.
