@@ -91,7 +91,7 @@ pub fn run_demo(opts: &DemoOptions, mut on_frame: impl FnMut(&FrameStats)) -> Re
     let mut sim =
         FoamSim::new(camera, params, caps, opts.threads)?.with_domain(scene_domain(scene.config()));
     let dt = scene.config().frame_dt;
-    let mut csv = StatsCsv::create(&opts.out.join("stats.csv"))?;
+    let mut csv = StatsCsv::create(&opts.out.join("stats.csv"), &[])?;
     let mut water = WaterFrame::default();
     let mut summary = DemoSummary::default();
     summary.run.workspace_bytes = sim.workspace_bytes();

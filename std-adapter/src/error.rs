@@ -39,6 +39,16 @@ pub enum Error {
         /// What is wrong.
         message: String,
     },
+    /// The pipeline rejected a frame read from a file (e.g. more particles than the workspace
+    /// holds).
+    Frame {
+        /// The frame's file.
+        path: PathBuf,
+        /// The frame number.
+        frame: u32,
+        /// What the core said.
+        error: froth_core::Error,
+    },
     /// A command-line or scene setting is out of range.
     Setting {
         /// Setting name.
@@ -142,6 +152,9 @@ impl fmt::Display for Error {
                 }
                 write!(f, ": {message}")
             }
+            Error::Frame { path, frame, error } => {
+                write!(f, "{}: frame {frame}: {error}", path.display())
+            }
             Error::Setting { name, message } => write!(f, "setting `{name}`: {message}"),
         }
     }
@@ -150,7 +163,7 @@ impl fmt::Display for Error {
 impl std::error::Error for Error {
     fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
         match self {
-            Error::Core(e) => Some(e),
+            Error::Core(e) | Error::Frame { error: e, .. } => Some(e),
             Error::Io { source, .. } => Some(source),
             Error::Format { error, .. } => Some(error),
             Error::Config { .. } | Error::Setting { .. } => None,

@@ -14,6 +14,7 @@ pub mod owned;
 pub mod par;
 pub mod picture;
 pub mod report;
+pub mod run;
 pub mod scene;
 pub mod sim;
 pub mod water;

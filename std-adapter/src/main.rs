@@ -3,6 +3,8 @@
 use clap::{ArgGroup, Parser, Subcommand};
 use froth::config::Config;
 use froth::demo::{DemoOptions, run_demo};
+use froth::io::{FoamFormat, FrameRange};
+use froth::run::RunOptions;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -50,6 +52,48 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Run froth over a solver's particle sequence (BGEO, VTK or PLY frames): foam frames,
+    /// pictures, stats.csv and summary.txt.
+    Run {
+        /// Input pattern: a run of `#` is the frame number, zero-padded to its width
+        /// (e.g. `sim/ParticleData_Fluid_#.bgeo`).
+        #[arg(long)]
+        input: String,
+        /// Config file (`froth config --print-default` writes one); the dam-break defaults
+        /// without it.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Output directory.
+        #[arg(long, default_value = "out")]
+        out: PathBuf,
+        /// First frame (default: the first file found).
+        #[arg(long)]
+        first: Option<u32>,
+        /// Last frame (default: the last file found).
+        #[arg(long)]
+        last: Option<u32>,
+        /// Read every k-th frame.
+        #[arg(long, default_value_t = 1)]
+        step: u32,
+        /// Skip frames missing inside the range instead of stopping.
+        #[arg(long)]
+        skip_missing: bool,
+        /// Worker threads (0: one per core).
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
+        /// Foam file format: bgeo, ply or vtk.
+        #[arg(long, default_value = "bgeo", value_parser = parse_format)]
+        format: FoamFormat,
+        /// Write the foam every k-th frame read (0: none).
+        #[arg(long, default_value_t = 1)]
+        foam_every: u32,
+        /// Write a picture every k-th frame read (0: none).
+        #[arg(long, default_value_t = 10)]
+        picture_every: u32,
+        /// Print no per-frame lines.
+        #[arg(long)]
+        quiet: bool,
+    },
     /// Write the default config file, or check one and print what it resolves to.
     #[command(group(ArgGroup::new("action").required(true).args(["print_default", "check"])))]
     Config {
@@ -90,6 +134,36 @@ fn main() -> ExitCode {
             demo(&opts, quiet)
         }
         Command::Config { print_default, check } => config(print_default, check),
+        Command::Run {
+            input,
+            config,
+            out,
+            first,
+            last,
+            step,
+            skip_missing,
+            threads,
+            format,
+            foam_every,
+            picture_every,
+            quiet,
+        } => {
+            let range = match FrameRange::new(first, last, step) {
+                Ok(r) => r,
+                Err(e) => return fail(&format!("frame range: {e}")),
+            };
+            let opts = RunOptions {
+                input,
+                out,
+                range,
+                skip_missing,
+                threads,
+                foam_every,
+                format,
+                picture_every,
+            };
+            run(config, &opts, quiet)
+        }
     }
 }
 
@@ -130,6 +204,65 @@ fn demo(opts: &DemoOptions, quiet: bool) -> ExitCode {
             eprintln!("froth: {e}");
             ExitCode::FAILURE
         }
+    }
+}
+
+fn parse_format(s: &str) -> Result<FoamFormat, String> {
+    FoamFormat::from_path(std::path::Path::new(&format!("x.{s}")))
+        .ok_or_else(|| format!("`{s}`: expected bgeo, ply or vtk"))
+}
+
+fn fail(message: &str) -> ExitCode {
+    eprintln!("froth: {message}");
+    ExitCode::FAILURE
+}
+
+/// `froth run`: a progress bar (frames, foam alive, ms per frame), then the summary.
+fn run(config: Option<PathBuf>, opts: &RunOptions, quiet: bool) -> ExitCode {
+    let config = match config.map_or_else(|| Ok(Config::default()), Config::load) {
+        Ok(c) => c,
+        Err(e) => return fail(&e.to_string()),
+    };
+    let bar = ProgressBar::no_length();
+    bar.set_style(
+        ProgressStyle::with_template("{pos} frames, {msg} [{elapsed_precise}]")
+            .expect("valid progress template"),
+    );
+    let result = froth::run::run(&config, opts, |f| {
+        let s = &f.stats;
+        bar.set_message(format!(
+            "{} foam alive, {:.1} ms/frame",
+            s.foam_after(),
+            s.total_ns() as f64 * 1e-6
+        ));
+        if !quiet {
+            let line = format!(
+                "{} ({} unmatched)",
+                froth::report::frame_line(s).replacen(
+                    &format!("frame {:4}", s.frame),
+                    &format!("input frame {:4}", f.number),
+                    1
+                ),
+                f.unmatched
+            );
+            if bar.is_hidden() { println!("{line}") } else { bar.println(line) }
+        }
+        bar.inc(1);
+    });
+    bar.finish_and_clear();
+    match result {
+        Ok(r) => {
+            println!(
+                "{} foam files and {} pictures in {}; {} particles without a partner in the previous frame\n\n{}",
+                r.foam_files,
+                r.pictures,
+                opts.out.display(),
+                r.unmatched,
+                r.run.text()
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => fail(&e.to_string()),
     }
 }
 

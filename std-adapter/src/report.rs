@@ -33,12 +33,14 @@ impl StatsCsv {
         surface,spray,died,left_domain,density_visible,density_hidden,density_counted,density_faded,\
         density_removed,density_max,speed_scale,ran,skipped";
 
-    /// Creates `path` and writes the header: [`StatsCsv::COLUMNS`] then `<stage>_ms` for every
-    /// [`Timed`] stage and `total_ms`.
-    pub fn create(path: &Path) -> Result<Self> {
+    /// Creates `path` and writes the header: `extra` columns (filled by
+    /// [`StatsCsv::row_with`]), [`StatsCsv::COLUMNS`], then `<stage>_ms` for every [`Timed`]
+    /// stage and `total_ms`.
+    pub fn create(path: &Path, extra: &[&str]) -> Result<Self> {
         let file = std::fs::File::create(path).map_err(|e| Error::io(path, e))?;
         let mut csv = Self { path: path.to_owned(), out: std::io::BufWriter::new(file) };
-        let mut header = Self::COLUMNS.to_owned();
+        let mut header: String = extra.iter().map(|c| format!("{c},")).collect();
+        header.push_str(Self::COLUMNS);
         for t in Timed::ALL {
             let _ = write!(header, ",{}_ms", t.name());
         }
@@ -51,14 +53,21 @@ impl StatsCsv {
         writeln!(self.out, "{s}").map_err(|e| Error::io(&self.path, e))
     }
 
-    /// Appends the row of one frame.
+    /// Appends the row of one frame (for a file created without extra columns).
     pub fn row(&mut self, s: &FrameStats) -> Result<()> {
+        self.row_with(s, &[])
+    }
+
+    /// Appends the row of one frame, `extra` first.
+    pub fn row_with(&mut self, s: &FrameStats, extra: &[String]) -> Result<()> {
         let (p, sp) = (&s.project, &s.splat);
         let src = s.sources.unwrap_or_default();
         let life = s.lifetime.unwrap_or_default();
         let d = s.density.unwrap_or_default();
         let k = &s.foam_by_kind;
-        let mut row = format!(
+        let mut row: String = extra.iter().map(|c| format!("{c},")).collect();
+        let _ = write!(
+            row,
             "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             s.frame,
             s.dt,

@@ -1,0 +1,103 @@
+//! `froth run` on the dam break of ../shared/data (skipped with a line when absent): foam
+//! frames, stats.csv and summary.txt are written; a frame missing inside the range is an error
+//! naming it unless skipped; a frame too large for the workspace is an error naming the file.
+
+use froth::config::Config;
+use froth::io::{FoamFormat, FrameRange, ParticleFrame, read_frame};
+use froth::run::{RunOptions, run};
+use froth::Error;
+use std::path::{Path, PathBuf};
+
+fn dambreak() -> Option<PathBuf> {
+    let d = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/dambreak/bgeo");
+    if d.is_dir() {
+        Some(d)
+    } else {
+        println!("skip: ../shared/data/dambreak not found");
+        None
+    }
+}
+
+/// A small screen and pool, so the test runs in seconds.
+fn config() -> Config {
+    let mut c = Config::default();
+    c.screen.width = 320;
+    c.screen.height = 180;
+    c.capacities.foam = 40_000;
+    c.capacities.triangles = 40_000;
+    c.run.dt = 0.02;
+    c
+}
+
+fn options(input: String, out: &Path, first: u32, last: u32) -> RunOptions {
+    RunOptions {
+        input,
+        out: out.to_owned(),
+        range: FrameRange::new(Some(first), Some(last), 1).unwrap(),
+        skip_missing: false,
+        threads: 2,
+        foam_every: 2,
+        format: FoamFormat::Bgeo,
+        picture_every: 3,
+    }
+}
+
+fn temp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("froth-run-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+#[test]
+fn runs_the_dam_break_and_writes_every_output() {
+    let Some(dir) = dambreak() else { return };
+    let out = temp("ok");
+    let input = format!("{}/ParticleData_Fluid_#.bgeo", dir.display());
+    let mut frames = vec![];
+    let report = run(&config(), &options(input, &out, 14, 19), |f| frames.push(*f)).unwrap();
+    assert_eq!(frames.iter().map(|f| f.number).collect::<Vec<_>>(), (14..=19).collect::<Vec<_>>());
+    assert_eq!(frames[0].unmatched, 59_319, "the first frame has no previous one");
+    assert!(frames[1..].iter().all(|f| f.unmatched == 0), "ids match across frames");
+    assert!(frames.iter().skip(1).all(|f| f.stats.emitted() > 0), "the splash makes foam");
+    assert_eq!((report.foam_files, report.pictures, report.run.frames), (3, 2, 6));
+    let mut foam = ParticleFrame::default();
+    let last = frames[4];
+    let info = read_frame(&out.join("foam_0018.bgeo"), &mut foam).unwrap();
+    assert_eq!(info.count, last.stats.foam_after(), "the file holds the foam alive after frame 18");
+    assert!(out.join("foam_0014.png").is_file() && out.join("foam_0017.png").is_file());
+    let csv = std::fs::read_to_string(out.join("stats.csv")).unwrap();
+    assert!(csv.starts_with("input_frame,unmatched,frame,"));
+    assert_eq!(csv.lines().count(), 7);
+    assert!(std::fs::read_to_string(out.join("summary.txt")).unwrap().contains("peak foam"));
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
+#[test]
+fn a_missing_frame_is_an_error_unless_skipped_and_oversized_frames_name_their_file() {
+    let Some(dir) = dambreak() else { return };
+    let (src, out) = (temp("src"), temp("out"));
+    std::fs::create_dir_all(&src).unwrap();
+    for k in [1, 2, 4] {
+        let name = format!("ParticleData_Fluid_{k}.bgeo");
+        std::fs::copy(dir.join(&name), src.join(&name)).unwrap();
+    }
+    let input = format!("{}/ParticleData_Fluid_#.bgeo", src.display());
+    let err = run(&config(), &options(input.clone(), &out, 1, 4), |_| {}).unwrap_err();
+    assert!(err.to_string().contains("ParticleData_Fluid_3.bgeo"), "{err}");
+    let skip = RunOptions { skip_missing: true, ..options(input.clone(), &out, 1, 4) };
+    let mut numbers = vec![];
+    run(&config(), &skip, |f| numbers.push((f.number, f.unmatched))).unwrap();
+    assert_eq!(numbers.iter().map(|n| n.0).collect::<Vec<_>>(), [1, 2, 4]);
+    assert_eq!(numbers[2].1, 59_319, "after a gap nothing is matched");
+
+    let mut small = config();
+    small.capacities.water = 1000;
+    match run(&small, &options(input, &out, 1, 2), |_| {}) {
+        Err(Error::Frame { path, frame: 1, .. }) => {
+            assert!(path.ends_with("ParticleData_Fluid_1.bgeo"))
+        }
+        other => panic!("{other:?}"),
+    }
+    std::fs::remove_dir_all(&src).unwrap();
+    let _ = std::fs::remove_dir_all(&out);
+}
