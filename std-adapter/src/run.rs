@@ -81,7 +81,7 @@ pub fn run(
     let dt = seq.dt();
     let mut k = 0u32;
     while let Some(frame) = seq.next_frame()? {
-        let every = |n: u32| n > 0 && k % n == 0;
+        let every = |n: u32| n > 0 && k.is_multiple_of(n);
         let view = frame.view()?;
         let stats = sim.step(&view, dt).map_err(|e| match e {
             Error::Core(error) => {
