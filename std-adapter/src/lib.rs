@@ -13,6 +13,7 @@ pub mod owned;
 pub mod par;
 pub mod picture;
 pub mod ply;
+pub mod render;
 pub mod scene;
 pub mod water;
 

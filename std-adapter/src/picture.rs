@@ -3,6 +3,7 @@
 
 use froth_core::source::Candidates;
 use froth_core::{Camera, FoamKind, FoamView, Maps};
+use std::fmt;
 use std::io;
 use std::path::Path;
 
@@ -44,6 +45,60 @@ impl Image {
         }
         std::fs::rename(&tmp, path)
     }
+
+    /// The mean absolute difference of the RGB bytes of `self` and `other`, in [0, 255].
+    /// Errors when the sizes differ.
+    pub fn mean_abs_diff(&self, other: &Image) -> Result<f64, SizeMismatch> {
+        let sum: u64 = self.diffs(other)?.map(|d| d.unsigned_abs() as u64).sum();
+        Ok(sum as f64 / self.rgb.len().max(1) as f64)
+    }
+
+    /// Byte-wise differences; errors when the sizes differ.
+    fn diffs<'a>(
+        &'a self,
+        other: &'a Image,
+    ) -> Result<impl Iterator<Item = i32> + 'a, SizeMismatch> {
+        if (self.width, self.height) != (other.width, other.height) {
+            return Err(SizeMismatch {
+                left: (self.width, self.height),
+                right: (other.width, other.height),
+            });
+        }
+        Ok(self.rgb.iter().zip(&other.rgb).map(|(&a, &b)| a as i32 - b as i32))
+    }
+}
+
+/// Two images compared by [`psnr`] or [`Image::mean_abs_diff`] differ in size.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SizeMismatch {
+    /// Width and height of the first image.
+    pub left: (usize, usize),
+    /// Width and height of the second image.
+    pub right: (usize, usize),
+}
+
+impl fmt::Display for SizeMismatch {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "images differ in size: {}×{} and {}×{}",
+            self.left.0, self.left.1, self.right.0, self.right.1
+        )
+    }
+}
+
+impl std::error::Error for SizeMismatch {}
+
+/// Peak signal-to-noise ratio of `b` against `a` in dB over the RGB bytes,
+/// 10·log₁₀(255² / MSE): +∞ for identical images, lower for larger differences (the "no visual
+/// loss" measure of METHOD §10 step 6, on foam-only pictures). Errors when the sizes differ.
+pub fn psnr(a: &Image, b: &Image) -> Result<f64, SizeMismatch> {
+    let sum: u64 = a.diffs(b)?.map(|d| (d * d) as u64).sum();
+    if sum == 0 {
+        return Ok(f64::INFINITY);
+    }
+    let mse = sum as f64 / a.rgb.len() as f64;
+    Ok(10.0 * (255.0 * 255.0 / mse).log10())
 }
 
 /// A colour map: evenly spaced RGB stops, linearly interpolated.
