@@ -1,7 +1,9 @@
 //! Times `froth::render::foam_picture` on a 1920×1080 screen (node spacing 2 px) with 10⁶ foam
 //! particles scattered over the visible water of frame 60 of the built-in scene (60 % wave,
 //! 30 % surface, 10 % spray foam, ages and lives spread over the fade times), on 1 and 2
-//! threads, and checks that both give the same picture:
+//! threads, and checks that both give the same picture. It prints the best wall time of 5 runs
+//! and the process CPU time per run (from /proc/self/stat; on a shared machine the wall time
+//! includes waiting for a core, the CPU time does not):
 //!
 //! ```sh
 //! flock /tmp/froth-bench.lock cargo run --release -p froth --example render_speed
@@ -59,17 +61,20 @@ fn main() -> froth::Result<()> {
     }
     let foam = pool.view();
 
+    // (best wall ms, CPU ms per run, the last picture)
     let time = |threads: usize, f: &(dyn Fn() -> froth::Result<froth::picture::Image> + Sync)| {
         let rayon = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
         rayon.install(|| {
             let mut best = Duration::MAX;
             let mut img = None;
+            let cpu0 = cpu_ms();
             for _ in 0..RUNS {
                 let t = Instant::now();
                 img = Some(f());
                 best = best.min(t.elapsed());
             }
-            (best.as_secs_f64() * 1e3, img.unwrap())
+            let cpu = (cpu_ms() - cpu0) / RUNS as f64;
+            (best.as_secs_f64() * 1e3, cpu, img.unwrap())
         })
     };
     for (name, opts) in [
@@ -77,14 +82,24 @@ fn main() -> froth::Result<()> {
         ("pixels, foam only", RenderOptions::foam_only()),
         ("nodes, shaded", RenderOptions { resolution: Resolution::Nodes, ..Default::default() }),
     ] {
-        let (w1, _) = time(1, &|| water_picture(&camera, &params, &maps, &opts));
-        let (t1, a) = time(1, &|| foam_picture(&camera, &params, &maps, &foam, &opts));
-        let (t2, b) = time(2, &|| foam_picture(&camera, &params, &maps, &foam, &opts));
+        let (w1, wc, _) = time(1, &|| water_picture(&camera, &params, &maps, &opts));
+        let (t1, c1, a) = time(1, &|| foam_picture(&camera, &params, &maps, &foam, &opts));
+        let (t2, c2, b) = time(2, &|| foam_picture(&camera, &params, &maps, &foam, &opts));
         assert_eq!(a?.rgb, b?.rgb, "1 and 2 threads differ");
         println!(
-            "{name}: water only {w1:.1} ms; {FOAM} foam: {t1:.1} ms on 1 thread, {t2:.1} ms on 2 \
-             (best of {RUNS}; identical pictures)"
+            "{name}: water only {w1:.1} ms (CPU {wc:.0} ms); {FOAM} foam: 1 thread {t1:.1} ms \
+             (CPU {c1:.0} ms), 2 threads {t2:.1} ms (CPU {c2:.0} ms); identical pictures"
         );
     }
     Ok(())
+}
+
+/// CPU time of the whole process so far in ms (user + system, in clock ticks of 10 ms).
+fn cpu_ms() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
+    let rest = stat.rsplit_once(')').map_or("", |(_, r)| r);
+    let ticks: Vec<f64> =
+        rest.split_whitespace().skip(11).take(2).filter_map(|t| t.parse().ok()).collect();
+    ticks.iter().sum::<f64>() * 10.0
 }

@@ -9,8 +9,8 @@
 //! **Foam as optical depth.** A particle of alpha α and footprint profile k(q) (q = distance
 //! from its projected centre over its splat radius) adds τ = −ln(1 − α)·k(q) to each pixel it
 //! covers; a pixel then shows foam coverage 1 − e^(−Στ) in the τ-weighted mean colour of the
-//! kinds over it. An isolated particle has alpha exactly α at its centre, overlapping particles
-//! saturate as 1 − Π(1 − αᵢ), and the sums are kept per pixel in 16.16 fixed point, so they
+//! kinds over it. An isolated particle has alpha α at its centre (up to the fixed-point
+//! rounding), overlapping particles saturate as 1 − Π(1 − αᵢ), and the sums are kept per pixel in 16.16 fixed point, so they
 //! are exactly commutative: the picture depends neither on the order of the pool nor on the
 //! thread count.
 //!
@@ -269,7 +269,7 @@ struct Sprite {
 impl Sprite {
     /// First and last picture row the splat reaches (may lie outside the picture).
     fn rows(&self) -> (i64, i64) {
-        ((self.v - self.r).ceil() as i64, (self.v + self.r).floor() as i64)
+        (ceil(self.v - self.r), floor(self.v + self.r))
     }
 }
 
@@ -556,26 +556,13 @@ impl<'a> Scene<'a> {
         }
         let mut tau = vec![[0u32; FoamKind::COUNT]; rows * cols];
         for s in band {
-            let profile = self.opts.styles[s.kind as usize].profile;
-            let (lo, hi) = s.rows();
-            let (lo, hi) = (lo.max(r0 as i64), hi.min((r0 + rows) as i64 - 1));
-            let inv_r2 = 1.0 / (s.r * s.r);
-            for r in lo..=hi {
-                let dy = r as f32 - s.v;
-                // Only the chord of the disc on this row.
-                let half = (s.r * s.r - dy * dy).max(0.0).sqrt();
-                let c0 = (s.u - half).ceil().max(0.0) as usize;
-                let c1 = ((s.u + half).floor() as i64).min(cols as i64 - 1);
-                let line = (r as usize - r0) * cols;
-                for c in c0 as i64..=c1 {
-                    let dx = c as f32 - s.u;
-                    let q2 = (dx * dx + dy * dy) * inv_r2;
-                    let p = line + c as usize;
-                    if q2 >= 1.0 || s.z > depth[p] + self.surface_tolerance {
-                        continue;
-                    }
-                    let t = &mut tau[p][s.kind as usize];
-                    *t = t.saturating_add((s.tau * profile.weight(q2) + 0.5) as u32);
+            let eps = self.surface_tolerance;
+            match self.opts.styles[s.kind as usize].profile {
+                Profile::Sharp => {
+                    splat(s, r0, cols, &depth, eps, &mut tau, |q2| Profile::Sharp.weight(q2))
+                }
+                Profile::Soft => {
+                    splat(s, r0, cols, &depth, eps, &mut tau, |q2| Profile::Soft.weight(q2))
                 }
             }
         }
@@ -603,6 +590,58 @@ impl<'a> Scene<'a> {
             }
         }
     }
+}
+
+/// Adds sprite `s`'s optical depth, `weight(q²)` of it at each pixel, to the pixels of the band
+/// starting at picture row `r0` that it covers and is not under the water at (`depth` + `eps`).
+/// Generic over the profile so each profile gets its own loop.
+#[inline(always)]
+fn splat(
+    s: &Sprite,
+    r0: usize,
+    cols: usize,
+    depth: &[f32],
+    eps: f32,
+    tau: &mut [[u32; FoamKind::COUNT]],
+    weight: impl Fn(f32) -> f32,
+) {
+    let rows = depth.len() / cols;
+    let (lo, hi) = s.rows();
+    let (lo, hi) = (lo.max(r0 as i64), hi.min((r0 + rows) as i64 - 1));
+    let (r2, inv_r2, kind) = (s.r * s.r, 1.0 / (s.r * s.r), s.kind as usize);
+    for r in lo..=hi {
+        let dy = r as f32 - s.v;
+        // Only the chord of the disc on this row.
+        let half = (r2 - dy * dy).max(0.0).sqrt();
+        let c0 = ceil(s.u - half).max(0) as usize;
+        let c1 = (floor(s.u + half) + 1).clamp(0, cols as i64) as usize;
+        let line = (r as usize - r0) * cols;
+        let dy2 = dy * dy;
+        for c in c0..c1 {
+            let dx = c as f32 - s.u;
+            let q2 = (dx * dx + dy2) * inv_r2;
+            let p = line + c;
+            if q2 < 1.0 && s.z <= depth[p] + eps {
+                let t = &mut tau[p][kind];
+                *t = t.saturating_add((s.tau * weight(q2) + 0.5) as u32);
+            }
+        }
+    }
+}
+
+/// ⌊x⌋ for the picture's coordinates (saturating far outside i64), without the libm call that
+/// `f32::floor` is on baseline x86-64.
+#[inline(always)]
+fn floor(x: f32) -> i64 {
+    let t = x as i64;
+    t - ((t as f32) > x) as i64
+}
+
+/// ⌈x⌉, as [`floor`].
+#[inline(always)]
+fn ceil(x: f32) -> i64 {
+    let t = x as i64;
+    t + ((t as f32) < x) as i64
 }
 
 /// Water colour for unit `normal`, unit direction `to_eye` and unit direction `sun`, all in

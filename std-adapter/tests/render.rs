@@ -236,7 +236,8 @@ fn one_particle_brightens_only_around_its_projection() {
     let (cx, cy) = (s.x - 0.5, 179.5 - s.y);
     for &p in &diff {
         let d = ((p.0 as f32 - cx).powi(2) + (p.1 as f32 - cy).powi(2)).sqrt();
-        assert!(d <= opts.max_radius.min(8.0), "pixel {p:?} changed, {d} px from the particle");
+        // A wave-foam splat here is a few pixels wide; the picture is 320 px.
+        assert!(d <= 8.0, "pixel {p:?} changed, {d} px from the particle");
         assert!(luma(&lit, p) > luma(&water, p), "pixel {p:?} got darker");
     }
     let centre = (cx.round() as usize, cy.round() as usize);
