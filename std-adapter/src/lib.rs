@@ -13,6 +13,7 @@ pub mod io;
 pub mod owned;
 pub mod par;
 pub mod picture;
+pub mod render;
 pub mod report;
 pub mod run;
 pub mod scene;

@@ -2,10 +2,10 @@
 //! frames, stats.csv and summary.txt are written; a frame missing inside the range is an error
 //! naming it unless skipped; a frame too large for the workspace is an error naming the file.
 
+use froth::Error;
 use froth::config::Config;
 use froth::io::{FoamFormat, FrameRange, ParticleFrame, read_frame};
 use froth::run::{RunOptions, run};
-use froth::Error;
 use std::path::{Path, PathBuf};
 
 fn dambreak() -> Option<PathBuf> {
