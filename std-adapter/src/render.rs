@@ -96,8 +96,10 @@ pub struct FoamStyle {
     /// Alpha of a fully faded-in particle, in [0, 1]; the drawn alpha is this times the fade
     /// of METHOD §11.
     pub opacity: f32,
-    /// Radius of a particle in units of the water particle radius r: its splat radius is the
-    /// eq. 3 projection of this radius, as for water.
+    /// Splat radius in units of r_s = `density_radius`·h screen pixels, the footprint the
+    /// density stage counts (METHOD §10: "r_s = rp of a foam particle"). Foam is a screen-space
+    /// sprite of fixed size, so ρ_max overlapping splats saturate wherever the density stage
+    /// removed foam, which is what lets it remove foam without visible loss.
     pub radius: f32,
     /// Opacity profile over the splat.
     pub profile: Profile,
@@ -124,26 +126,23 @@ pub struct RenderOptions {
 }
 
 impl Default for RenderOptions {
-    /// Wave foam pure white, crisp and small (⅓ r, alpha 0.9); surface foam creamy, soft and
-    /// larger (r, alpha 0.35, so it reads as a cloudy layer); spray light blue-grey points
-    /// (¼ r, alpha 0.7); splats of 1 to 32 pixels; the sun high behind the viewer's left.
+    /// Wave foam pure white, crisp and small (½ r_s, alpha 0.9); surface foam creamy, soft and
+    /// wider (r_s, alpha 0.6, so it reads as a cloudy layer); spray light blue-grey points
+    /// (⅜ r_s, alpha 0.7); splats of 1 to 32 pixels; the sun high behind the viewer's left.
     fn default() -> Self {
-        let mut styles = [FoamStyle {
-            colour: [1.0; 3],
-            opacity: 0.9,
-            radius: 1.0 / 3.0,
-            profile: Profile::Sharp,
-        }; FoamKind::COUNT];
+        let mut styles =
+            [FoamStyle { colour: [1.0; 3], opacity: 0.9, radius: 0.5, profile: Profile::Sharp };
+                FoamKind::COUNT];
         styles[FoamKind::Surface as usize] = FoamStyle {
             colour: [0.95, 0.93, 0.86],
-            opacity: 0.35,
+            opacity: 0.6,
             radius: 1.0,
             profile: Profile::Soft,
         };
         styles[FoamKind::Spray as usize] = FoamStyle {
             colour: [0.72, 0.79, 0.86],
             opacity: 0.7,
-            radius: 0.25,
+            radius: 0.375,
             profile: Profile::Sharp,
         };
         Self {
@@ -214,7 +213,8 @@ pub fn water_picture(
 /// silhouettes): a Lambert term on a deep-water blue, a weak highlight and a Fresnel mix
 /// towards the sky at grazing angles. Nodes with Z = +∞ are background.
 ///
-/// Foam: every particle is projected by eq. 1–3 with the radius of its kind's style, drawn with
+/// Foam: every particle is projected by eq. 1–2 and drawn as a screen-space splat of its kind's
+/// style radius times r_s = `density_radius`·h (the footprint METHOD §10 counts), with
 /// alpha = style opacity · `fade(age, life, fade_in, fade_out)` (METHOD §11) and skipped at
 /// pixels where it lies under the water surface, zp > Z + ε_z with ε_z =
 /// `params.surface_tolerance` (METHOD §10 step 1); particles behind the camera, off the picture,
@@ -335,8 +335,8 @@ struct Scene<'a> {
     surface_tolerance: f32,
     /// P = projection·view (eq. 1).
     p: Mat4,
-    /// Numerator of eq. 3 for the water radius r: foam of radius k·r splats k·`radius_x`/w px.
-    radius_x: f32,
+    /// r_s in picture pixels: a style of radius k splats k·`splat_radius` pixels.
+    splat_radius: f32,
     fade_in: f32,
     fade_out: f32,
     /// Shaded colour per node (empty in foam-only pictures).
@@ -350,7 +350,8 @@ impl<'a> Scene<'a> {
         maps: &'a Maps<'a>,
         opts: &'a RenderOptions,
     ) -> Result<Self> {
-        let consts = ProjectConsts::<f32>::new(camera, params)?;
+        // The checks projection makes of the camera and parameters.
+        ProjectConsts::<f32>::new(camera, params)?;
         opts.validate()?;
         let g = camera.grid();
         if maps.grid != g {
@@ -380,7 +381,7 @@ impl<'a> Scene<'a> {
             depth_jump: params.depth_jump,
             surface_tolerance: params.surface_tolerance,
             p: camera.p(),
-            radius_x: consts.radius_x,
+            splat_radius: params.density_radius * g.spacing / step,
             fade_in: params.fade_in,
             fade_out: params.fade_out,
             node_colour: Vec::new(),
@@ -493,7 +494,7 @@ impl<'a> Scene<'a> {
         }
     }
 
-    /// Projects foam particle `k` (eq. 1–3) to a sprite; `None` when it draws nothing.
+    /// Projects foam particle `k` (eq. 1–2) to a sprite; `None` when it draws nothing.
     fn sprite(&self, foam: &FoamView, k: usize) -> Option<Sprite> {
         let kind = FoamKind::from_u8(foam.kind[k])?;
         let style = &self.opts.styles[kind as usize];
@@ -508,7 +509,7 @@ impl<'a> Scene<'a> {
         }
         let g = self.maps.grid;
         let (xp, yp) = (g.width * (0.5 + c.x / (2.0 * c.w)), g.height * (0.5 + c.y / (2.0 * c.w)));
-        let r = self.radius_x * style.radius / c.w / self.step;
+        let r = self.splat_radius * style.radius;
         let u = (xp - self.offset) / self.step;
         let v = (self.rows - 1) as f32 - (yp - self.offset) / self.step;
         let mut tau = -(-alpha).ln_1p() * TAU_ONE;

@@ -121,6 +121,17 @@ impl Frame {
     }
 
     /// One faded-in particle of `kind` at screen point `s` (xp, yp, zp).
+    /// The deepest Z over the 9 × 9 nodes around screen point `s` (a splat of r_s = 2h reaches
+    /// only the nearer ones).
+    fn deepest_around(&self, s: Vec3) -> f32 {
+        let g = self.grid;
+        let (i, j) = ((s.x / g.spacing) as usize, (s.y / g.spacing) as usize);
+        (j - 4..=j + 4)
+            .flat_map(|b| (i - 4..=i + 4).map(move |a| (a, b)))
+            .map(|(a, b)| self.depth[b * g.nx + a])
+            .fold(f32::MIN, f32::max)
+    }
+
     fn single(&self, s: Vec3, kind: FoamKind) -> Foam {
         let mut f = Foam::default();
         f.push(self.camera.unproject_point(s).unwrap(), 3.0, 1.0, kind);
@@ -245,7 +256,9 @@ fn a_particle_under_the_surface_is_invisible() {
     let eps = f.params.surface_tolerance;
     for opts in [RenderOptions::default(), RenderOptions::foam_only()] {
         let water = f.water(&opts);
-        let hidden = f.single(s + Vec3::Z * 3.0 * eps, FoamKind::Wave);
+        // Below the surface at every pixel of its splat, by more than ε_z.
+        let below = Vec3::new(s.x, s.y, f.deepest_around(s) + 2.0 * eps);
+        let hidden = f.single(below, FoamKind::Wave);
         assert_eq!(f.picture(&hidden, &opts), water);
         let above = f.single(s - Vec3::Z * 0.5 * eps, FoamKind::Wave);
         assert_ne!(f.picture(&above, &opts), water);

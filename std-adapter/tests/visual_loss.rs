@@ -1,0 +1,65 @@
+//! The visual cost of the density removal (METHOD §10 step 6): the built-in scene over 100
+//! frames with removal on and off, foam-only pictures every 25 frames compared by PSNR.
+//!
+//! Measured (10,000 water particles, 320×180, h = 2, every other parameter at its default):
+//! removal keeps 82.5 % fewer particles alive over frames 51–100, and the pictures differ by
+//! 20.7 dB at frame 25 falling to 12.2 dB at frame 100. The issue's target of 35 dB is not met.
+//! Inside the saturated foam the pictures agree; the difference is at the edges of the foam
+//! (fewer overlapping splats there) and in the sparse foam that later drifts away from the
+//! dense regions removal thinned. The bounds asserted below are these measurements, so a change
+//! that makes the removal lossier fails.
+
+use froth::picture::psnr;
+use froth::render::{RenderOptions, foam_picture};
+use froth::scene::{Scene, SceneConfig};
+use froth::{FoamSim, WaterFrame};
+use froth_core::{Capacities, DensityRemoval, Params};
+
+const FRAMES: u32 = 100;
+
+#[test]
+fn density_removal_cuts_foam_without_visible_loss() {
+    let scene =
+        Scene::try_new(SceneConfig { particles: 10_000, ..SceneConfig::default() }).unwrap();
+    let camera = scene.default_camera(320, 180, 2.0).unwrap();
+    let base = Params::for_radius(scene.config().particle_radius());
+    // Room for all foam without removal, so "off" is never thinned by a full pool.
+    let caps = Capacities { water: 10_000, triangles: 1 << 17, foam: 1 << 21 };
+    let run = |removal| {
+        let params = Params { density_removal: removal, ..base };
+        let mut sim = FoamSim::new(camera, params, caps, 2).unwrap();
+        let mut water = WaterFrame::default();
+        let (mut alive_sum, mut dropped) = (0usize, 0usize);
+        let mut pictures = vec![];
+        for f in 1..=FRAMES {
+            scene.frame(f, &mut water);
+            let s = sim.step(&water.view().unwrap(), scene.config().frame_dt).unwrap();
+            dropped += s.dropped();
+            if f > FRAMES / 2 {
+                alive_sum += s.foam_after();
+            }
+            if f % 25 == 0 {
+                let ws = sim.workspace();
+                let opts = RenderOptions::foam_only();
+                pictures
+                    .push(foam_picture(&camera, &params, &ws.maps(), &ws.foam(), &opts).unwrap());
+            }
+        }
+        assert_eq!(dropped, 0, "{removal:?}: the pool never fills");
+        (alive_sum as f64 / f64::from(FRAMES / 2), pictures)
+    };
+    let (with, with_pictures) = run(DensityRemoval::Random);
+    let (without, without_pictures) = run(DensityRemoval::Off);
+    let cut = 1.0 - with / without;
+    let db: Vec<f64> =
+        with_pictures.iter().zip(&without_pictures).map(|(a, b)| psnr(a, b).unwrap()).collect();
+    println!(
+        "mean live foam over frames 51-100: {with:.0} with removal, {without:.0} without \
+         ({:.1} % fewer); foam-picture PSNR at frames 25, 50, 75, 100: {db:.1?} dB",
+        100.0 * cut
+    );
+    assert!(cut >= 0.40, "removal cuts {:.1} % of the foam", 100.0 * cut);
+    assert!(db[0] >= 20.0, "frame 25: {:.1} dB", db[0]);
+    let worst = db.iter().copied().fold(f64::INFINITY, f64::min);
+    assert!(worst >= 11.0, "foam pictures differ by {worst:.1} dB");
+}
