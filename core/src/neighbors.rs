@@ -1,6 +1,7 @@
 //! Neighbour grid over the water particles and the water velocity at a point (METHOD §8),
 //! with the spray-test neighbour count (§7), the vorticity (§9a) and the angular-momentum
-//! rotation rate (§13), all from one visit of the 27 cells around each query point.
+//! rotation rate (§13), all from one visit of the 27 cells around each query point; and the
+//! vorticity gradient η = ∇|ω| of the vorticity-confinement force (§9a) from four more.
 //!
 //! ## The grid
 //!
@@ -60,6 +61,15 @@
 //!   neighbours finite. Also written: the centre offset x̄ − x (for v_am = α_L ω_L × (x − x̄)).
 //!   The one-pass form uses the raw moments about the query point, Σŵd, Σŵddᵀ, Σŵd×v with
 //!   d = x_j − x, which are small (|d| < h_k) whatever the coordinates.
+//! - **η = ∇|ω|** (METHOD §9a, [`NeighborGrid::vorticity_gradient`], for wave foam): a
+//!   regular-tetrahedron stencil of radius s = `vorticity_step`·h_k (default h_k/2). ω is
+//!   sampled as above at the four points x + s·e_k ([`TETRAHEDRON`], [`stencil_points`]) and
+//!   η = (3/(4s))·Σ_k |ω(x + s·e_k)|·e_k ([`stencil_gradient`]; exact for a linear |ω|, since
+//!   Σ e_k = 0 and Σ e_k e_kᵀ = (4/3)·1). Four samples instead of the six of central
+//!   differences; the error for a smooth |ω| is O(s·|∇²|ω||). A stencil point without
+//!   neighbours counts |ω| = 0 (the fallback), so η = 0 far from the water and points into
+//!   the water across the free surface, where the sampled |ω| falls off. advect.rs turns it
+//!   into N = η/|η| (0 when η = 0) and f_vc = ε_vc·h_k·(N × ω), ω the vorticity at x itself.
 //!
 //! ## Fast path
 //!
@@ -105,6 +115,10 @@
 //! - **ω_L**, as a backward error (the 3×3 solve can be ill-conditioned for a few collinear
 //!   neighbours, so a forward bound would be meaningless): with the reference's L and I,
 //!   ‖(I + ε·h_k²·1)·ω_L,fast − L‖ ≤ 2⁻¹⁶·(1 + n)(1 + 1/W)·(h_k·v_max + h_k²·‖ω_L,fast‖).
+//! - **η**: bit-identical to [`stencil_gradient`]`::<f64>` of the fast path's own |ω| (in f64)
+//!   at the four stencil points. Against `reference::vorticity_gradient`, per component,
+//!   |Δη| ≤ √3/(4s)·Σ_k (√3·b_k + 2⁻²⁰·|ω_k|), b_k the vorticity bound above at stencil point
+//!   k (or ‖ω_fast‖ + ‖ω_ref‖ there when only one of them falls back).
 //! - Fallback: W = 0 in the fast path ⇒ every output is exactly 0; fast and reference fall
 //!   back together unless all neighbours lie in the band. No output is ever non-finite.
 //! - Turning the optional outputs off leaves velocity, count and weight bit-identical.
@@ -112,9 +126,14 @@
 //! Bulk accuracy (fast path, lattice of spacing 2r, h_k = 4r, at least h_k from the boundary;
 //! `core/tests/neighbors.rs`): constant field to 2⁻²⁰·(1 + n)·|v|; linear field to
 //! 0.06·‖B‖·h_k (measured 0.002); curl of a rigid rotation within 6 % of 2Ω (measured 3.8 %);
-//! ω_L within 1 % of Ω, in the bulk and on the free surface (measured 0.07 %).
+//! ω_L within 1 % of Ω, in the bulk and on the free surface (measured 0.07 %); η of a
+//! linear |ω| (v = (0, 0, a·(y + y₀)²), |ω| = 2a·(y + y₀), default s = h_k/2, at least h_k + s
+//! from the boundary): the mean within 1 % of (0, 2a, 0) (measured 0.1 %), single points within
+//! 15° (measured 12.8°) and 40 % (measured 33 %), because the lattice ripple of a few per cent
+//! in the SPH |ω| is divided by s.
 
 use crate::error::{Error, Result};
+use crate::foam::FoamKind;
 use crate::lane::{Lane, Wide};
 use crate::params::Params;
 use crate::real::Real;
@@ -147,6 +166,9 @@ pub struct NeighborParams {
     pub particle_volume: f32,
     /// ε of ω_L = (I + ε·h_k²)⁻¹ L (METHOD §13), relative to h_k². Default 10⁻⁴.
     pub angular_regularisation: f32,
+    /// s / h_k, the radius of the tetrahedral stencil of η = ∇|ω| (METHOD §9a), in (0, 1].
+    /// Default 0.5.
+    pub vorticity_step: f32,
 }
 
 impl NeighborParams {
@@ -158,6 +180,7 @@ impl NeighborParams {
             max_cells: 1 << 21,
             particle_volume: 8.0 * r * r * r,
             angular_regularisation: 1e-4,
+            vorticity_step: 0.5,
         }
     }
 
@@ -170,6 +193,7 @@ impl NeighborParams {
             max_cells,
             particle_volume: params.particle_volume,
             angular_regularisation: params.angular_regularisation,
+            vorticity_step: params.vorticity_step,
         }
     }
 
@@ -201,6 +225,10 @@ impl NeighborParams {
         let e = self.angular_regularisation;
         if !(pos(e) && e <= 1.0) {
             return bad("angular_regularisation", e as f64, "in (0, 1]");
+        }
+        let st = self.vorticity_step;
+        if !(pos(st) && st <= 1.0) {
+            return bad("vorticity_step", st as f64, "in (0, 1]");
         }
         Ok(())
     }
@@ -588,6 +616,65 @@ impl<'a> NeighborGrid<'a> {
         }
     }
 
+    /// η = ∇|ω| (METHOD §9a) at every query point `points` whose `kind` is
+    /// [`FoamKind::Wave`] (every point when `kind` is `None`), written to `eta`; the other
+    /// points get 0. The gradient comes from the tetrahedral stencil of the module docs: |ω| at
+    /// the four [`NeighborGrid::stencil`] points, each sampled exactly as [`Self::sample`]
+    /// samples ω, combined by [`stencil_gradient`] in f64. A stencil point without neighbours
+    /// counts |ω| = 0 (the sampling fallback), so a point far from the water gets η = 0.
+    /// Chunk the points, kinds and outputs alike to split the work between threads. The stats
+    /// count the stencil samples (four per computed point).
+    pub fn vorticity_gradient(
+        &self,
+        points: [&[f32]; 3],
+        kind: Option<&[u8]>,
+        eta: [&mut [f32]; 3],
+    ) -> Result<SampleStats> {
+        let n = points[0].len();
+        let check = |column, got: usize| match got == n {
+            true => Ok(()),
+            false => Err(Error::LengthMismatch { column, expected: n, got }),
+        };
+        check("points.y", points[1].len())?;
+        check("points.z", points[2].len())?;
+        if let Some(k) = kind {
+            check("kind", k.len())?;
+        }
+        for (c, name) in eta.iter().zip(["eta.x", "eta.y", "eta.z"]) {
+            check(name, c.len())?;
+        }
+        let k = Finish::new(&self.params);
+        let step = self.stencil_step();
+        let mut stats = SampleStats::default();
+        let [px, py, pz] = points;
+        let [ex, ey, ez] = eta;
+        for i in 0..n {
+            let wave = kind.is_none_or(|k| k[i] == FoamKind::Wave as u8);
+            let mut g = [0.0; 3];
+            if wave {
+                let mags = self.stencil([px[i], py[i], pz[i]]).map(|q| {
+                    let w = self.sample_point::<Wide, true, false>(&k, q, &mut stats).vorticity;
+                    magnitude(w)
+                });
+                stats.queries += 4;
+                g = stencil_gradient::<f64>(mags, step as f64).map(|c| c as f32);
+            }
+            (ex[i], ey[i], ez[i]) = (g[0], g[1], g[2]);
+        }
+        Ok(stats)
+    }
+
+    /// s = `vorticity_step`·h_k, the stencil radius of η.
+    pub fn stencil_step(&self) -> f32 {
+        self.params.vorticity_step * self.params.support()
+    }
+
+    /// The four stencil points x + s·e_k of η at `p` (e_k = [`TETRAHEDRON`], s =
+    /// [`Self::stencil_step`]), in f32: both the fast path and the reference sample there.
+    pub fn stencil(&self, p: [f32; 3]) -> [[f32; 3]; 4] {
+        stencil_points(p, self.stencil_step())
+    }
+
     #[inline(always)]
     fn sample_point<L: Lane, const VORT: bool, const ANG: bool>(
         &self,
@@ -716,6 +803,42 @@ pub struct WaterSample {
     pub omega_l: [f32; 3],
     /// x̄ − x.
     pub centre_offset: [f32; 3],
+}
+
+/// Unit vectors of a regular tetrahedron as sign patterns (e_k = pattern/√3): alternate
+/// corners of a cube, so Σ e_k = 0 and Σ e_k e_kᵀ = (4/3)·1.
+pub const TETRAHEDRON: [[f32; 3]; 4] =
+    [[1.0, 1.0, 1.0], [1.0, -1.0, -1.0], [-1.0, 1.0, -1.0], [-1.0, -1.0, 1.0]];
+
+/// x + s·e_k for the four [`TETRAHEDRON`] directions, in f32 (the offset s/√3 is rounded
+/// once, so every stencil point is exactly x ± that offset per axis before the final
+/// rounding of the sum).
+#[inline]
+pub fn stencil_points(p: [f32; 3], s: f32) -> [[f32; 3]; 4] {
+    let c = s / 1.732_050_8; // √3
+    TETRAHEDRON.map(|e| [0, 1, 2].map(|a| p[a] + e[a] * c))
+}
+
+/// ∇f ≈ (3/(4s))·Σ_k f(x + s·e_k)·e_k from the four stencil values `f` (METHOD §9a's η with
+/// f = |ω|). Exact for linear f: f(x + s·e_k) = f(x) + s·e_k·∇f, and Σ e_k = 0, Σ e_k e_kᵀ =
+/// (4/3)·1 give Σ f_k e_k = (4s/3)·∇f. With e_k = pattern/√3 it is (√3/(4s))·Σ f_k·pattern_k.
+#[inline]
+pub fn stencil_gradient<R: Real>(f: [R; 4], s: R) -> [R; 3] {
+    let c = R::from_f64(libm::sqrt(3.0) / 4.0) / s;
+    [0, 1, 2].map(|a| {
+        let mut sum = R::ZERO;
+        for (fk, e) in f.iter().zip(TETRAHEDRON) {
+            sum = if e[a] > 0.0 { sum + *fk } else { sum - *fk };
+        }
+        c * sum
+    })
+}
+
+/// |ω| in f64 of an f32 vorticity.
+#[inline]
+fn magnitude(w: [f32; 3]) -> f64 {
+    let w = w.map(|c| c as f64);
+    libm::sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
 }
 
 /// ŵ(q) of the module docs for 0 ≤ q < 1, in any precision (the reference uses it too).

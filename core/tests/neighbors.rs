@@ -1,14 +1,16 @@
 //! Neighbour grid and water sampling (METHOD §7, §8, §9a, §13): fast path against
 //! `reference::neighbor_grid` / `reference::sample_water` in f32 and f64 under the tolerance
 //! contract of `froth_core::neighbors`, constant, linear and rotating fields in a lattice, the
-//! fallback, and the max-cell clamp.
+//! fallback, and the max-cell clamp; η = ∇|ω| (METHOD §9a) against
+//! `reference::vorticity_gradient` and on a lattice whose |ω| is linear.
 
 mod common;
 
 use common::{EDGE_F32, Scene, config};
+use froth_core::FoamKind;
 use froth_core::neighbors::{
     AngularMut, CELL_MARGIN, GridLayout, GridStats, NeighborBuffers, NeighborGrid, NeighborParams,
-    PAD, SampleStats, SamplesMut, WaterSample, valid_particle,
+    PAD, SampleStats, SamplesMut, WaterSample, stencil_gradient, valid_particle,
 };
 use froth_core::reference::{self, RefSample};
 use froth_core::{Error, Real};
@@ -681,6 +683,7 @@ fn bad_parameters_and_buffers_are_named() {
     named(NeighborParams { max_cells: 0, ..p }, "max_cells");
     named(NeighborParams { particle_volume: -1.0, ..p }, "particle_volume");
     named(NeighborParams { angular_regularisation: 0.0, ..p }, "angular_regularisation");
+    named(NeighborParams { vorticity_step: 1.5, ..p }, "vorticity_step");
     // Buffers for fewer particles or fewer cells than needed.
     let layout = GridLayout::new(w.len() - 1, p.max_cells);
     let (mut u, mut v) = (vec![0u32; layout.u32s()], vec![0f32; layout.f32s()]);
@@ -705,5 +708,173 @@ fn bad_parameters_and_buffers_are_named() {
         };
         let e = g.sample([&x, &x, &x], &mut out).unwrap_err();
         assert_eq!(e, Error::LengthMismatch { column: "count", expected: 2, got: 1 });
+    });
+}
+
+// ---------------------------------------------------------------------------------------------
+// η = ∇|ω| (METHOD §9a)
+
+/// η from `grid.vorticity_gradient` at `points` (only where `kind` is wave, when given).
+fn eta_with(grid: &NeighborGrid, points: &[[f32; 3]], kind: Option<&[u8]>) -> Vec<[f32; 3]> {
+    let n = points.len();
+    let col = |a: usize| points.iter().map(|p| p[a]).collect::<Vec<f32>>();
+    let (mut ex, mut ey, mut ez) = (vec![f32::NAN; n], vec![f32::NAN; n], vec![f32::NAN; n]);
+    let st = grid
+        .vorticity_gradient([&col(0), &col(1), &col(2)], kind, [&mut ex, &mut ey, &mut ez])
+        .expect("matching columns");
+    let wave = kind.map_or(n, |k| k.iter().filter(|&&k| k == FoamKind::Wave as u8).count());
+    assert_eq!(st.queries, 4 * wave);
+    (0..n).map(|i| [ex[i], ey[i], ez[i]]).collect()
+}
+
+/// |ω| in f64 of an f32 vorticity, as the fast path forms it.
+fn mag(w: [f32; 3]) -> f64 {
+    norm(f64s(w))
+}
+
+proptest! {
+    #![proptest_config(config(256, 0x6e62_7232))]
+
+    /// Fast η is exactly `stencil_gradient::<f64>` of the fast |ω| at the four stencil points
+    /// (the sampler's own ω), and agrees with `reference::vorticity_gradient::<f32>` and
+    /// `::<f64>` to the bound the sampling contract implies (module docs); points whose kind
+    /// is not wave get 0; never a non-finite value.
+    #[test]
+    fn vorticity_gradient_matches_references(
+        r in radius(),
+        ps in water(40),
+        qs in queries(12),
+        kinds in prop::collection::vec(0u8..3, 12),
+        step in prop_oneof![Just(0.5f32), 0.05f32..=1.0],
+        snap in 0usize..4,
+    ) {
+        let params = NeighborParams { vorticity_step: step, ..NeighborParams::for_radius(r) };
+        let h = params.support();
+        let s = step * h;
+        let w = scene(&scaled(&ps, h, snap));
+        let points = resolve(&qs, &w, h);
+        let kind = &kinds[..points.len()];
+        let (eta, masked, stencils) = with_grid(&params, &w, |g, _| {
+            let pts: Vec<[f32; 3]> = points.iter().flat_map(|&p| g.stencil(p)).collect();
+            (eta_with(g, &points, None), eta_with(g, &points, Some(kind)), sample_with(g, &pts, true, false))
+        });
+        let kappa = params.particle_volume as f64 * 8.0 / (core::f64::consts::PI * (h as f64).powi(3));
+        for (i, &p) in points.iter().enumerate() {
+            let e = eta[i];
+            prop_assert!(e.iter().all(|c| c.is_finite()), "query {} {:?}: η {:?}", i, p, e);
+            let want = if kind[i] == FoamKind::Wave as u8 { e } else { [0.0; 3] };
+            prop_assert_eq!(masked[i].map(f32::to_bits), want.map(f32::to_bits));
+            let f: [WaterSample; 4] = core::array::from_fn(|k| stencils.get(4 * i + k));
+            let own = stencil_gradient::<f64>(f.map(|f| mag(f.vorticity)), s as f64);
+            prop_assert_eq!(e.map(f32::to_bits), own.map(|c| (c as f32).to_bits()));
+            let r32 = reference::vorticity_gradient::<f32>(&params, &w.view(), p);
+            let r64 = reference::vorticity_gradient::<f64>(&params, &w.view(), p);
+            // Per stencil point: ‖Δω_k‖ ≤ √3·(the sampling contract's per-component bound),
+            // or ‖ω_fast‖ + ‖ω_ref‖ where only one of them fell back; plus 2⁻²⁰·|ω_k| for the
+            // f32 combination.
+            let mut budget = 0.0;
+            for (k, fk) in f.iter().enumerate() {
+                let q = froth_core::neighbors::stencil_points(p, s)[k];
+                let t = truth(&params, &w, q);
+                let rk = reference::sample_water::<f64>(&params, &w.view(), q);
+                let wmin = (fk.weight as f64).min(rk.weight);
+                budget += if wmin > 0.0 {
+                    let n = fk.count.max(rk.count) as f64;
+                    let scale = (1.0 + n) * (1.0 + 1.0 / wmin);
+                    3f64.sqrt() * 2f64.powi(-14) * scale * (1.0 + n) * kappa * t.vmax / h as f64
+                } else {
+                    mag(fk.vorticity) + norm(rk.vorticity)
+                } + 2f64.powi(-20) * mag(fk.vorticity);
+            }
+            let tol = 3f64.sqrt() / (4.0 * s as f64) * budget + 1e-30;
+            for a in 0..3 {
+                for (rv, what) in [(r32[a].to_f64(), "f32"), (r64[a], "f64")] {
+                    prop_assert!((e[a] as f64 - rv).abs() <= tol,
+                        "query {} {:?} vs {}: η {:?} ref {:e} > tol {:e}", i, p, what, e, rv, tol);
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn vorticity_gradient_of_a_linear_vorticity_magnitude() {
+    // v = (0, 0, a·(y + y0)²): ω = ∇×v = (2a·(y + y0), 0, 0), so |ω| = 2a·(y + y0) and
+    // η = (0, 2a, 0), at points at least h_k + s from the lattice boundary (full
+    // neighbourhoods at every stencil point). The SPH |ω| ripples by a few per cent with the
+    // position relative to the lattice and the stencil divides that by s, so single points
+    // scatter while the mean is accurate (stated): the mean η within 1 % of (0, 2a, 0)
+    // (measured 0.1 %), every point within 15° (measured 12.8°) and 40 % (measured 33 %).
+    let (a, y0) = (1.5, 0.2);
+    let (r, n) = (0.05f32, 16);
+    let w = lattice(r, n, |x| [0.0, 0.0, a * (x[1] + y0) * (x[1] + y0)]);
+    let params = NeighborParams::for_radius(r);
+    let reach = params.support() * (1.0 + params.vorticity_step);
+    let pts = interior_points(300, reach, (n - 1) as f32 * 2.0 * r - reach);
+    let eta = with_grid(&params, &w, |g, _| eta_with(g, &pts, None));
+    let want = [0.0, 2.0 * a, 0.0];
+    let (mut worst_mag, mut worst_angle, mut mean) = (0f64, 0f64, [0f64; 3]);
+    for e in &eta {
+        let e = f64s(*e);
+        let len = norm(e);
+        worst_mag = worst_mag.max((len - want[1]).abs() / want[1]);
+        worst_angle = worst_angle.max((e[1] / len).clamp(-1.0, 1.0).acos().to_degrees());
+        for k in 0..3 {
+            mean[k] += e[k] / eta.len() as f64;
+        }
+    }
+    let mean_err = norm([0, 1, 2].map(|k| mean[k] - want[k])) / want[1];
+    eprintln!(
+        "linear |ω|: mean η error {mean_err:.4}, worst |η| error {worst_mag:.4}, \
+         worst angle {worst_angle:.2}°"
+    );
+    assert!(mean_err <= 0.01, "mean η {mean:?}");
+    assert!(worst_mag <= 0.4 && worst_angle <= 15.0, "|η| {worst_mag}, angle {worst_angle}°");
+}
+
+#[test]
+fn vorticity_gradient_outside_the_water_is_zero() {
+    // Points whose four stencil points have no neighbour, non-finite points, empty water.
+    let w = lattice(0.05, 6, rigid);
+    let params = NeighborParams::for_radius(0.05);
+    let top = 5.0 * 0.1;
+    let reach = params.support() * (1.0 + params.vorticity_step);
+    let pts = [
+        [0.25, 0.25, top + reach + 1e-3],
+        [-reach - 1e-3, 0.25, 0.25],
+        [10.0, -3.0, 4.0],
+        [f32::NAN, 0.0, 0.0],
+        [0.0, f32::INFINITY, 0.0],
+    ];
+    let eta = with_grid(&params, &w, |g, _| eta_with(g, &pts, None));
+    assert!(eta.iter().all(|e| *e == [0.0; 3]), "{eta:?}");
+    let eta = with_grid(&params, &scene(&[]), |g, _| eta_with(g, &pts, None));
+    assert!(eta.iter().all(|e| *e == [0.0; 3]), "{eta:?}");
+    // A point just above the surface of a sheared block: some stencil points in the water,
+    // some not; η is finite.
+    let w = lattice(0.05, 6, |x| [0.0, 0.0, 3.0 * x[1] * x[1]]);
+    let pts = [[0.25, top + 0.5 * params.support(), 0.25], [0.25, top, 0.25]];
+    let eta = with_grid(&params, &w, |g, _| eta_with(g, &pts, None));
+    assert!(eta.iter().flatten().all(|c| c.is_finite()) && eta[1] != [0.0; 3], "{eta:?}");
+}
+
+#[test]
+fn vorticity_gradient_chunks_and_checks_lengths() {
+    // Chunked calls give the same η as one call; mismatched columns are named.
+    let w = lattice(0.05, 8, rigid);
+    let params = NeighborParams::for_radius(0.05);
+    let pts = interior_points(37, -0.1, 0.8);
+    let kind: Vec<u8> = (0..pts.len()).map(|i| (i % 3) as u8).collect();
+    with_grid(&params, &w, |g, _| {
+        let whole = eta_with(g, &pts, Some(&kind));
+        let mut parts = eta_with(g, &pts[..16], Some(&kind[..16]));
+        parts.extend(eta_with(g, &pts[16..], Some(&kind[16..])));
+        assert_eq!(whole, parts);
+        let (x, mut e) = ([0f32; 2], [[0f32; 2]; 3]);
+        let [a, b, c] = &mut e;
+        let err = g.vorticity_gradient([&x, &x, &x], Some(&[0]), [a, b, c]).unwrap_err();
+        assert_eq!(err, Error::LengthMismatch { column: "kind", expected: 2, got: 1 });
+        let err = g.vorticity_gradient([&x, &x, &x], None, [a, b, &mut c[..1]]).unwrap_err();
+        assert_eq!(err, Error::LengthMismatch { column: "eta.z", expected: 2, got: 1 });
     });
 }

@@ -16,7 +16,7 @@ pub use advect::advect;
 pub use classify::classify;
 pub use curvature::{RefCurvatureMut, curvature};
 pub use lifetime::age;
-pub use neighbors::{RefSample, neighbor_grid, sample_water};
+pub use neighbors::{RefSample, neighbor_grid, sample_water, vorticity_gradient};
 pub use project::{RefProjected, project};
 pub use source::{RefFoam, RefPool, RefTriangle, back_project, candidate_mask, emit, march};
 pub use splat::{RefMaps, splat};

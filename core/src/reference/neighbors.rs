@@ -5,7 +5,7 @@
 use crate::error::Result;
 use crate::neighbors::{
     CELL_MARGIN, GridGeometry, GridStats, NeighborParams, kernel_shape, kernel_shape_derivative,
-    solve_sym3, valid_particle,
+    solve_sym3, stencil_gradient, stencil_points, valid_particle,
 };
 use crate::real::Real;
 use crate::water::WaterView;
@@ -180,6 +180,23 @@ pub fn sample_water<R: Real>(
     out.angular_momentum = l;
     out.inertia = inertia;
     out
+}
+
+/// Reference η = ∇|ω| at `p` (METHOD §9a; see
+/// [`crate::neighbors::NeighborGrid::vorticity_gradient`]): |ω| of [`sample_water`] in `R` at
+/// the four shared f32 stencil points, s = `vorticity_step`·h_k, combined by
+/// [`stencil_gradient`] in `R` (parameters validated by the caller).
+pub fn vorticity_gradient<R: Real>(
+    params: &NeighborParams,
+    water: &WaterView,
+    p: [f32; 3],
+) -> [R; 3] {
+    let s = params.vorticity_step * params.support();
+    let mags = stencil_points(p, s).map(|q| {
+        let w = sample_water::<R>(params, water, q).vorticity;
+        (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt()
+    });
+    stencil_gradient(mags, R::from_f32(s))
 }
 
 fn cross<R: Real>(a: [R; 3], b: [R; 3]) -> [R; 3] {
