@@ -6,7 +6,8 @@
 //!   with ξ a unit normal triple (Irwin–Hall sum of four hash uniforms per axis).
 //! - **Wave foam** relaxes to the water, v += k_d·(v_w − v), then gets the velocity correction
 //!   Δv = dt·(f_vc + f_κ + f_am) of METHOD §9a, §9b and §13, clamped to |Δv| ≤ U:
-//!   - f_vc = ε_vc·h_k·(N × ω), N = η/|η|, from the water vorticity ω and its gradient
+//!   - f_vc = ε_vc·h_k·(N × ω), N = η/(|η| + ε) with ε = 10⁻³·U/h_k² (so noise in a
+//!     near-zero η does not become a unit vector), from the water vorticity ω and its gradient
 //!     η = ∇|ω| at the particle (given by the neighbour stage);
 //!   - f_κ = −α_κ·U·clamp(H/κ_ref, −1, 1)·n̂, with H and the view-space normal of the node
 //!     under the particle (turned to world space by the view matrix); with froth's signs
@@ -129,6 +130,8 @@ pub struct AdvectConsts<R> {
     pub diffusion: R,
     /// ε_vc·h_k.
     pub confinement: R,
+    /// ε of N = η/(|η| + ε): 10⁻³·U/h_k².
+    pub eta_epsilon: R,
     /// α_κ·U.
     pub curvature_force: R,
     /// 1/κ_ref.
@@ -190,7 +193,7 @@ impl<R: Real> AdvectConsts<R> {
         let gv = params.gravity.map(f);
         let half = f(0.5);
         let kb = f(params.buoyancy);
-        let h_k = f(4.0) * f(params.particle_radius);
+        let h_k = f(params.kernel_support) * f(params.particle_radius);
         Ok(Self {
             p: rows(camera.p()),
             q: rows(camera.q()),
@@ -203,6 +206,7 @@ impl<R: Real> AdvectConsts<R> {
             buoyancy_dt: gv.map(|c| -(kb * c * dtr)),
             diffusion: (f(2.0) * f(params.surface_diffusion) * dtr).sqrt(),
             confinement: f(params.vorticity_confinement) * h_k,
+            eta_epsilon: f(1e-3) * f(u) / (h_k * h_k),
             curvature_force: f(params.curvature_force) * f(u),
             inv_curvature_ref: R::ONE / f(params.curvature_ref),
             angular: f(params.angular_momentum),
@@ -463,9 +467,8 @@ fn lanes<L: Lane>(
         && let (Some(om), Some(eta)) = (input.vorticity, input.vorticity_gradient)
     {
         let (om, eta) = (load3::<L>(om, i), load3::<L>(eta, i));
-        let len = (eta[0] * eta[0] + eta[1] * eta[1] + eta[2] * eta[2]).sqrt();
-        let some = len.gt(zero);
-        let n: [L; 3] = core::array::from_fn(|a| L::select(some, eta[a] / len, zero));
+        let len = (eta[0] * eta[0] + eta[1] * eta[1] + eta[2] * eta[2]).sqrt() + s(k.eta_epsilon);
+        let n: [L; 3] = core::array::from_fn(|a| eta[a] / len);
         let c = cross(n, om);
         f = core::array::from_fn(|a| f[a] + s(k.confinement) * c[a]);
     }

@@ -166,6 +166,8 @@ pub enum Timed {
     Neighbors,
     /// Classification (METHOD §7).
     Classify,
+    /// η = ∇|ω| at the wave foam for the vorticity confinement (METHOD §9a).
+    Vorticity,
     /// Advection (METHOD §8–9).
     Advect,
     /// Screen-space density (METHOD §10).
@@ -176,7 +178,7 @@ pub enum Timed {
 
 impl Timed {
     /// Number of timed stages.
-    pub const COUNT: usize = 8;
+    pub const COUNT: usize = 9;
     /// Every timed stage in order.
     pub const ALL: [Timed; Self::COUNT] = [
         Timed::ProjectSplat,
@@ -184,6 +186,7 @@ impl Timed {
         Timed::Sources,
         Timed::Neighbors,
         Timed::Classify,
+        Timed::Vorticity,
         Timed::Advect,
         Timed::Density,
         Timed::Lifetime,
@@ -191,16 +194,18 @@ impl Timed {
 
     /// Short name for reports and CSV headers.
     pub fn name(self) -> &'static str {
-        [
+        const NAMES: [&str; Timed::COUNT] = [
             "project_splat",
             "curvature",
             "sources",
             "neighbors",
             "classify",
+            "vorticity",
             "advect",
             "density",
             "lifetime",
-        ][self as usize]
+        ];
+        NAMES[self as usize]
     }
 }
 
@@ -575,6 +580,7 @@ impl Pipeline {
             params.angular_momentum = 0.0;
         }
         let angular = params.angular_momentum > 0.0;
+        let confinement = params.vorticity_confinement > 0.0 && stages.contains(Stages::ADVECT);
         let parts = ws.dynamics_parts();
         let np = NeighborParams::from_params(&params, grid_layout.max_cells as u32);
         let bufs = NeighborBuffers::carve(grid_layout, parts.grid_u32, parts.grid_f32)?;
@@ -587,6 +593,7 @@ impl Pipeline {
         let mut col = || cols.next().expect("SAMPLE_COLUMNS columns");
         let (vx, vy, vz, weight) = (col(), col(), col(), col());
         let (ox, oy, oz, cx, cy, cz) = (col(), col(), col(), col(), col(), col());
+        let (qx, qy, qz, ex, ey, ez) = (col(), col(), col(), col(), col(), col());
         let count = &mut parts.sample_count[..n];
         {
             let view = foam.view();
@@ -597,6 +604,8 @@ impl Pipeline {
             let [mut ox, mut oy, mut oz, mut cx, mut cy, mut cz] =
                 [&mut *ox, &mut *oy, &mut *oz, &mut *cx, &mut *cy, &mut *cz]
                     .map(|c| chunks.split(c).into_iter());
+            let [mut qx, mut qy, mut qz] =
+                [&mut *qx, &mut *qy, &mut *qz].map(|c| chunks.split(c).into_iter());
             let mut counts = chunks.split(&mut *count).into_iter();
             let mut jobs: [Job<SampleJob, SampleStats>; MAX_CHUNKS] = core::array::from_fn(|_| {
                 let angular_out = AngularMut {
@@ -609,7 +618,8 @@ impl Pipeline {
                         vel: [take(&mut vx), take(&mut vy), take(&mut vz)],
                         count: take(&mut counts),
                         weight: take(&mut w),
-                        vorticity: None,
+                        vorticity: confinement
+                            .then(|| [take(&mut qx), take(&mut qy), take(&mut qz)]),
                         angular: angular.then_some(angular_out),
                     },
                 })
@@ -689,8 +699,34 @@ impl Pipeline {
                 Some(crate::curvature::curvature(camera, &params, &maps, parts.curvature)?);
             timer.lap(runner, st, Timed::Curvature);
         }
-        // f_vc needs η = ∇|ω|, which no stage provides yet.
-        params.vorticity_confinement = 0.0;
+        let confinement = confinement && params.vorticity_confinement > 0.0;
+        if confinement {
+            let view = foam.view();
+            let [mut px, mut py, mut pz] =
+                [view.x, view.y, view.z].map(|c| chunks.shared(c).into_iter());
+            let mut kinds = chunks.shared(view.kind).into_iter();
+            let [mut ex_, mut ey_, mut ez_] =
+                [&mut *ex, &mut *ey, &mut *ez].map(|c| chunks.split(c).into_iter());
+            type EtaJob<'a> = ([&'a [f32]; 3], &'a [u8], [&'a mut [f32]; 3]);
+            let mut jobs: [Job<EtaJob, SampleStats>; MAX_CHUNKS] = core::array::from_fn(|_| {
+                Job::new((
+                    [take(&mut px), take(&mut py), take(&mut pz)],
+                    take(&mut kinds),
+                    [take(&mut ex_), take(&mut ey_), take(&mut ez_)],
+                ))
+            });
+            let g = &grid;
+            let eta = run_jobs(
+                runner,
+                &mut jobs[..chunks.used],
+                |(p, k, [x, y, z])| g.vorticity_gradient(*p, Some(k), [x, y, z]),
+                SampleStats::merge,
+            )?;
+            st.samples = st.samples.map(|s| s.merge(eta));
+            timer.lap(runner, st, Timed::Vorticity);
+        } else {
+            params.vorticity_confinement = 0.0;
+        }
         let maps = parts.maps;
         let shape = curvature_force.then_some(SurfaceShape {
             curvature: &*parts.curvature.curvature,
@@ -702,15 +738,19 @@ impl Pipeline {
         });
         let [mut wx, mut wy, mut wz] = water_vel.map(|c| chunks.shared(c).into_iter());
         let [mut ax, mut ay, mut az] = [&*ox, &*oy, &*oz].map(|c| chunks.shared(c).into_iter());
+        let [mut qx, mut qy, mut qz, mut ex, mut ey, mut ez] =
+            [&*qx, &*qy, &*qz, &*ex, &*ey, &*ez].map(|c| chunks.shared(c).into_iter());
         let mut foam_chunks = split_foam(foam.live_mut(), &chunks);
         let mut jobs: [Job<AdvectJob, AdvectStats>; MAX_CHUNKS] = core::array::from_fn(|_| {
             let water_vel = [take(&mut wx), take(&mut wy), take(&mut wz)];
             let omega = [take(&mut ax), take(&mut ay), take(&mut az)];
+            let vorticity = [take(&mut qx), take(&mut qy), take(&mut qz)];
+            let eta = [take(&mut ex), take(&mut ey), take(&mut ez)];
             Job::new(AdvectJob {
                 input: AdvectInput {
                     water_vel,
-                    vorticity: None,
-                    vorticity_gradient: None,
+                    vorticity: confinement.then_some(vorticity),
+                    vorticity_gradient: confinement.then_some(eta),
                     angular_velocity: angular.then_some(omega),
                     maps,
                     shape,
@@ -733,8 +773,8 @@ impl Pipeline {
 }
 
 /// f32 columns per foam particle of the workspace's water samples: velocity (3), kernel weight,
-/// angular velocity ω_L (3) and centre offset (3).
-pub(crate) const SAMPLE_COLUMNS: usize = 10;
+/// angular velocity ω_L (3), centre offset (3), vorticity ω (3) and η = ∇|ω| (3).
+pub(crate) const SAMPLE_COLUMNS: usize = 16;
 
 /// Laps of the runner's clock.
 struct Timer(Option<u64>);

@@ -296,3 +296,14 @@ fn rejected_input_leaves_the_workspace_untouched() {
     let bad = Params { density_max: -1.0, ..params() };
     assert!(matches!(pipe.set_params(bad), Err(Error::InvalidParam { name: "density_max", .. })));
 }
+
+#[test]
+fn vorticity_confinement_reaches_the_wave_foam() {
+    let (with, stats) = run_with(&mut Serial, 12, params());
+    let (without, _) = run_with(&mut Serial, 12, Params { vorticity_confinement: 0.0, ..params() });
+    assert!(stats.iter().any(|s| s.ran.contains(Stages::WAVE_CORRECTION)));
+    let first_wave =
+        stats.iter().position(|s| s.foam_by_kind[FoamKind::Wave as usize] > 0).unwrap();
+    assert_eq!(with[..first_wave], without[..first_wave], "no wave foam, no force");
+    assert_ne!(with.last(), without.last(), "f_vc = ε_vc·h_k·(N × ω) moves the wave foam");
+}

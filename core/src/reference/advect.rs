@@ -47,8 +47,9 @@ pub fn advect<R: Real>(
                 {
                     let om = [0, 1, 2].map(|a| f(om[a][i]));
                     let eta = [0, 1, 2].map(|a| f(eta[a][i]));
-                    let len = (eta[0] * eta[0] + eta[1] * eta[1] + eta[2] * eta[2]).sqrt();
-                    let n = if len > z { eta.map(|c| c / len) } else { [z; 3] };
+                    let len = (eta[0] * eta[0] + eta[1] * eta[1] + eta[2] * eta[2]).sqrt()
+                        + k.eta_epsilon;
+                    let n = eta.map(|c| c / len);
                     let c = cross(n, om);
                     force = core::array::from_fn(|a| force[a] + k.confinement * c[a]);
                 }
