@@ -59,6 +59,9 @@ pub enum Error {
         /// What differs.
         what: &'static str,
     },
+    /// A frame broke one of the invariants of [`crate::invariants`] (a froth bug, never bad
+    /// input); returned when they are checked (debug builds, `check-invariants` feature).
+    Invariant(crate::invariants::Violation),
 }
 
 impl fmt::Display for Error {
@@ -96,6 +99,7 @@ impl fmt::Display for Error {
             Error::WorkspaceMismatch { what } => {
                 write!(f, "workspace was laid out for a different {what}; rebuild it")
             }
+            Error::Invariant(v) => write!(f, "{v} (a froth bug: please report it)"),
         }
     }
 }

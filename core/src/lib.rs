@@ -64,6 +64,7 @@ pub mod curvature;
 pub mod error;
 pub mod foam;
 pub mod grid;
+pub mod invariants;
 mod lane;
 pub mod lifetime;
 pub mod neighbors;

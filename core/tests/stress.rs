@@ -2,7 +2,10 @@
 //! plane, w → 0, behind the camera, ±1e30 and f32::MAX, NaN and ±∞ in every column, negative
 //! and signed-zero magnitudes, zero and denormal radii, orthographic and extreme-fov cameras,
 //! a 1×1 px screen, grids too large, degenerate matrices, workspace carving and capacities,
-//! and long runs.
+//! and long runs; then whole frames through `Pipeline::step` with every stage on: adversarial
+//! cameras, world scales 1e-30..1e30, denormals, NaN and ±∞ in each water column, zero and
+//! huge radii, dt of 0, 1e-9 and 10, and 10⁶ particles on one node or coincident (10⁷ with
+//! `FROTH_SOAK=1`).
 //!
 //! Every frame here is checked for: no panic; every particle counted
 //! (input == kept + invalid + behind + degenerate + outside); the fast path bit-identical to
@@ -13,9 +16,10 @@ mod common;
 
 use common::*;
 use froth_core::reference::RefProjected;
+use froth_core::invariants::check_frame;
 use froth_core::{
-    AccelSource, Camera, Capacities, Error, Layout, ProjectStats, ProjectedMut, WaterView,
-    Workspace,
+    AccelSource, Camera, Capacities, Error, FrameStats, Layout, Params, Pipeline, ProjectStats,
+    ProjectedMut, WaterView, Workspace,
 };
 use glam::{Mat4, Vec3, Vec4};
 use proptest::prelude::*;
@@ -649,4 +653,265 @@ fn a_long_run_in_one_workspace_matches_fresh_frames() {
     }
     assert_eq!(total.input, total.kept + total.culled());
     assert!(total.kept > 1000 && total.culled() > 100, "{total:?}");
+}
+
+// ---------------------------------------------------------------------------------------------
+// Whole frames through `Pipeline::step` (issue 8 item 3): every stage on, the invariants of
+// `froth_core::invariants` checked after every frame.
+
+/// A blob of `n` water particles around `centre` (half-width `size`), with velocities of
+/// magnitude ~`speed` whose change since the previous frame is ~`speed`: foam is born.
+struct Blob {
+    cols: [Vec<f32>; 9],
+}
+
+impl Blob {
+    fn new(n: usize, centre: Vec3, size: f32, speed: f32) -> Self {
+        let mut seed = 0x9e37_79b9u32;
+        let mut next = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 17;
+            seed ^= seed << 5;
+            seed as f32 / u32::MAX as f32 - 0.5
+        };
+        let mut cols: [Vec<f32>; 9] = Default::default();
+        for _ in 0..n {
+            let v: [f32; 9] = core::array::from_fn(|k| match k {
+                0..3 => centre[k] + 2.0 * size * next(),
+                3..6 => speed * next(),
+                _ => -speed * next(),
+            });
+            cols.iter_mut().zip(v).for_each(|(c, v)| c.push(v));
+        }
+        Self { cols }
+    }
+
+    fn view(&self) -> WaterView<'_> {
+        let c = &self.cols;
+        let accel = AccelSource::PrevVelocity { vx: &c[6], vy: &c[7], vz: &c[8] };
+        WaterView::new([&c[0], &c[1], &c[2]], [&c[3], &c[4], &c[5]], accel).unwrap()
+    }
+}
+
+/// Runs `frames` frames of `water` through a fresh workspace with every stage on, checking the
+/// invariants after each; returns the stats. Panics with the violation's frame and index.
+fn run_pipeline(
+    camera: &Camera,
+    params: Params,
+    water: &WaterView,
+    dt: f32,
+    frames: usize,
+) -> froth_core::Result<Vec<FrameStats>> {
+    let caps = Capacities { water: water.len(), triangles: 4096, foam: 4096 };
+    let layout = Layout::new(camera.grid(), caps);
+    let mut block = vec![0u64; layout.bytes().div_ceil(8)];
+    let mut ws = Workspace::from_pod(layout, &mut block).unwrap();
+    let mut pipe = Pipeline::new(*camera, params)?;
+    let mut out = Vec::with_capacity(frames);
+    for _ in 0..frames {
+        let st = pipe.step(&mut ws, water, dt)?;
+        if let Err(v) = check_frame(&ws, &st) {
+            panic!("{v}");
+        }
+        if let Some(prev) = out.last() {
+            assert_eq!(st.foam_before, FrameStats::foam_after(prev));
+        }
+        out.push(st);
+    }
+    Ok(out)
+}
+
+fn look_at(eye: Vec3, target: Vec3, up: Vec3, fov: f32, near: f32, far: f32) -> Camera {
+    Camera::look_at_perspective(eye, target, up, fov, near, far, 96, 64, 2.0).unwrap()
+}
+
+fn foam_params() -> Params {
+    Params { lifetime_min: 0.05, lifetime_max: 0.2, ..Params::for_radius(0.05) }
+}
+
+#[test]
+fn adversarial_cameras_run_whole_frames_and_keep_the_invariants() {
+    let blob = Blob::new(400, Vec3::ZERO, 0.3, 1.0);
+    let ortho = Camera::new(
+        Mat4::look_at_rh(Vec3::new(0.0, 0.0, 5.0), Vec3::ZERO, Vec3::Y),
+        Mat4::orthographic_rh_gl(-1.0, 1.0, -0.7, 0.7, 0.1, 20.0),
+        96,
+        64,
+        2.0,
+    )
+    .unwrap();
+    let z5 = Vec3::new(0.0, 0.0, 5.0);
+    let cameras = [
+        ("near 1e-6", look_at(z5, Vec3::ZERO, Vec3::Y, 0.8, 1e-6, 20.0)),
+        ("far 1e9", look_at(z5, Vec3::ZERO, Vec3::Y, 0.8, 0.1, 1e9)),
+        ("near 1e-6, far 1e9", look_at(z5, Vec3::ZERO, Vec3::Y, 0.8, 1e-6, 1e9)),
+        // 1e-4 rad sees 5e-4 m at 5 m: the blob fills the screen with huge footprints.
+        ("fov 1e-4", look_at(z5, Vec3::ZERO, Vec3::Y, 1e-4, 0.1, 20.0)),
+        ("fov 179°", look_at(z5, Vec3::ZERO, Vec3::Y, 179f32.to_radians(), 0.1, 20.0)),
+        ("orthographic", ortho),
+        ("rolled 45°", look_at(z5, Vec3::ZERO, Vec3::new(1.0, 1.0, 0.0), 0.8, 0.1, 20.0)),
+        ("straight down", look_at(Vec3::new(0.0, 5.0, 0.0), Vec3::ZERO, Vec3::Z, 0.8, 0.1, 20.0)),
+    ];
+    for (name, cam) in cameras {
+        let stats = run_pipeline(&cam, foam_params(), &blob.view(), 1.0 / 60.0, 4).unwrap();
+        let kept = stats[0].project.kept;
+        assert!(kept > 0, "{name}: the blob is in view");
+        assert!(stats.iter().any(|s| s.emitted() > 0), "{name}: foam is born: {:?}", stats[0]);
+    }
+    // Looking straight down with up = Y has no view matrix: a typed error, not a NaN camera.
+    let down = Camera::look_at_perspective(
+        Vec3::new(0.0, 5.0, 0.0),
+        Vec3::ZERO,
+        Vec3::Y,
+        0.8,
+        0.1,
+        20.0,
+        96,
+        64,
+        2.0,
+    );
+    assert!(matches!(down, Err(Error::SingularCamera { .. })), "{down:?}");
+}
+
+#[test]
+fn magnitudes_from_1e_minus_30_to_1e30_are_typed_errors_or_keep_the_invariants() {
+    let mut ran = 0;
+    for e in (-30..=30).step_by(5) {
+        let s = 10f32.powi(e);
+        // The whole world scaled (scene, camera and radius) ...
+        let blob = Blob::new(200, Vec3::ZERO, 0.3 * s, s);
+        let cam = Camera::look_at_perspective(
+            Vec3::new(0.0, 0.0, 5.0 * s),
+            Vec3::ZERO,
+            Vec3::Y,
+            0.8,
+            0.1 * s,
+            20.0 * s,
+            96,
+            64,
+            2.0,
+        );
+        let params = Params { depth_jump: f32::MAX, ..Params::for_radius(0.05 * s) };
+        if let Ok(cam) = cam {
+            match run_pipeline(&cam, params, &blob.view(), 1.0 / 60.0, 3) {
+                Ok(_) => ran += 1,
+                Err(err) => assert!(matches!(err, Error::InvalidParam { .. }), "1e{e}: {err}"),
+            }
+        }
+        // ... and only the water speeds scaled, under a fixed camera: advection overflows.
+        let fast = Blob::new(200, Vec3::ZERO, 0.3, s);
+        let cam = look_at(Vec3::new(0.0, 0.0, 5.0), Vec3::ZERO, Vec3::Y, 0.8, 0.1, 20.0);
+        let stats = run_pipeline(&cam, foam_params(), &fast.view(), 1.0 / 60.0, 3).unwrap();
+        let p = stats[0].project;
+        // |Δv|² overflows f32 past ~1e19: those particles are counted as invalid.
+        assert_eq!(p.kept + p.invalid, 200, "speed 1e{e}: every particle is on screen: {p:?}");
+        assert!(e > 15 || p.kept == 200, "speed 1e{e}: {p:?}");
+    }
+    assert!(ran >= 5, "most scales run: {ran}");
+}
+
+#[test]
+fn denormals_in_every_column_keep_the_invariants() {
+    let cam = look_at(Vec3::new(0.0, 0.0, 5.0), Vec3::ZERO, Vec3::Y, 0.8, 0.1, 20.0);
+    let tiny = f32::MIN_POSITIVE / 8.0;
+    assert!(tiny > 0.0 && !tiny.is_normal());
+    for c in 0..9 {
+        let mut blob = Blob::new(200, Vec3::ZERO, 0.3, 1.0);
+        for (i, v) in blob.cols[c].iter_mut().enumerate() {
+            *v = if i % 2 == 0 { tiny } else { -tiny };
+        }
+        let stats = run_pipeline(&cam, foam_params(), &blob.view(), 1.0 / 60.0, 3).unwrap();
+        assert_eq!(stats[0].project.invalid, 0, "column {c}: denormals are valid numbers");
+    }
+    // Denormal magnitudes, radius and time step: valid, nothing foams.
+    let mut blob = Blob::new(200, Vec3::ZERO, 0.3, tiny);
+    blob.cols[6..].iter_mut().for_each(|c| c.fill(0.0));
+    let params = Params::for_radius(tiny);
+    match run_pipeline(&cam, params, &blob.view(), tiny, 3) {
+        Ok(stats) => assert!(stats.iter().all(|s| s.emitted() == 0)),
+        Err(err) => assert!(matches!(err, Error::InvalidParam { .. }), "{err}"),
+    }
+}
+
+#[test]
+fn nan_and_infinity_in_each_water_column_are_counted_and_never_reach_the_foam() {
+    let cam = look_at(Vec3::new(0.0, 0.0, 5.0), Vec3::ZERO, Vec3::Y, 0.8, 0.1, 20.0);
+    for c in 0..9 {
+        for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+            let mut blob = Blob::new(300, Vec3::ZERO, 0.3, 1.0);
+            let poisoned = blob.cols[c].iter_mut().step_by(3).map(|v| *v = bad).count();
+            let stats = run_pipeline(&cam, foam_params(), &blob.view(), 1.0 / 60.0, 3).unwrap();
+            let p = stats[0].project;
+            assert_eq!(p.invalid, poisoned, "column {c} = {bad}: {p:?}");
+            assert_eq!(p.kept, 300 - poisoned, "column {c} = {bad}: {p:?}");
+            assert!(stats.iter().any(|s| s.emitted() > 0), "column {c} = {bad}: the rest foams");
+        }
+    }
+}
+
+#[test]
+fn zero_and_huge_radii_and_extreme_time_steps() {
+    let cam = look_at(Vec3::new(0.0, 0.0, 5.0), Vec3::ZERO, Vec3::Y, 0.8, 0.1, 20.0);
+    let blob = Blob::new(300, Vec3::ZERO, 0.3, 1.0);
+    let err = run_pipeline(&cam, Params::for_radius(0.0), &blob.view(), 0.01, 1).unwrap_err();
+    assert!(matches!(err, Error::InvalidParam { name: "particle_radius", .. }), "{err}");
+    // A footprint larger than the screen, and one the size of the world.
+    for r in [10.0, 1e30] {
+        let params = Params { depth_jump: f32::MAX, ..Params::for_radius(r) };
+        match run_pipeline(&cam, params, &blob.view(), 1.0 / 60.0, 3) {
+            Ok(stats) => assert_eq!(stats[0].project.input, 300),
+            Err(err) => assert!(matches!(err, Error::InvalidParam { .. }), "r = {r}: {err}"),
+        }
+    }
+    for dt in [0.0, 1e-9, 10.0] {
+        let stats = run_pipeline(&cam, foam_params(), &blob.view(), dt, 4).unwrap();
+        let advected = stats.iter().filter_map(|s| s.advect).collect::<Vec<_>>();
+        assert!(!advected.is_empty(), "dt = {dt}: foam was advected");
+        assert!(advected.iter().all(|a| a.dt_clamped == (dt > foam_params().max_dt)), "dt = {dt}");
+        if dt == 0.0 {
+            assert!(stats.iter().all(|s| s.died() == 0), "nothing ages in zero time");
+        }
+        if dt == 10.0 {
+            assert!(stats.iter().any(|s| s.died() > 0), "lifetimes under 10 s end");
+        }
+    }
+}
+
+/// `n` particles inside one pixel of the screen centre, at distinct depths along the ray, and
+/// `coincident` more at exactly one point with one velocity.
+fn pile(n: usize, coincident: usize) -> Blob {
+    let mut blob = Blob::new(n, Vec3::ZERO, 0.0, 1.0);
+    for (i, z) in blob.cols[2].iter_mut().enumerate() {
+        *z = -(i as f32) / n as f32;
+    }
+    let one = Blob::new(1, Vec3::new(0.1, 0.1, 0.0), 0.0, 1.0);
+    for (c, col) in blob.cols.iter_mut().enumerate() {
+        col.extend(std::iter::repeat_n(one.cols[c][0], coincident));
+    }
+    blob
+}
+
+fn piles_keep_the_invariants(n: usize) {
+    let cam = look_at(Vec3::new(0.0, 0.0, 5.0), Vec3::ZERO, Vec3::Y, 0.8, 0.1, 20.0);
+    let params = Params { particle_radius: 1e-4, ..foam_params() };
+    for (on_node, coincident) in [(n, 0), (0, n), (n / 2, n / 2)] {
+        let blob = pile(on_node, coincident);
+        let stats = run_pipeline(&cam, params, &blob.view(), 1.0 / 60.0, 2).unwrap();
+        let (p, s) = (stats[0].project, stats[0].splat);
+        assert_eq!(p.kept, n, "{on_node} on one node, {coincident} coincident: {p:?}");
+        assert!(s.node_writes <= s.node_hits && s.tiles_occupied <= 2, "{s:?}");
+    }
+}
+
+#[test]
+fn a_million_particles_on_one_node_or_coincident() {
+    piles_keep_the_invariants(1_000_000);
+}
+
+/// The issue's 10⁷ (about 1.5 GB): behind `FROTH_SOAK=1`.
+#[test]
+fn ten_million_particles_on_one_node_or_coincident_under_froth_soak() {
+    if std::env::var_os("FROTH_SOAK").is_some_and(|v| v == "1") {
+        piles_keep_the_invariants(10_000_000);
+    }
 }
