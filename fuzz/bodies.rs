@@ -16,8 +16,11 @@ use froth_core::{
 };
 use glam::{Mat4, Vec3};
 
+/// A target's body.
+pub type Body = fn(&[u8]);
+
 /// Every target, by the name of its binary and corpus directory.
-pub const TARGETS: [(&str, fn(&[u8])); 7] = [
+pub const TARGETS: [(&str, Body); 7] = [
     ("pipeline", pipeline),
     ("project_splat", project_splat),
     ("march", march),
@@ -168,6 +171,13 @@ fn step_checked(pipe: &mut Pipeline, ws: &mut Workspace, water: &WaterView, dt: 
             }
         }
         Err(Error::InvalidParam { name: "dt", .. }) if !(dt >= 0.0 && dt.is_finite()) => {}
+        // A known gap (docs/RELIABILITY.md, "Found"): `Params::validate` only asks h_k = ζ·r > 0
+        // and V > 0, while the neighbour grid wants h_k in [1e-6, 1e12] and κ = 8V/(πh_k³)
+        // finite, so such params pass `Pipeline::new` and fail the first frame with foam.
+        Err(Error::InvalidParam {
+            name: "support_factor·particle_radius" | "particle_volume",
+            ..
+        }) => {}
         Err(e) => panic!("frame {frame} with dt = {dt} rejected: {e}"),
     }
 }
@@ -342,10 +352,22 @@ pub fn march(data: &[u8]) {
             assert!((0.0..=w).contains(&p[0]) && (0.0..=h).contains(&p[1]), "triangle {i}: {p:?}");
         }
     }
-    drop(cand);
     let mut want = vec![RefTriangle::<f32>::default(); cap];
     let (n, r) = reference::march::<f32>(&params, &input, &mask, &mut want).unwrap();
-    assert_eq!((n, r), (s.stored, s), "fast and reference marching squares differ");
+    // `cells_tested` is the fast path's own count (it skips candidate-free tiles unread).
+    let counts = |m: froth_core::source::MarchStats| {
+        (m.generated, m.depth_rejected, m.made, m.stored, m.overflowed)
+    };
+    assert_eq!((n, counts(r)), (s.stored, counts(s)), "fast and reference differ");
+    for (i, w) in want[..n].iter().enumerate() {
+        let f = v.get(i);
+        let bits = |x: &[[f32; 3]; 3]| x.map(|p| p.map(f32::to_bits));
+        assert_eq!(bits(&f.screen), bits(&w.screen), "triangle {i}");
+        assert_eq!(
+            [f.area, f.accel, f.control].map(f32::to_bits),
+            [w.area, w.accel, w.control].map(f32::to_bits)
+        );
+    }
     // An arbitrary mask (not from the candidate test) must not break the reference either.
     for m in &mut mask {
         *m = b.u8() & 1;

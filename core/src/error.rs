@@ -60,7 +60,8 @@ pub enum Error {
         what: &'static str,
     },
     /// A frame broke one of the invariants of [`crate::invariants`] (a froth bug, never bad
-    /// input); returned when they are checked (debug builds, `check-invariants` feature).
+    /// input); returned when they are checked (debug builds, `check-invariants` feature). Unlike
+    /// the other variants it comes after the frame's work, which is then not to be trusted.
     Invariant(crate::invariants::Violation),
 }
 

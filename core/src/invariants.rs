@@ -143,9 +143,8 @@ pub fn check_frame(ws: &Workspace, st: &FrameStats) -> Result<(), Violation> {
     if foam.len() > cap {
         return Err(fail(Check::Capacity, At::Count, cap, foam.len() as f64));
     }
-    let kinds = foam.count_by_kind();
-    for k in 0..FoamKind::COUNT {
-        count(Check::KindCounts, kinds[k], st.foam_by_kind[k])?;
+    for (pool, stats) in foam.count_by_kind().into_iter().zip(st.foam_by_kind) {
+        count(Check::KindCounts, pool, stats)?;
     }
     // Emission adds at most what the pool can take, so the sum never underflows below.
     let expected = (st.foam_before + st.emitted()).checked_sub(st.died());
@@ -237,4 +236,147 @@ fn check_maps(ws: &Workspace, frame: u64) -> Result<(), Violation> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{AccelSource, Camera, Capacities, Layout, Params, Pipeline, WaterView};
+    use glam::Vec3;
+
+    /// A frame of 256 particles in front of the camera, all above δ: foam of every stage.
+    fn frame(block: &mut [u64]) -> (Layout, FrameStats) {
+        let cam = Camera::look_at_perspective(
+            Vec3::new(0.0, 0.0, 5.0),
+            Vec3::ZERO,
+            Vec3::Y,
+            0.8,
+            0.1,
+            20.0,
+            64,
+            48,
+            2.0,
+        )
+        .unwrap();
+        let coord = |i: usize, k: u32| ((i as u32 * k) % 97) as f32 / 97.0 - 0.5;
+        let pos: [[f32; 256]; 3] = core::array::from_fn(|a| {
+            core::array::from_fn(|i| coord(i, [31, 57, 83][a]) * [1.0, 1.0, 0.2][a])
+        });
+        let vel: [[f32; 256]; 3] =
+            core::array::from_fn(|a| core::array::from_fn(|i| coord(i, 11 + a as u32)));
+        let dv = [1.0f32; 256];
+        let water = WaterView::new(
+            [&pos[0], &pos[1], &pos[2]],
+            [&vel[0], &vel[1], &vel[2]],
+            AccelSource::Magnitude(&dv),
+        )
+        .unwrap();
+        let layout = Layout::new(cam.grid(), Capacities { water: 256, triangles: 512, foam: 512 });
+        let mut ws = Workspace::from_pod(layout, &mut block[..layout.bytes().div_ceil(8)]).unwrap();
+        let mut pipe = Pipeline::new(cam, Params::for_radius(0.05)).unwrap();
+        let st = pipe.step(&mut ws, &water, 1.0 / 60.0).unwrap();
+        (layout, st)
+    }
+
+    /// Runs `corrupt` on a copy of a good frame and returns the first violation.
+    fn violation(corrupt: impl FnOnce(&mut Workspace, &mut FrameStats)) -> Violation {
+        let mut block = [0u64; 24 * 1024];
+        let (layout, mut st) = frame(&mut block);
+        let mut ws = Workspace::resume(layout, bytemuck::cast_slice_mut(&mut block[..])).unwrap();
+        assert_eq!(check_frame(&ws, &st), Ok(()), "the frame is good before corruption");
+        assert!(ws.foam().len() > 8 && st.ran.contains(Stages::LIFETIME), "{st:?}");
+        corrupt(&mut ws, &mut st);
+        check_frame(&ws, &st).unwrap_err()
+    }
+
+    fn foam_case(corrupt: impl FnOnce(crate::foam::FoamColumns)) -> Violation {
+        violation(|ws, _| corrupt(ws.dynamics_parts().foam.live_mut()))
+    }
+
+    #[test]
+    fn every_particle_check_names_the_particle() {
+        let v = foam_case(|c| c.vy[3] = f32::NAN);
+        assert_eq!(
+            (v.check, v.at, v.index, v.frame),
+            (Check::FoamFinite("vy"), At::Particle, 3, 1)
+        );
+        assert_eq!(foam_case(|c| c.kind[2] = 7).check, Check::FoamKind);
+        assert_eq!(foam_case(|c| c.life[1] = 0.0).index, 1);
+        assert_eq!(foam_case(|c| c.age[4] = -1e-30).check, Check::FoamAge);
+        let v = foam_case(|c| c.id[6] = c.id[5]);
+        assert_eq!((v.check, v.index), (Check::FoamIdOrder, 6));
+        assert_eq!(foam_case(|c| c.id.swap(0, 1)).check, Check::FoamIdOrder);
+    }
+
+    #[test]
+    fn ids_may_wrap_around_but_not_span_more_than_2_pow_32() {
+        let mut block = [0u64; 24 * 1024];
+        let (layout, st) = frame(&mut block);
+        let mut ws = Workspace::resume(layout, bytemuck::cast_slice_mut(&mut block[..])).unwrap();
+        let c = ws.dynamics_parts().foam.live_mut();
+        let n = c.id.len() as u32;
+        for (k, id) in c.id.iter_mut().enumerate() {
+            *id = (k as u32).wrapping_sub(n / 2);
+        }
+        assert_eq!(check_frame(&ws, &st), Ok(()));
+        let c = ws.dynamics_parts().foam.live_mut();
+        c.id[1] = c.id[0].wrapping_sub(1);
+        assert_eq!(check_frame(&ws, &st).unwrap_err().check, Check::FoamIdOrder);
+    }
+
+    #[test]
+    fn every_count_check_fires() {
+        let v = violation(|_, st| st.foam_before += 1);
+        assert_eq!((v.check, v.at), (Check::Balance, At::Count));
+        assert_eq!(violation(|_, st| st.foam_by_kind[0] += 1).check, Check::KindCounts);
+        assert_eq!(violation(|_, st| st.skipped = st.ran).check, Check::Stages);
+        assert_eq!(violation(|_, st| st.project.kept += 1).check, Check::ProjectCounts);
+        let emit = violation(|_, st| st.sources.as_mut().unwrap().emit.requested += 1);
+        assert_eq!(emit.check, Check::EmitCounts);
+        let march = violation(|_, st| st.sources.as_mut().unwrap().march.made += 1);
+        assert_eq!(march.check, Check::MarchCounts);
+    }
+
+    #[test]
+    fn every_map_check_names_the_node() {
+        let covered = |ws: &Workspace| ws.maps().depth.iter().position(|z| z.is_finite()).unwrap();
+        let empty = |ws: &Workspace| ws.maps().depth.iter().position(|z| !z.is_finite()).unwrap();
+        let map = |pick: fn(&Workspace) -> usize, f: fn(&mut crate::MapsMut, usize)| {
+            violation(|ws, _| {
+                let k = pick(ws);
+                f(&mut ws.parts_mut().maps, k);
+            })
+        };
+        let v = map(covered, |m, k| m.depth[k] = f32::NAN);
+        assert_eq!((v.check, v.at), (Check::Depth, At::Node));
+        assert_eq!(map(covered, |m, k| m.depth[k] = f32::NEG_INFINITY).check, Check::Depth);
+        assert_eq!(map(covered, |m, k| m.accel[k] = -1.0).check, Check::Accel);
+        assert_eq!(map(covered, |m, k| m.vel_z[k] = f32::INFINITY).check, Check::Velocity);
+        assert_eq!(map(empty, |m, k| m.accel[k] = 1.0).check, Check::Accel);
+        assert_eq!(map(empty, |m, k| m.vel_x[k] = 1.0).check, Check::Velocity);
+        let v = map(covered, |m, _| m.tiles.fill(0));
+        assert_eq!(v.check, Check::Occupancy);
+    }
+
+    #[test]
+    fn the_message_names_check_frame_and_index() {
+        use core::fmt::Write;
+        struct Buf([u8; 256], usize);
+        impl Write for Buf {
+            fn write_str(&mut self, s: &str) -> fmt::Result {
+                let end = self.1 + s.len();
+                self.0.get_mut(self.1..end).ok_or(fmt::Error)?.copy_from_slice(s.as_bytes());
+                self.1 = end;
+                Ok(())
+            }
+        }
+        let mut b = Buf([0; 256], 0);
+        write!(b, "{}", foam_case(|c| c.x[5] = f32::INFINITY)).unwrap();
+        let msg = core::str::from_utf8(&b.0[..b.1]).unwrap();
+        assert_eq!(
+            msg,
+            "frame 1: invariant `foam column finite` violated in column `x` at foam particle 5 \
+             (value inf)"
+        );
+    }
 }

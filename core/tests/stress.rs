@@ -15,8 +15,8 @@
 mod common;
 
 use common::*;
-use froth_core::reference::RefProjected;
 use froth_core::invariants::check_frame;
+use froth_core::reference::RefProjected;
 use froth_core::{
     AccelSource, Camera, Capacities, Error, FrameStats, Layout, Params, Pipeline, ProjectStats,
     ProjectedMut, WaterView, Workspace,
@@ -913,5 +913,20 @@ fn a_million_particles_on_one_node_or_coincident() {
 fn ten_million_particles_on_one_node_or_coincident_under_froth_soak() {
     if std::env::var_os("FROTH_SOAK").is_some_and(|v| v == "1") {
         piles_keep_the_invariants(10_000_000);
+    }
+}
+
+/// Found by the `pipeline` fuzz target: `Params::validate` asks only h_k = ζ·r > 0 (and V > 0),
+/// while the neighbour grid of the first frame with foam asks h_k ∈ [1e-6, 1e12] and κ finite
+/// (`NeighborParams::validate`), so a radius of 1e-26 (with the default V) passes `Pipeline::new` and the frame fails
+/// half-way, after the sources wrote foam. Ignored until params.rs checks the same range.
+#[test]
+#[ignore = "Params::validate does not bound kernel_support·particle_radius (params.rs)"]
+fn params_the_neighbour_grid_rejects_are_rejected_by_pipeline_new() {
+    let cam = look_at(Vec3::new(0.0, 0.0, 5.0), Vec3::ZERO, Vec3::Y, 0.8, 0.1, 20.0);
+    let d = Params::for_radius(0.05);
+    for p in [Params { particle_radius: 1e-26, ..d }, Params { kernel_support: 1e14, ..d }] {
+        let h = p.kernel_support * p.particle_radius;
+        assert!(matches!(Pipeline::new(cam, p), Err(Error::InvalidParam { .. })), "h_k = {h}");
     }
 }

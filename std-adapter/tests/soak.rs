@@ -89,11 +89,8 @@ impl Sample {
 
 #[test]
 fn the_built_in_scene_soaks_with_invariants_constant_memory_and_stationary_foam() {
-    let frames: u32 = if std::env::var_os("FROTH_SOAK").is_some_and(|v| v == "1") {
-        100_000
-    } else {
-        2_000
-    };
+    let frames: u32 =
+        if std::env::var_os("FROTH_SOAK").is_some_and(|v| v == "1") { 100_000 } else { 2_000 };
     let scene = Scene::try_new(SceneConfig { particles: 6_000, ..SceneConfig::default() }).unwrap();
     let camera = scene.default_camera(160, 90, 2.0).unwrap();
     // Short lifetimes (the pool turns over every second, so the run reaches its steady state
