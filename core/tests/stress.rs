@@ -877,12 +877,12 @@ fn zero_and_huge_radii_and_extreme_time_steps() {
     }
 }
 
-/// `n` particles inside one pixel of the screen centre, at distinct depths along the ray, and
-/// `coincident` more at exactly one point with one velocity.
+/// `n` particles on the node at the screen centre, at distinct depths within 1 mm along the
+/// ray (one neighbour cell), and `coincident` more at exactly one point with one velocity.
 fn pile(n: usize, coincident: usize) -> Blob {
     let mut blob = Blob::new(n, Vec3::ZERO, 0.0, 1.0);
     for (i, z) in blob.cols[2].iter_mut().enumerate() {
-        *z = -(i as f32) / n as f32;
+        *z = -1e-3 * i as f32 / n as f32;
     }
     let one = Blob::new(1, Vec3::new(0.1, 0.1, 0.0), 0.0, 1.0);
     for (c, col) in blob.cols.iter_mut().enumerate() {
@@ -893,13 +893,16 @@ fn pile(n: usize, coincident: usize) -> Blob {
 
 fn piles_keep_the_invariants(n: usize) {
     let cam = look_at(Vec3::new(0.0, 0.0, 5.0), Vec3::ZERO, Vec3::Y, 0.8, 0.1, 20.0);
-    let params = Params { particle_radius: 1e-4, ..foam_params() };
     for (on_node, coincident) in [(n, 0), (0, n), (n / 2, n / 2)] {
         let blob = pile(on_node, coincident);
-        let stats = run_pipeline(&cam, params, &blob.view(), 1.0 / 60.0, 2).unwrap();
+        let stats = run_pipeline(&cam, foam_params(), &blob.view(), 1.0 / 60.0, 2).unwrap();
         let (p, s) = (stats[0].project, stats[0].splat);
         assert_eq!(p.kept, n, "{on_node} on one node, {coincident} coincident: {p:?}");
         assert!(s.node_writes <= s.node_hits && s.tiles_occupied <= 2, "{s:?}");
+        // Foam is born in the pile and samples the one neighbour cell that holds all of it.
+        let sampled = stats[1].samples.expect("foam samples the water");
+        assert!(stats[0].emitted() > 0 && stats[1].grid.is_some(), "{:?}", stats[0]);
+        assert!(sampled.candidates >= n, "{sampled:?}");
     }
 }
 
@@ -908,7 +911,7 @@ fn a_million_particles_on_one_node_or_coincident() {
     piles_keep_the_invariants(1_000_000);
 }
 
-/// The 10⁷ (about 1.5 GB): behind `FROTH_SOAK=1`.
+/// The 10⁷ (about 0.9 GB): behind `FROTH_SOAK=1`.
 #[test]
 fn ten_million_particles_on_one_node_or_coincident_under_froth_soak() {
     if std::env::var_os("FROTH_SOAK").is_some_and(|v| v == "1") {
