@@ -146,7 +146,7 @@ pub fn check_frame(ws: &Workspace, st: &FrameStats) -> Result<(), Violation> {
     for (pool, stats) in foam.count_by_kind().into_iter().zip(st.foam_by_kind) {
         count(Check::KindCounts, pool, stats)?;
     }
-    // Emission adds at most what the pool can take, so the sum never underflows below.
+    // The density stage (METHOD §10) will also subtract the foam it removes here.
     let expected = (st.foam_before + st.emitted()).checked_sub(st.died());
     count(Check::Balance, expected.unwrap_or(usize::MAX), foam.len())?;
     if let Some(s) = st.sources {
