@@ -206,6 +206,11 @@ pub fn pipeline(data: &[u8]) {
     let n = (b.u8() as usize).min(b.left() / 4);
     let caps = Capacities { water: n, triangles: b.u8() as usize * 4, foam: b.u8() as usize * 4 };
     let layout = Layout::new(camera.grid(), caps);
+    // A spacing of 1/128 px is a valid grid of 65 M nodes, and its workspace 2.3 GB: more
+    // than a fuzzer's memory, not a bug.
+    if layout.bytes() > 64 << 20 {
+        return;
+    }
     let mut block = vec![0u64; layout.bytes().div_ceil(8)];
     let mut ws = Workspace::from_pod(layout, &mut block).expect("a block of layout.bytes()");
     // Raw floats reach the culling paths; bytes around the dam-break target reach the sources.
