@@ -8,6 +8,7 @@
 use froth::config::Config;
 use froth::io::{self, Format, FrameInfo, ParticleFrame};
 use froth_core::invariants::check_frame;
+use froth_core::pipeline::check_params;
 use froth_core::reference::{self, RefTriangle};
 use froth_core::source::{CandidateMut, SourceInput, TRIANGLE_F32_COLUMNS, TrianglesMut};
 use froth_core::{
@@ -171,13 +172,6 @@ fn step_checked(pipe: &mut Pipeline, ws: &mut Workspace, water: &WaterView, dt: 
             }
         }
         Err(Error::InvalidParam { name: "dt", .. }) if !(dt >= 0.0 && dt.is_finite()) => {}
-        // A known gap (docs/RELIABILITY.md, "Found"): `Params::validate` only asks h_k = ζ·r > 0
-        // and V > 0, while the neighbour grid wants h_k in [1e-6, 1e12] and κ = 8V/(πh_k³)
-        // finite, so such params pass `Pipeline::new` and fail the first frame with foam.
-        Err(Error::InvalidParam {
-            name: "support_factor·particle_radius" | "particle_volume",
-            ..
-        }) => {}
         Err(e) => panic!("frame {frame} with dt = {dt} rejected: {e}"),
     }
 }
@@ -199,7 +193,7 @@ pub fn pipeline(data: &[u8]) {
     }
     let pipe = Pipeline::new(camera, params);
     let Ok(pipe) = pipe else {
-        assert!(params.validate().is_err(), "Pipeline::new rejected valid params");
+        assert!(check_params(&params).is_err(), "Pipeline::new rejected valid params");
         return;
     };
     let mut pipe = pipe.with_stages(stages(b.u16()));

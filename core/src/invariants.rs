@@ -74,7 +74,7 @@ impl Check {
             Check::FoamIdOrder => "foam ids strictly increasing (unique)",
             Check::Capacity => "alive <= capacity",
             Check::KindCounts => "foam_by_kind matches the pool",
-            Check::Balance => "foam_before + emitted - died = alive",
+            Check::Balance => "foam_before + emitted - removed - died = alive",
             Check::EmitCounts => "requested = emitted + dropped",
             Check::MarchCounts => "generated = rejected + made, made = stored + overflowed",
             Check::ProjectCounts => "input = kept + culled",
@@ -146,8 +146,7 @@ pub fn check_frame(ws: &Workspace, st: &FrameStats) -> Result<(), Violation> {
     for (pool, stats) in foam.count_by_kind().into_iter().zip(st.foam_by_kind) {
         count(Check::KindCounts, pool, stats)?;
     }
-    // The density stage (METHOD §10) will also subtract the foam it removes here.
-    let expected = (st.foam_before + st.emitted()).checked_sub(st.died());
+    let expected = (st.foam_before + st.emitted()).checked_sub(st.died() + st.removed());
     count(Check::Balance, expected.unwrap_or(usize::MAX), foam.len())?;
     if let Some(s) = st.sources {
         count(Check::EmitCounts, s.emit.requested, s.emit.emitted + s.emit.dropped())?;

@@ -332,9 +332,9 @@ pub struct Pipeline {
 
 impl Pipeline {
     /// A pipeline with every stage on, foam allowed everywhere and frame number 1. Errors with
-    /// [`Error::InvalidParam`] when `params` does not validate.
+    /// [`Error::InvalidParam`] when `params` does not validate (see [`check_params`]).
     pub fn new(camera: Camera, params: Params) -> Result<Self> {
-        params.validate()?;
+        check_params(&params)?;
         Ok(Self { camera, params, stages: Stages::ALL, domain: Domain::EVERYWHERE, frame: 1 })
     }
 
@@ -370,7 +370,7 @@ impl Pipeline {
 
     /// Replaces the parameters after validating them.
     pub fn set_params(&mut self, params: Params) -> Result<()> {
-        params.validate()?;
+        check_params(&params)?;
         self.params = params;
         Ok(())
     }
@@ -463,6 +463,9 @@ impl Pipeline {
             st.ran = st.ran.with(Stages::CURVATURE);
         }
         st.foam_by_kind = ws.foam().count_by_kind();
+        // A typed error, not a panic: a host built with panic = "abort" can drop the frame.
+        #[cfg(any(debug_assertions, feature = "check-invariants"))]
+        crate::invariants::check_frame(ws, &st).map_err(Error::Invariant)?;
         self.frame += 1;
         Ok(st)
     }
@@ -775,6 +778,13 @@ impl Pipeline {
 /// f32 columns per foam particle of the workspace's water samples: velocity (3), kernel weight,
 /// angular velocity ω_L (3), centre offset (3), vorticity ω (3) and η = ∇|ω| (3).
 pub(crate) const SAMPLE_COLUMNS: usize = 16;
+
+/// [`Params::validate`] and the neighbour grid's own limits on h_k and its kernel constants
+/// ([`NeighborParams::validate`]), so a frame with foam cannot fail half-way on them.
+pub fn check_params(params: &Params) -> Result<()> {
+    params.validate()?;
+    NeighborParams::from_params(params, 1).validate()
+}
 
 /// Laps of the runner's clock.
 struct Timer(Option<u64>);

@@ -807,7 +807,9 @@ fn magnitudes_from_1e_minus_30_to_1e30_are_typed_errors_or_keep_the_invariants()
         assert_eq!(p.kept + p.invalid, 200, "speed 1e{e}: every particle is on screen: {p:?}");
         assert!(e > 15 || p.kept == 200, "speed 1e{e}: {p:?}");
     }
-    assert!(ran >= 5, "most scales run: {ran}");
+    // h_k = 0.2·s must lie in the neighbour grid's [1e-6, 1e12]: s = 1e-5 … 1e10 run, the
+    // rest are rejected by `Pipeline::new` with a typed error.
+    assert_eq!(ran, 4, "scales that run");
 }
 
 #[test]
@@ -919,12 +921,12 @@ fn ten_million_particles_on_one_node_or_coincident_under_froth_soak() {
     }
 }
 
-/// Found by the `pipeline` fuzz target: `Params::validate` asks only h_k = ζ·r > 0 (and V > 0),
-/// while the neighbour grid of the first frame with foam asks h_k ∈ [1e-6, 1e12] and κ finite
-/// (`NeighborParams::validate`), so a radius of 1e-26 (with the default V) passes `Pipeline::new` and the frame fails
-/// half-way, after the sources wrote foam. Ignored until params.rs checks the same range.
+/// Found by the `pipeline` fuzz target: `Params::validate` asked only h_k = ζ·r > 0 (and
+/// V > 0), while the neighbour grid of the first frame with foam asks h_k ∈ [1e-6, 1e12] and
+/// κ finite (`NeighborParams::validate`), so a radius of 1e-26 passed `Pipeline::new` and the
+/// frame failed half-way, after the sources wrote foam. `Pipeline::new` now runs the grid's
+/// check too.
 #[test]
-#[ignore = "Params::validate does not bound kernel_support·particle_radius (params.rs)"]
 fn params_the_neighbour_grid_rejects_are_rejected_by_pipeline_new() {
     let cam = look_at(Vec3::new(0.0, 0.0, 5.0), Vec3::ZERO, Vec3::Y, 0.8, 0.1, 20.0);
     let d = Params::for_radius(0.05);

@@ -7,11 +7,10 @@
 //!
 //! A counting global allocator wraps the system one, as in tests/alloc.rs; it needs the
 //! allocator interface's `unsafe`. The binary holds a single test, so no other test allocates
-//! meanwhile. Steps after warm-up are not allocation-free over long runs: rayon's
-//! `ThreadPool::install` from outside the pool pushes a job onto crossbeam's injector queue,
-//! which allocates a new 1,520-byte block (and frees the old one) every 63 jobs, about once
-//! every 16 frames here; and the banded splat's bins grow when a band first holds more
-//! particles than ever before. So this test bounds the live bytes (the memory) instead, and
+//! meanwhile. Steps after warm-up are not allocation-free over long runs: each step enters
+//! rayon's pool once, and crossbeam's injector queue allocates a new 1,520-byte block (and
+//! frees the old one) every 63 entries, once per 63 frames; and the banded splat's bins grow
+//! when a band first holds more particles than ever before. So this test bounds the live bytes (the memory) instead, and
 //! prints the allocation count.
 
 use froth::scene::{Scene, SceneConfig};
