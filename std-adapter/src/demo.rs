@@ -2,6 +2,7 @@
 
 use crate::error::{Error, Result};
 use crate::picture;
+use crate::render::{self, RenderOptions};
 use crate::report::{RunSummary, StatsCsv};
 use crate::scene::{Scene, SceneConfig};
 use crate::sim::FoamSim;
@@ -66,9 +67,9 @@ pub const DEMO_FOAM: usize = 1 << 20;
 
 /// Runs the built-in scene for `opts.frames` frames through [`FoamSim`] (every stage of
 /// METHOD §0 on `opts.threads` threads) and writes into `opts.out`: one `stats.csv` row per
-/// frame; every `picture_every` frames `depth_NNNN.png` (the foam drawn over the depth map),
-/// `accel_NNNN.png` and `sources_NNNN.png` (candidates, coloured by curvature when the frame
-/// computed it); every `foam_every` frames the live foam as `foam_NNNN.ply`; and at the end
+/// frame; every `picture_every` frames `foam_NNNN.png` (the water and the foam from the camera,
+/// [`render::foam_picture`]), `depth_NNNN.png`, `accel_NNNN.png` and `sources_NNNN.png`
+/// (candidates, coloured by curvature when the frame computed it); every `foam_every` frames the live foam as `foam_NNNN.ply`; and at the end
 /// `summary.txt`. `on_frame` sees each frame's stats (the CLI prints them and advances its
 /// progress bar).
 pub fn run_demo(opts: &DemoOptions, mut on_frame: impl FnMut(&FrameStats)) -> Result<DemoSummary> {
@@ -87,6 +88,7 @@ pub fn run_demo(opts: &DemoOptions, mut on_frame: impl FnMut(&FrameStats)) -> Re
     let mut csv = StatsCsv::create(&opts.out.join("stats.csv"), &[])?;
     let mut water = WaterFrame::default();
     let mut summary = DemoSummary::default();
+    let render_opts = RenderOptions::default();
     summary.run.workspace_bytes = sim.workspace_bytes();
     summary.run.threads = sim.runner().threads();
     for frame in 1..=opts.frames {
@@ -98,13 +100,13 @@ pub fn run_demo(opts: &DemoOptions, mut on_frame: impl FnMut(&FrameStats)) -> Re
         let ws = sim.workspace();
         if every(opts.picture_every) {
             let maps = ws.maps();
-            let mut depth = picture::depth_image(&maps);
-            picture::overlay_foam(&mut depth, &camera, &ws.foam());
+            let foam = render::foam_picture(&camera, &params, &maps, &ws.foam(), &render_opts)?;
             let kappa_ref = 1.0 / (4.0 * params.particle_radius);
             let curvature = stats.curvature.is_some().then(|| ws.curvature());
             let sources_img = picture::sources_image(&maps, &ws.candidates(), curvature, kappa_ref);
             for (name, img) in [
-                ("depth", depth),
+                ("foam", foam),
+                ("depth", picture::depth_image(&maps)),
                 ("accel", picture::accel_image(&maps, params.accel_threshold)),
                 ("sources", sources_img),
             ] {

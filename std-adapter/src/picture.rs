@@ -1,8 +1,8 @@
 //! Pictures of the screen maps as PNG (readable colour maps, row 0 of the grid at the bottom
 //! of the image, as yp grows upward in METHOD eq. 2).
 
+use froth_core::Maps;
 use froth_core::source::Candidates;
-use froth_core::{Camera, FoamKind, FoamView, Maps};
 use std::fmt;
 use std::io;
 use std::path::Path;
@@ -211,34 +211,6 @@ pub fn sources_image(
         (true, Some(h)) => DIVERGING.at(0.5 + 0.5 * h[n] / kappa_ref),
         (true, None) => [249, 140, 10],
     })
-}
-
-/// Colour of a foam particle of `kind` in the pictures: wave foam white, surface foam cyan,
-/// spray yellow.
-pub fn foam_colour(kind: u8) -> [u8; 3] {
-    match kind {
-        k if k == FoamKind::Wave as u8 => [255, 255, 255],
-        k if k == FoamKind::Surface as u8 => [120, 230, 255],
-        _ => [255, 230, 80],
-    }
-}
-
-/// Draws every foam particle as one pixel of its kind's colour onto `img`, a picture of the
-/// node grid (one pixel per node, row 0 at the bottom). Returns how many landed on the image.
-pub fn overlay_foam(img: &mut Image, camera: &Camera, foam: &FoamView) -> usize {
-    let h = camera.grid().spacing;
-    let mut drawn = 0;
-    for k in 0..foam.len() {
-        let Some(s) = camera.project_point(glam::Vec3::new(foam.x[k], foam.y[k], foam.z[k])) else {
-            continue;
-        };
-        let (i, j) = ((s.x / h).round(), (s.y / h).round());
-        if i >= 0.0 && j >= 0.0 && (i as usize) < img.width && (j as usize) < img.height {
-            img.put(i as usize, img.height - 1 - j as usize, foam_colour(foam.kind[k]));
-            drawn += 1;
-        }
-    }
-    drawn
 }
 
 #[cfg(test)]

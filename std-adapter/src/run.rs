@@ -5,7 +5,7 @@
 use crate::config::Config;
 use crate::error::{Error, Result};
 use crate::io::{Fade, FoamFormat, FramePattern, FrameRange, Sequence, write_foam};
-use crate::picture;
+use crate::render::{self, RenderOptions};
 use crate::report::{RunSummary, StatsCsv};
 use crate::sim::FoamSim;
 use froth_core::FrameStats;
@@ -75,6 +75,7 @@ pub fn run(
         .with_domain(config.domain());
     let mut csv = StatsCsv::create(&opts.out.join("stats.csv"), &["input_frame", "unmatched"])?;
     let fade = Fade::from_params(&params);
+    let render_opts = RenderOptions::default();
     let mut report = RunReport::default();
     report.run.workspace_bytes = sim.workspace_bytes();
     report.run.threads = sim.runner().threads();
@@ -96,8 +97,7 @@ pub fn run(
         report.unmatched += unmatched as u64;
         let ws = sim.workspace();
         if every(opts.picture_every) {
-            let mut img = picture::depth_image(&ws.maps());
-            picture::overlay_foam(&mut img, &camera, &ws.foam());
+            let img = render::foam_picture(&camera, &params, &ws.maps(), &ws.foam(), &render_opts)?;
             let path = opts.out.join(format!("foam_{number:04}.png"));
             img.write_png(&path).map_err(|e| Error::io(&path, e))?;
             report.pictures += 1;

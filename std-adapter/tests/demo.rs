@@ -20,7 +20,7 @@ fn demo_writes_pictures_foam_and_stats() {
     };
     let mut reports = Vec::new();
     let summary = run_demo(&opts, |r| reports.push(*r)).unwrap();
-    assert_eq!((summary.run.frames, summary.pictures, summary.foam_files), (3, 6, 2));
+    assert_eq!((summary.run.frames, summary.pictures, summary.foam_files), (3, 8, 2));
     assert_eq!(reports.len(), 3);
     assert!(reports.iter().all(|r| r.project.kept > 10_000 && r.emitted() > 0));
     assert_eq!(summary.run.emitted, reports.iter().map(|r| r.emitted() as u64).sum::<u64>());
@@ -35,10 +35,15 @@ fn demo_writes_pictures_foam_and_stats() {
     let csv = std::fs::read_to_string(out.join("stats.csv")).unwrap();
     assert_eq!(csv.lines().count(), 4, "header and one row per frame");
     for frame in [1, 3] {
-        for name in ["depth", "accel", "sources"] {
+        for (name, size) in [
+            ("foam", (320, 180)),
+            ("depth", (161, 91)),
+            ("accel", (161, 91)),
+            ("sources", (161, 91)),
+        ] {
             let f = std::fs::File::open(out.join(format!("{name}_{frame:04}.png"))).unwrap();
             let info = png::Decoder::new(std::io::BufReader::new(f)).read_info().unwrap();
-            assert_eq!((info.info().width, info.info().height), (161, 91), "{name}");
+            assert_eq!((info.info().width, info.info().height), size, "{name}");
         }
         let ply = std::fs::read(out.join(format!("foam_{frame:04}.ply"))).unwrap();
         let alive = reports[frame - 1].foam_after();
