@@ -1,5 +1,5 @@
 //! Runs the built-in scene for 60 frames on a 960×540 screen and writes the last frame's water
-//! and live foam (`froth::render::foam_picture`, default options) to `docs/foam_frame.png`, or
+//! and live foam (`froth::render::foam_picture`, default options) to `foam_frame.png`, or
 //! to the path given as the first argument:
 //!
 //! ```sh
@@ -15,7 +15,7 @@ use std::time::Instant;
 
 fn main() -> froth::Result<()> {
     let out =
-        std::env::args().nth(1).map_or_else(|| PathBuf::from("docs/foam_frame.png"), PathBuf::from);
+        std::env::args().nth(1).map_or_else(|| PathBuf::from("foam_frame.png"), PathBuf::from);
     let scene = Scene::try_new(SceneConfig::default())?;
     let c = scene.config();
     let params = Params::for_radius(c.particle_radius());

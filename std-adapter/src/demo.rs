@@ -29,22 +29,25 @@ pub struct DemoOptions {
     pub threads: usize,
     /// Write pictures every k-th frame (0: none).
     pub picture_every: u32,
-    /// Write the live foam as PLY every k-th frame (0: none). A full pool of 2²⁰ is 41 MiB a file.
+    /// Write the live foam as PLY every k-th frame (0: none); 41 bytes per particle.
     pub foam_every: u32,
+    /// Most foam particles alive (the pool). The cost of the foam stages grows with it.
+    pub foam_capacity: usize,
 }
 
 impl Default for DemoOptions {
     fn default() -> Self {
         Self {
             out: PathBuf::from("out"),
-            frames: 60,
+            frames: 120,
             particles: SceneConfig::default().particles,
             width: 1920,
             height: 1080,
             spacing: 2.0,
             threads: 0,
-            picture_every: 1,
-            foam_every: 10,
+            picture_every: 10,
+            foam_every: 20,
+            foam_capacity: DEMO_FOAM,
         }
     }
 }
@@ -62,8 +65,9 @@ pub struct DemoSummary {
 
 /// Triangles the demo's workspace holds per frame.
 pub const DEMO_TRIANGLES: usize = 1 << 19;
-/// Foam particles the demo's workspace holds.
-pub const DEMO_FOAM: usize = 1 << 20;
+/// Foam particles the demo's workspace holds by default: 2¹⁸, enough that the density stage,
+/// not the pool, bounds the visible foam on most frames, and small enough for a two-minute run.
+pub const DEMO_FOAM: usize = 1 << 18;
 
 /// Runs the built-in scene for `opts.frames` frames through [`FoamSim`] (every stage of
 /// METHOD §0 on `opts.threads` threads) and writes into `opts.out`: one `stats.csv` row per
@@ -81,7 +85,8 @@ pub fn run_demo(opts: &DemoOptions, mut on_frame: impl FnMut(&FrameStats)) -> Re
         Scene::try_new(SceneConfig { particles: opts.particles, ..SceneConfig::default() })?;
     let params = Params::for_radius(scene.config().particle_radius());
     let camera = scene.default_camera(opts.width, opts.height, opts.spacing)?;
-    let caps = Capacities { water: opts.particles, triangles: DEMO_TRIANGLES, foam: DEMO_FOAM };
+    let caps =
+        Capacities { water: opts.particles, triangles: DEMO_TRIANGLES, foam: opts.foam_capacity };
     let mut sim =
         FoamSim::new(camera, params, caps, opts.threads)?.with_domain(scene.config().foam_domain());
     let dt = scene.config().frame_dt;

@@ -43,11 +43,14 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         threads: usize,
         /// Write pictures every k-th frame (0: none).
-        #[arg(long, default_value_t = 1)]
+        #[arg(long, default_value_t = DemoOptions::default().picture_every)]
         picture_every: u32,
-        /// Write the live foam as PLY every k-th frame (0: none; a full pool of 2²⁰ is 41 MiB).
-        #[arg(long, default_value_t = 10)]
+        /// Write the live foam as PLY every k-th frame (0: none; 41 bytes per particle).
+        #[arg(long, default_value_t = DemoOptions::default().foam_every)]
         foam_every: u32,
+        /// Most foam particles alive.
+        #[arg(long, default_value_t = DemoOptions::default().foam_capacity)]
+        foam_capacity: usize,
         /// Print no per-frame lines.
         #[arg(long)]
         quiet: bool,
@@ -118,9 +121,11 @@ fn main() -> ExitCode {
             threads,
             picture_every,
             foam_every,
+            foam_capacity,
             quiet,
         } => {
             let opts = DemoOptions {
+                foam_capacity,
                 out,
                 frames,
                 particles,

@@ -17,6 +17,7 @@ fn demo_writes_pictures_foam_and_stats() {
         threads: 2,
         picture_every: 2,
         foam_every: 2,
+        foam_capacity: 1 << 16,
     };
     let mut reports = Vec::new();
     let summary = run_demo(&opts, |r| reports.push(*r)).unwrap();
