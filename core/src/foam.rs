@@ -193,6 +193,23 @@ impl FoamView<'_> {
         }
         n
     }
+
+    /// FNV-1a over the bytes of every live column in a fixed order: equal for bit-identical
+    /// foam, so runs (thread counts, builds, machines) can be compared by one number.
+    pub fn fingerprint(&self) -> u64 {
+        let mut h = 0xcbf2_9ce4_8422_2325u64;
+        let mut eat = |bytes: &[u8]| {
+            for &b in bytes {
+                h = (h ^ b as u64).wrapping_mul(0x100_0000_01b3);
+            }
+        };
+        for c in [self.x, self.y, self.z, self.vx, self.vy, self.vz, self.life, self.age] {
+            eat(bytemuck::cast_slice(c));
+        }
+        eat(self.kind);
+        eat(bytemuck::cast_slice(self.id));
+        h
+    }
 }
 
 /// The fixed-capacity foam pool over caller-provided columns (see the module docs).

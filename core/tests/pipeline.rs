@@ -107,23 +107,6 @@ impl Runner for Reversed {
     }
 }
 
-/// FNV-1a over every live foam column.
-fn foam_hash(ws: &Workspace) -> u64 {
-    let f = ws.foam();
-    let mut h = 0xcbf2_9ce4_8422_2325u64;
-    let mut eat = |bytes: &[u8]| {
-        for &b in bytes {
-            h = (h ^ b as u64).wrapping_mul(0x100_0000_01b3);
-        }
-    };
-    for c in [f.x, f.y, f.z, f.vx, f.vy, f.vz, f.life, f.age] {
-        eat(bytemuck::cast_slice(c));
-    }
-    eat(f.kind);
-    eat(bytemuck::cast_slice(f.id));
-    h
-}
-
 fn run<R: Runner>(runner: &mut R, frames: u32) -> (Vec<u64>, Vec<FrameStats>) {
     run_with(runner, frames, params())
 }
@@ -140,7 +123,7 @@ fn run_with<R: Runner>(runner: &mut R, frames: u32, params: Params) -> (Vec<u64>
         wave.frame(f, 0.05);
         let frame = Frame { water: wave.view(), dt: 1.0 / 60.0, control: None };
         stats.push(pipe.step_with(runner, &mut ws, &frame).unwrap());
-        hashes.push(foam_hash(&ws));
+        hashes.push(ws.foam().fingerprint());
     }
     (hashes, stats)
 }
@@ -232,7 +215,7 @@ fn a_stage_turned_off_does_not_run() {
         // A first frame with every stage on gives foam to work on.
         wave.frame(1, 0.05);
         pipe.step(&mut ws, &wave.view(), 0.01).unwrap();
-        let before = foam_hash(&ws);
+        let before = ws.foam().fingerprint();
         assert!(!ws.foam().is_empty());
         let mut pipe = pipe.with_stages(Stages::ALL.without(off).without(Stages::SOURCES));
         wave.frame(2, 0.05);
@@ -249,7 +232,7 @@ fn a_stage_turned_off_does_not_run() {
             _ => assert!(s.sources.is_none() && s.emitted() == 0),
         }
         if off == Stages::SOURCES {
-            assert_ne!(foam_hash(&ws), before, "the rest still runs");
+            assert_ne!(ws.foam().fingerprint(), before, "the rest still runs");
         }
     }
     // With classification, advection and lifetime all off the foam does not change at all.
@@ -257,10 +240,10 @@ fn a_stage_turned_off_does_not_run() {
     let mut pipe = Pipeline::new(camera(), params()).unwrap();
     wave.frame(1, 0.05);
     pipe.step(&mut ws, &wave.view(), 0.01).unwrap();
-    let before = foam_hash(&ws);
+    let before = ws.foam().fingerprint();
     let mut frozen = pipe.with_stages(Stages::CURVATURE);
     let s = frozen.step(&mut ws, &wave.view(), 0.01).unwrap();
-    assert_eq!(foam_hash(&ws), before);
+    assert_eq!(ws.foam().fingerprint(), before);
     assert!(s.grid.is_none(), "nobody reads the neighbour grid: it is not built");
 }
 
@@ -272,7 +255,7 @@ fn rejected_input_leaves_the_workspace_untouched() {
     let mut ws = Workspace::from_pod(layout, &mut mem).unwrap();
     let mut pipe = Pipeline::new(camera(), params()).unwrap();
     pipe.step(&mut ws, &wave.view(), 0.01).unwrap();
-    let before = foam_hash(&ws);
+    let before = ws.foam().fingerprint();
     for dt in [f32::NAN, -0.01, f32::INFINITY] {
         let err = pipe.step(&mut ws, &wave.view(), dt).unwrap_err();
         assert!(matches!(err, Error::InvalidParam { name: "dt", .. }), "{err:?}");
@@ -291,7 +274,7 @@ fn rejected_input_leaves_the_workspace_untouched() {
     .unwrap();
     pipe.set_camera(other);
     assert!(matches!(pipe.step(&mut ws, &wave.view(), 0.01), Err(Error::WorkspaceMismatch { .. })));
-    assert_eq!(foam_hash(&ws), before);
+    assert_eq!(ws.foam().fingerprint(), before);
     assert_eq!(pipe.frame(), 2, "rejected frames do not count");
     let bad = Params { density_max: -1.0, ..params() };
     assert!(matches!(pipe.set_params(bad), Err(Error::InvalidParam { name: "density_max", .. })));

@@ -3,24 +3,7 @@
 
 use froth::scene::{Scene, SceneConfig};
 use froth::{FoamSim, WaterFrame};
-use froth_core::{Capacities, FrameStats, Params, Workspace};
-
-/// FNV-1a over every live foam column.
-fn foam_hash(ws: &Workspace) -> u64 {
-    let f = ws.foam();
-    let mut h = 0xcbf2_9ce4_8422_2325u64;
-    let mut eat = |bytes: &[u8]| {
-        for &b in bytes {
-            h = (h ^ b as u64).wrapping_mul(0x100_0000_01b3);
-        }
-    };
-    for c in [f.x, f.y, f.z, f.vx, f.vy, f.vz, f.life, f.age] {
-        eat(bytemuck::cast_slice(c));
-    }
-    eat(f.kind);
-    eat(bytemuck::cast_slice(f.id));
-    h
-}
+use froth_core::{Capacities, FrameStats, Params};
 
 /// Hash of the foam after each of `frames` frames, and the frame stats without their times.
 fn run(threads: usize, frames: u32) -> (Vec<u64>, Vec<FrameStats>) {
@@ -37,7 +20,7 @@ fn run(threads: usize, frames: u32) -> (Vec<u64>, Vec<FrameStats>) {
         let mut s = sim.step(&water.view().unwrap(), scene.config().frame_dt).unwrap();
         s.times_ns = Default::default();
         stats.push(s);
-        hashes.push(foam_hash(&sim.workspace()));
+        hashes.push(sim.workspace().foam().fingerprint());
     }
     (hashes, stats)
 }
