@@ -258,11 +258,14 @@ fn run(config: Option<PathBuf>, opts: &RunOptions, quiet: bool) -> ExitCode {
     match result {
         Ok(r) => {
             println!(
-                "{} foam files and {} pictures in {}; {} particles without a partner in the previous frame\n\n{}",
+                "{} foam files and {} pictures in {}; {} particles without a partner in the previous frame; \
+                 read+match {:.2} ms/frame, write {:.2} ms/frame\n\n{}",
                 r.foam_files,
                 r.pictures,
                 opts.out.display(),
                 r.unmatched,
+                r.read_ns as f64 * 1e-6 / r.run.frames.max(1) as f64,
+                r.write_ns as f64 * 1e-6 / r.run.frames.max(1) as f64,
                 r.run.text()
             );
             ExitCode::SUCCESS

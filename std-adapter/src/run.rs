@@ -10,6 +10,7 @@ use crate::report::{RunSummary, StatsCsv};
 use crate::sim::FoamSim;
 use froth_core::FrameStats;
 use std::path::PathBuf;
+use std::time::Instant;
 
 /// Settings of `froth run` beyond the [`Config`].
 #[derive(Clone, Debug)]
@@ -53,6 +54,10 @@ pub struct RunReport {
     pub pictures: usize,
     /// Particles without a partner in the previous frame, summed over frames.
     pub unmatched: u64,
+    /// Wall time reading the frames and matching ids, ns.
+    pub read_ns: u64,
+    /// Wall time writing foam files and pictures, ns.
+    pub write_ns: u64,
     /// Counts and stage times (also in `summary.txt`).
     pub run: RunSummary,
 }
@@ -81,7 +86,10 @@ pub fn run(
     report.run.threads = sim.runner().threads();
     let dt = seq.dt();
     let mut k = 0u32;
-    while let Some(frame) = seq.next_frame()? {
+    loop {
+        let t0 = Instant::now();
+        let Some(frame) = seq.next_frame()? else { break };
+        report.read_ns += t0.elapsed().as_nanos() as u64;
         let every = |n: u32| n > 0 && k.is_multiple_of(n);
         let view = frame.view()?;
         let stats = sim.step(&view, dt).map_err(|e| match e {
@@ -96,6 +104,7 @@ pub fn run(
         report.run.add(&stats);
         report.unmatched += unmatched as u64;
         let ws = sim.workspace();
+        let t0 = Instant::now();
         if every(opts.picture_every) {
             let img = render::foam_picture(&camera, &params, &ws.maps(), &ws.foam(), &render_opts)?;
             let path = opts.out.join(format!("foam_{number:04}.png"));
@@ -107,10 +116,20 @@ pub fn run(
             write_foam(&path, opts.format, &ws.foam(), fade)?;
             report.foam_files += 1;
         }
+        report.write_ns += t0.elapsed().as_nanos() as u64;
         on_frame(&RunFrame { number, stats, unmatched });
         k += 1;
     }
     csv.finish()?;
-    report.run.write(&opts.out.join("summary.txt"))?;
+    let per = |ns: u64| ns as f64 * 1e-6 / report.run.frames.max(1) as f64;
+    let io = format!(
+        "\nms per frame outside the pipeline\n  {:<15} {:8.3}\n  {:<15} {:8.3}\n",
+        "read+match",
+        per(report.read_ns),
+        "write",
+        per(report.write_ns)
+    );
+    let summary = opts.out.join("summary.txt");
+    std::fs::write(&summary, report.run.text() + &io).map_err(|e| Error::io(&summary, e))?;
     Ok(report)
 }

@@ -101,3 +101,59 @@ fn a_missing_frame_is_an_error_unless_skipped_and_oversized_frames_name_their_fi
     std::fs::remove_dir_all(&src).unwrap();
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// Frames 1–50 with δ = 0.5 m/s per frame, above free fall's g·Δt ≈ 0.2, so foam marks
+/// impacts: new foam near the right wall (x > 1.4; the tank's inside ends at x = 2) is born only
+/// once the water's front reaches the wall, and within a few frames of it. (The front gets
+/// there at frame 45 in these frames, not 15–20 as the data's README says; the collapsing
+/// column's front foams earlier, away from the wall.) Every foam value is finite and inside
+/// the tank plus a margin, and 1 and 2 threads give the same stats and foam files.
+#[test]
+fn the_dam_break_foams_where_and_when_the_water_hits_the_wall() {
+    let Some(dir) = dambreak() else { return };
+    let input = format!("{}/ParticleData_Fluid_#.bgeo", dir.display());
+    let mut c = config();
+    c.params.accel_threshold = 0.5;
+    let mut runs = vec![];
+    let mut at_wall = vec![];
+    for threads in [1, 2] {
+        let out = temp(&format!("wall-{threads}"));
+        let opts = RunOptions { threads, foam_every: 1, ..options(input.clone(), &out, 1, 50) };
+        let mut emitted = vec![];
+        run(&c, &opts, |f| emitted.push(f.stats.emitted())).unwrap();
+        let mut files = vec![];
+        let (mut foam, mut next_id) = (ParticleFrame::default(), 0);
+        at_wall.clear();
+        for k in 1..=50 {
+            let path = out.join(format!("foam_{k:04}.bgeo"));
+            files.push(std::fs::read(&path).unwrap());
+            read_frame(&path, &mut foam).unwrap();
+            let born = (0..foam.x.len()).filter(|&i| foam.id[i] >= next_id);
+            at_wall.push(born.filter(|&i| foam.x[i] > 1.4).count());
+            next_id = foam.id.iter().max().map_or(next_id, |m| next_id.max(m + 1));
+            for i in 0..foam.x.len() {
+                let p = [foam.x[i], foam.y[i], foam.z[i]];
+                let v = [foam.vx[i], foam.vy[i], foam.vz[i]];
+                assert!(p.iter().chain(&v).all(|c| c.is_finite()), "frame {k}: {p:?} {v:?}");
+                let inside =
+                    p[0].abs() <= 2.5 && (-0.5..=3.5).contains(&p[1]) && p[2].abs() <= 1.25;
+                assert!(inside, "frame {k}: foam at {p:?}, outside the tank plus 0.5 m");
+            }
+        }
+        std::fs::remove_dir_all(&out).unwrap();
+        runs.push((emitted, files));
+    }
+    assert!(runs[0] == runs[1], "1 and 2 threads give the same foam");
+    let mut water = ParticleFrame::default();
+    let front: Vec<f32> = (1..=50)
+        .map(|k| {
+            read_frame(&dir.join(format!("ParticleData_Fluid_{k}.bgeo")), &mut water).unwrap();
+            water.x.iter().copied().fold(f32::MIN, f32::max)
+        })
+        .collect();
+    let arrives = front.iter().position(|&x| x > 1.9).map(|i| i + 1).expect("the front arrives");
+    let first = at_wall.iter().position(|&n| n > 0).map(|i| i + 1).expect("the wall foams");
+    println!("front reaches the wall in frame {arrives}; foam born there per frame: {at_wall:?}");
+    assert!((arrives..=arrives + 3).contains(&first), "first foam at the wall in frame {first}");
+    assert!(at_wall[first - 1..].iter().sum::<usize>() > 1000, "the impact foams: {at_wall:?}");
+}
