@@ -1,5 +1,9 @@
 //! Shared pieces of the froth benchmarks and report binaries.
 
+pub mod dambreak;
+pub mod plot;
+pub mod stats;
+
 /// The build the numbers come from: SIMD width of `wide` as compiled, FMA, and force-scalar.
 pub fn build_name() -> String {
     let avx2 = cfg!(target_feature = "avx2");
