@@ -6,7 +6,6 @@ use crate::report::{RunSummary, StatsCsv};
 use crate::scene::{Scene, SceneConfig};
 use crate::sim::FoamSim;
 use crate::water::WaterFrame;
-use froth_core::lifetime::Domain;
 use froth_core::{Capacities, FrameStats, Params};
 use std::path::PathBuf;
 
@@ -29,7 +28,7 @@ pub struct DemoOptions {
     pub threads: usize,
     /// Write pictures every k-th frame (0: none).
     pub picture_every: u32,
-    /// Write the live foam as PLY every k-th frame (0: none). A full pool is 37 MiB a file.
+    /// Write the live foam as PLY every k-th frame (0: none). A full pool of 2²⁰ is 41 MiB a file.
     pub foam_every: u32,
 }
 
@@ -65,12 +64,6 @@ pub const DEMO_TRIANGLES: usize = 1 << 19;
 /// Foam particles the demo's workspace holds.
 pub const DEMO_FOAM: usize = 1 << 20;
 
-/// The box foam must stay in: the scene's water with a 1 m margin, up to 5 m above rest level.
-fn scene_domain(c: &SceneConfig) -> Domain {
-    let (hx, hz) = (0.5 * c.domain[0] + 1.0, 0.5 * c.domain[1] + 1.0);
-    Domain { min: [-hx, -c.depth - 1.0, -hz], max: [hx, 5.0, hz] }
-}
-
 /// Runs the built-in scene for `opts.frames` frames through [`FoamSim`] (every stage of
 /// METHOD §0 on `opts.threads` threads) and writes into `opts.out`: one `stats.csv` row per
 /// frame; every `picture_every` frames `depth_NNNN.png` (the foam drawn over the depth map),
@@ -89,9 +82,9 @@ pub fn run_demo(opts: &DemoOptions, mut on_frame: impl FnMut(&FrameStats)) -> Re
     let camera = scene.default_camera(opts.width, opts.height, opts.spacing)?;
     let caps = Capacities { water: opts.particles, triangles: DEMO_TRIANGLES, foam: DEMO_FOAM };
     let mut sim =
-        FoamSim::new(camera, params, caps, opts.threads)?.with_domain(scene_domain(scene.config()));
+        FoamSim::new(camera, params, caps, opts.threads)?.with_domain(scene.config().foam_domain());
     let dt = scene.config().frame_dt;
-    let mut csv = StatsCsv::create(&opts.out.join("stats.csv"))?;
+    let mut csv = StatsCsv::create(&opts.out.join("stats.csv"), &[])?;
     let mut water = WaterFrame::default();
     let mut summary = DemoSummary::default();
     summary.run.workspace_bytes = sim.workspace_bytes();
@@ -122,7 +115,8 @@ pub fn run_demo(opts: &DemoOptions, mut on_frame: impl FnMut(&FrameStats)) -> Re
         }
         if every(opts.foam_every) {
             let path = opts.out.join(format!("foam_{frame:04}.ply"));
-            crate::ply::write_foam(&path, &ws.foam())?;
+            let fade = crate::io::Fade::from_params(&params);
+            crate::io::write_foam(&path, crate::io::FoamFormat::Ply, &ws.foam(), fade)?;
             summary.foam_files += 1;
         }
         on_frame(&stats);

@@ -234,6 +234,13 @@ pub struct Populations {
 }
 
 impl SceneConfig {
+    /// The box foam must stay in (METHOD §11): the water with a 1 m margin, up to 5 m above
+    /// the rest level.
+    pub fn foam_domain(&self) -> froth_core::lifetime::Domain {
+        let (hx, hz) = (0.5 * self.domain[0] + 1.0, 0.5 * self.domain[1] + 1.0);
+        froth_core::lifetime::Domain { min: [-hx, -self.depth - 1.0, -hz], max: [hx, 5.0, hz] }
+    }
+
     /// How the particles split into slab, rollers and splash.
     pub fn populations(&self) -> Populations {
         let n = self.particles;
