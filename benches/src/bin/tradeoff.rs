@@ -22,6 +22,8 @@
 //! `cargo run --release -p froth-benches --bin tradeoff -- --out DIR [--quick | --full]`
 
 use clap::Parser;
+use froth::picture::{Image, psnr};
+use froth::render::{RenderOptions, foam_picture};
 use froth::scene::{Scene, SceneConfig};
 use froth::{FoamSim, WaterFrame};
 use froth_benches::plot::{self, Series, TradePoint};
@@ -82,14 +84,14 @@ impl Plan {
             return Self {
                 scene_particles: 30_000,
                 base: (1280, 720),
-                warm_up: 3,
-                measured: 3,
-                dambreak: (16, 22),
-                dambreak_warm_up: 3,
+                warm_up: 2,
+                measured: 2,
+                dambreak: (16, 20),
+                dambreak_warm_up: 2,
                 spacings: vec![1.0, 2.0, 4.0, 8.0],
                 screens: screens[..2].to_vec(),
-                substeps: vec![1, 2, 4],
-                densities: vec![],
+                substeps: vec![1, 2],
+                densities: vec![None, Some(1.0)],
                 water_counts: vec![10_000, 30_000, 100_000],
                 scaling_frames: (2, 2),
                 triad_bytes: 64 << 20,
@@ -103,18 +105,18 @@ impl Plan {
         Self {
             scene_particles: 200_000,
             base: (1920, 1080),
-            warm_up: 15,
-            measured: 10,
-            dambreak: (2, 50),
-            dambreak_warm_up: 9,
+            warm_up: 5,
+            measured: 4,
+            dambreak: (12, 30),
+            dambreak_warm_up: 6,
             spacings: vec![1.0, 2.0, 4.0, 8.0],
             screens,
-            substeps: vec![1, 2, 4, 8],
-            densities: vec![],
+            substeps: vec![1, 2, 4],
+            densities: vec![None, Some(8.0), Some(4.0), Some(2.0), Some(1.0)],
             water_counts,
-            scaling_frames: (3, 4),
+            scaling_frames: (2, 2),
             triad_bytes: 256 << 20,
-            foam_capacity: 1 << 21,
+            foam_capacity: 1 << 22,
         }
     }
 }
@@ -168,9 +170,14 @@ struct Setting {
 }
 
 impl Setting {
-    /// The knob's value as text.
+    /// The knob's value as text (with h when a yardstick moves it too).
     fn value(&self) -> String {
-        match self.knob {
+        let h = if self.spacing != 2.0 && !matches!(self.knob, Knob::Spacing | Knob::Path) {
+            format!(" h={}", self.spacing)
+        } else {
+            String::new()
+        };
+        let v = match self.knob {
             Knob::Default => "-".into(),
             Knob::Spacing => format!("h={}", self.spacing),
             Knob::Screen => format!("{}x{}", self.screen.0, self.screen.1),
@@ -178,7 +185,8 @@ impl Setting {
             Knob::Density => self.density.map_or("off".into(), |r| format!("rho_max={r}")),
             Knob::SubSteps => format!("k={}", self.substeps),
             Knob::Threads => format!("{}t", self.threads),
-        }
+        };
+        v + &h
     }
 
     fn label(&self) -> String {
@@ -343,14 +351,21 @@ fn spreads(v: &[Vec<f64>]) -> [Spread; Timed::COUNT] {
 /// Foam positions by id at the end of a fast run.
 type Positions = HashMap<u32, [f32; 3]>;
 
+/// What a fast run leaves for the errors that need a second run: the final foam positions by
+/// id and the foam-only picture of the last frame.
+struct FastEnd {
+    positions: Positions,
+    picture: Image,
+}
+
 /// Runs `s` on the fast path over every frame of `input`; compares the measured frames with
-/// `truth` when it has the same screen, and returns the final foam positions by id.
+/// `truth` when it has the same screen.
 fn run_fast(
     input: &Input,
     s: &Setting,
     truth: Option<&Truth>,
     foam_capacity: usize,
-) -> froth::Result<(Point, Positions)> {
+) -> froth::Result<(Point, FastEnd)> {
     let camera = (input.camera)(s.screen.0, s.screen.1, s.spacing)?;
     let water = input.frames.iter().map(WaterFrame::len).max().unwrap_or(0);
     let mut params = input.params;
@@ -406,10 +421,12 @@ fn run_fast(
             }
         }
     }
+    let params = *sim.pipeline().params();
     let ws = sim.workspace();
     let foam = ws.foam();
     let positions =
         (0..foam.len()).map(|i| (foam.id[i], [foam.x[i], foam.y[i], foam.z[i]])).collect();
+    let picture = foam_picture(&camera, &params, &ws.maps(), &foam, &RenderOptions::foam_only())?;
     let point = Point {
         input: input.name,
         setting: *s,
@@ -423,7 +440,7 @@ fn run_fast(
         dropped,
         errors: acc.errors(),
     };
-    Ok((point, positions))
+    Ok((point, FastEnd { positions, picture }))
 }
 
 /// Mean distance between the foam of `a` and `b` with the same id, over the ids in both.
@@ -607,8 +624,11 @@ fn settings(plan: &Plan, threads: usize) -> Vec<Setting> {
     v
 }
 
-/// Runs every setting of `input`: first the truth (`reference::<f64>`, h = 1), then the
-/// fast path with the most sub-steps (the drift's yardstick), then the rest.
+/// Runs every setting of `input`. First the yardsticks: the truth of the maps
+/// (`reference::<f64>`, h = 1), the truth of the foam picture (the fast path at h = 1 with the
+/// most sub-steps, the most accurate setting that runs every stage) and the truth of the drift
+/// (the fast path at the default h with the most sub-steps: the same emission, so the same
+/// ids); then the rest.
 fn sweep(
     plan: &Plan,
     input: &Input,
@@ -618,27 +638,36 @@ fn sweep(
     let list = settings(plan, threads);
     let d = list[0];
     let truth_setting = Setting { knob: Knob::Path, path: Engine::Ref64, spacing: 1.0, ..d };
-    let (truth_point, truth) = run_ref::<f64>(input, &truth_setting, None, plan.foam_capacity)?;
+    let (mut truth_point, truth) = run_ref::<f64>(input, &truth_setting, None, plan.foam_capacity)?;
     let truth = truth.expect("the truth run returns its frames");
-    let mut points = vec![truth_point];
-    points[0].errors = ErrAcc::default().errors();
+    truth_point.errors = ErrAcc::default().errors();
     let kmax = plan.substeps.iter().copied().max().unwrap_or(1);
+    let picture_setting = Setting { knob: Knob::SubSteps, spacing: 1.0, substeps: kmax, ..d };
+    let (mut picture_point, picture_end) =
+        run_fast(input, &picture_setting, Some(&truth), plan.foam_capacity)?;
+    picture_point.errors.psnr_db = Some(f64::INFINITY);
     let yard_setting = Setting { knob: Knob::SubSteps, substeps: kmax, ..d };
-    let (mut yard_point, yard) = run_fast(input, &yard_setting, Some(&truth), plan.foam_capacity)?;
-    let yard_dropped = yard_point.dropped;
-    yard_point.errors.drift_m = (yard_dropped == 0).then_some(0.0);
-    let mut pending = vec![yard_point];
-    for s in list.iter().filter(|s| **s != yard_setting) {
+    let mut points = vec![truth_point, picture_point];
+    let mut yard: Option<Positions> = None;
+    let mut rest = vec![yard_setting];
+    rest.extend(list.iter().copied().filter(|s| *s != yard_setting && *s != picture_setting));
+    for s in &rest {
         let p = match s.path {
             Engine::Fast => {
-                let (mut p, pos) = run_fast(input, s, Some(&truth), plan.foam_capacity)?;
+                let (mut p, end) = run_fast(input, s, Some(&truth), plan.foam_capacity)?;
+                if s.screen == d.screen {
+                    p.errors.psnr_db = psnr(&picture_end.picture, &end.picture).ok();
+                }
                 // Ids are emission order: equal only for the same emission and no thinning.
-                if s.spacing == d.spacing
-                    && s.screen == d.screen
-                    && p.dropped == 0
-                    && yard_dropped == 0
+                if *s == yard_setting {
+                    if p.dropped == 0 {
+                        p.errors.drift_m = Some(0.0);
+                        yard = Some(end.positions);
+                    }
+                } else if let (Some(y), true) =
+                    (&yard, s.spacing == d.spacing && s.screen == d.screen && p.dropped == 0)
                 {
-                    p.errors.drift_m = drift(&pos, &yard);
+                    p.errors.drift_m = drift(&end.positions, y);
                 }
                 p
             }
@@ -660,9 +689,8 @@ fn sweep(
                 p.dropped
             );
         }
-        pending.push(p);
+        points.push(p);
     }
-    points.append(&mut pending);
     Ok(points)
 }
 
