@@ -14,10 +14,14 @@
 //! depth-map RMS and max over nodes covered in both (a coarse node (i, j) is compared with the
 //! h = 1 node (i·h, j·h), the same pixel), candidate-mask IoU at those nodes, and the relative
 //! error of the foam count the sources request (eq. 9, before pool thinning), summed over the
-//! measured frames. Foam drift needs a foam run, which the reference has no driver for: it is
-//! the mean distance between same-id foam at the end of the run and the fast path with the
-//! most sub-steps at the same h and screen (ids are emission order, so only settings with the
-//! same emission are comparable).
+//! measured frames. The reference has no driver for the foam dynamics, so the two errors that
+//! need foam are measured against fast-path yardsticks: the foam-picture PSNR (METHOD §10
+//! step 6, `froth::render` foam-only pictures of the last frame) against the fast path at
+//! h = 1 with the most sub-steps, and the foam drift, the mean distance between same-id foam
+//! at the end of the run, against the fast path with the most sub-steps at the default h and
+//! screen (ids are emission order, so only settings with the same emission and no pool
+//! thinning are comparable). Times are the median and min–max over the measured frames of
+//! one run per point, after the warm-up frames in which the foam builds up.
 //!
 //! `cargo run --release -p froth-benches --bin tradeoff -- --out DIR [--quick | --full]`
 
@@ -376,7 +380,7 @@ fn run_fast(
         }
         None => Stages::ALL.without(Stages::DENSITY),
     };
-    let caps = Capacities { water, triangles: 1 << 20, foam: foam_capacity };
+    let caps = Capacities { water, triangles: TRIANGLES, foam: foam_capacity };
     let mut sim = FoamSim::new(camera, params, caps, s.threads)?;
     let truth = truth.filter(|t| t.screen == s.screen);
     let dt = input.dt / s.substeps as f32;
@@ -456,8 +460,10 @@ fn drift(a: &Positions, b: &Positions) -> Option<f64> {
     (n > 0).then(|| sum / n as f64)
 }
 
-/// Triangles room of the reference march.
-const REF_TRIANGLES: usize = 1 << 21;
+/// Triangle room of every run, fast and reference: enough for h = 1 at 1920×1080 (about
+/// 1.2 M triangles on the built-in scene), so no run thins its triangles and the emitted
+/// counts compare.
+const TRIANGLES: usize = 1 << 21;
 
 /// Runs `s` through `reference::<R>` projection, splat and the source stages on the measured
 /// frames of `input`; compares with `truth`, or returns the frames as the truth when `truth`
@@ -484,7 +490,7 @@ fn run_ref<R: Real>(
     let mut curv32 = vec![0.0f32; if use_curvature { nodes } else { 0 }];
     let tiles = vec![u64::MAX; grid.tile_words()];
     let mut mask = vec![0u8; nodes];
-    let mut tris = vec![RefTriangle::<R>::default(); REF_TRIANGLES];
+    let mut tris = vec![RefTriangle::<R>::default(); TRIANGLES];
     let foam0 = RefFoam {
         pos: [R::ZERO; 3],
         vel: [R::ZERO; 3],
@@ -566,7 +572,7 @@ fn run_ref<R: Real>(
     let r = std::mem::size_of::<R>();
     let bytes = water * std::mem::size_of::<RefProjected<R>>()
         + nodes * (5 * r + 5 * 4 + 1)
-        + REF_TRIANGLES * std::mem::size_of::<RefTriangle<R>>()
+        + TRIANGLES * std::mem::size_of::<RefTriangle<R>>()
         + foam_capacity * std::mem::size_of::<RefFoam<R>>();
     let point = Point {
         input: input.name,
@@ -857,7 +863,7 @@ fn scaling(plan: &Plan, threads: usize) -> froth::Result<Vec<ScalePoint>> {
             frames.push(w);
         }
         for t in [1, threads] {
-            let caps = Capacities { water: n, triangles: 1 << 20, foam: plan.foam_capacity };
+            let caps = Capacities { water: n, triangles: TRIANGLES, foam: plan.foam_capacity };
             let mut sim = FoamSim::new(camera, params, caps, t)?;
             let (mut fm, mut ps, mut kept, mut occ) = (Vec::new(), Vec::new(), 0, 0);
             for (i, w) in frames.iter().enumerate() {
@@ -1173,12 +1179,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         {
             let _ = writeln!(
                 report,
-                "- {}: default frame {:.2} ms on {threads} threads ({}): {:.0}× faster than 0.30 s (target ≥ 50×, < 6 ms: {}); foam-picture PSNR {} (target ≥ 40 dB)",
+                "- {}: default frame {:.2} ms on {threads} threads ({}) with up to {} foam alive: {:.2}× faster than 0.30 s (target ≥ 50×, < 6 ms: {}); its project+splat+curvature+sources alone {:.2} ms; foam-picture PSNR {} (target ≥ 40 dB)",
                 input.name,
                 d.frame_ms.median,
                 build_name(),
+                d.peak_foam,
                 300.0 / d.frame_ms.median,
                 if d.frame_ms.median < 6.0 { "met" } else { "not met" },
+                [Timed::ProjectSplat, Timed::Curvature, Timed::Sources]
+                    .iter()
+                    .map(|&t| d.stage_ms[t as usize].median)
+                    .sum::<f64>(),
                 cell(d.errors.psnr_db, |v| format!("{v:.1} dB"))
             );
         }
