@@ -65,6 +65,7 @@ pub mod density;
 pub mod error;
 pub mod foam;
 pub mod grid;
+pub mod invariants;
 mod lane;
 pub mod lifetime;
 pub mod neighbors;
