@@ -290,3 +290,19 @@ fn vorticity_confinement_reaches_the_wave_foam() {
     assert_eq!(with[..first_wave], without[..first_wave], "no wave foam, no force");
     assert_ne!(with.last(), without.last(), "f_vc = ε_vc·h_k·(N × ω) moves the wave foam");
 }
+
+/// The foam of a fixed 40-frame run, as one number. The fast path uses no fused multiply-add
+/// and the core takes its functions from libm, so the default (SSE2) and x86-64-v3 (AVX2)
+/// builds give the same bits. force-scalar differs within the neighbour stage's stated bound:
+/// f32x8 sums the water neighbours in eight interleaved partial sums, the scalar lane in one.
+/// CI runs all three builds. The value was recorded on x86-64; other targets run the test only
+/// when asked (`--ignored`), since their SIMD backends need not sum in the same order.
+const FOAM_AFTER_40_FRAMES: u64 =
+    if cfg!(feature = "force-scalar") { 0xffb4_ece6_685c_854c } else { 0xc6af_1302_046e_e749 };
+
+#[test]
+#[cfg_attr(not(target_arch = "x86_64"), ignore = "golden value recorded on x86-64")]
+fn every_build_gives_the_same_foam() {
+    let (hashes, _) = run(&mut Serial, 40);
+    assert_eq!(hashes[39], FOAM_AFTER_40_FRAMES, "{:#018x}", hashes[39]);
+}
