@@ -52,7 +52,7 @@ pub fn pareto_front(points: &[(f64, f64)]) -> Vec<bool> {
         .collect()
 }
 
-/// STREAM triad a[i] = b[i] + s·c[i] over three arrays of `bytes_per_array` bytes of f64 on the
+/// STREAM triad `a[i] = b[i] + s·c[i]` over three arrays of `bytes_per_array` bytes of f64 on the
 /// current rayon pool: the best of `reps` passes in GB/s (10⁹ bytes), counting 3 × 8 bytes
 /// per element (two reads and one write, as STREAM does; the write-allocate read is not
 /// counted).
