@@ -7,9 +7,12 @@
 //! - For 10⁵ and 10⁶ foam particles, the stages of a dynamics frame in the order
 //!   `Workspace::dynamics` runs them, each over a rayon pool of 1 or 2 threads, the foam range
 //!   cut into chunks of [`CHUNK`] points whose outputs are disjoint slices: `sample`
-//!   (velocity, count, weight, vorticity ω; the angular term is off by default), `classify`,
-//!   `eta` (η = ∇|ω| for the wave foam), `advect` (with the curvature force and the position
-//!   correction), and `all` (the four back to back, the grid prebuilt): ns per foam particle.
+//!   (velocity, count, weight, vorticity ω and η = ∇|ω|; the angular term is off by
+//!   default), `classify`, `advect` (with the curvature force and the position correction),
+//!   and `all` (the three back to back, the grid and its water vorticity prebuilt): ns per
+//!   foam particle.
+//! - `water_vorticity`: |ω_j| at every water particle, which η needs (1 or 2 threads; ns per
+//!   water particle).
 //! - `reference_f32`: `reference::sample_water::<f32>` (a brute force over every water
 //!   particle, so measured on [`REF_POINTS`] foam points), and `reference::classify::<f32>` +
 //!   `reference::advect::<f32>` over all the foam (one thread).
@@ -268,6 +271,17 @@ impl GridMem {
     }
 }
 
+/// |ω_j| of every water particle of `grid` into `omega` (len + PAD entries), in parallel.
+fn water_vorticity(grid: &NeighborGrid, omega: &mut [f32]) -> SampleStats {
+    let n = grid.len();
+    omega[n..].fill(0.0);
+    omega[..n]
+        .par_chunks_mut(CHUNK)
+        .enumerate()
+        .map(|(k, out)| grid.water_vorticity(k * CHUNK, out).expect("water vorticity"))
+        .reduce(SampleStats::default, SampleStats::merge)
+}
+
 /// The range `r` of three columns.
 fn cut<'a>(c: &'a [Vec<f32>; 3], r: &std::ops::Range<usize>) -> [&'a [f32]; 3] {
     c.each_ref().map(|c| &c[r.clone()])
@@ -279,17 +293,19 @@ fn ranges(n: usize) -> Vec<std::ops::Range<usize>> {
 }
 
 fn sample(grid: &NeighborGrid, pos: [&[f32]; 3], out: &mut Samples) -> SampleStats {
-    let Samples { vel, count, weight, vort, .. } = out;
+    let Samples { vel, count, weight, vort, eta } = out;
     let mut v = vel.each_mut().map(|c| c.chunks_mut(CHUNK));
     let mut w = vort.each_mut().map(|c| c.chunks_mut(CHUNK));
+    let mut e = eta.each_mut().map(|c| c.chunks_mut(CHUNK));
     let (mut c, mut wt) = (count.chunks_mut(CHUNK), weight.chunks_mut(CHUNK));
     let jobs: Vec<_> = ranges(pos[0].len())
         .into_iter()
         .map(|r| {
             let vel = v.each_mut().map(|c| c.next().expect("chunk"));
             let vorticity = Some(w.each_mut().map(|c| c.next().expect("chunk")));
+            let eta = Some(e.each_mut().map(|c| c.next().expect("chunk")));
             let (count, weight) = (c.next().expect("chunk"), wt.next().expect("chunk"));
-            (r, SamplesMut { vel, count, weight, vorticity, angular: None })
+            (r, SamplesMut { vel, count, weight, vorticity, eta, angular: None })
         })
         .collect();
     jobs.into_par_iter()
@@ -314,21 +330,6 @@ fn classify(s: &Setup, foam: &mut Foam, out: &Samples) -> usize {
             st.by_kind[FoamKind::Wave as usize]
         })
         .sum()
-}
-
-fn eta(grid: &NeighborGrid, foam: &Foam, out: &mut Samples) -> SampleStats {
-    let mut e = out.eta.each_mut().map(|c| c.chunks_mut(CHUNK));
-    let jobs: Vec<_> = ranges(foam.len())
-        .into_iter()
-        .map(|r| (r, e.each_mut().map(|c| c.next().expect("chunk"))))
-        .collect();
-    let pos = foam.pos();
-    jobs.into_par_iter()
-        .map(|(r, eta)| {
-            let p = pos.map(|c| &c[r.clone()]);
-            grid.vorticity_gradient(p, Some(&foam.kind[r]), eta).expect("eta")
-        })
-        .reduce(SampleStats::default, SampleStats::merge)
 }
 
 fn advect(s: &Setup, foam: &mut Foam, out: &Samples) -> usize {
@@ -360,11 +361,10 @@ fn advect(s: &Setup, foam: &mut Foam, out: &Samples) -> usize {
         .sum()
 }
 
-/// One frame of the four stages (the grid prebuilt).
+/// One frame of the three stages (the grid and its water vorticity prebuilt).
 fn frame(s: &Setup, grid: &NeighborGrid, foam: &mut Foam, out: &mut Samples) {
     sample(grid, foam.pos(), out);
     classify(s, foam, out);
-    eta(grid, foam, out);
     advect(s, foam, out);
 }
 
@@ -383,10 +383,17 @@ fn dynamics(c: &mut Criterion) {
         b.iter(|| black_box(mem.build(&view).len()))
     });
 
+    let mut omega = vec![0.0; mem.layout.vorticity_len()];
     let grid = mem.build(&view);
     let pools: Vec<_> = [1, 2]
         .map(|t| rayon::ThreadPoolBuilder::new().num_threads(t).build().expect("pool"))
         .into();
+    for (t, pool) in pools.iter().enumerate() {
+        g.bench_function(BenchmarkId::new(format!("water_vorticity_{}t", t + 1), WATER), |b| {
+            b.iter(|| pool.install(|| black_box(water_vorticity(&grid, &mut omega))))
+        });
+    }
+    let grid = grid.with_water_vorticity(&omega).expect("finite vorticity");
     for (n, order) in FOAM.into_iter().flat_map(|n| [(n, "random"), (n, "sorted")]) {
         let mut foam = foam_on_surface(&s, n);
         if order == "sorted" {
@@ -423,9 +430,6 @@ fn dynamics(c: &mut Criterion) {
                     )
                 });
             }
-            g.bench_function(id("eta", t), |b| {
-                b.iter(|| pool.install(|| black_box(eta(&grid, &foam, &mut out))))
-            });
             if per_particle {
                 g.bench_function(id("advect", t), |b| {
                     b.iter_batched_ref(

@@ -392,10 +392,57 @@ impl<'a> FoamPool<'a> {
         removed
     }
 
+    /// Reorders the live particles so that entry i becomes the old entry `order[i]` (`order`
+    /// a permutation of 0..len, e.g. from [`crate::neighbors::NeighborGrid::cell_order`]);
+    /// `scratch` (≥ len entries) holds one column at a time. Ids and every column move
+    /// together. Errors, changing nothing, when a buffer is short or `order` is not a
+    /// permutation of the live entries.
+    pub fn permute(&mut self, order: &[u32], scratch: &mut [u32]) -> Result<()> {
+        let n = self.len;
+        if order.len() < n || scratch.len() < n {
+            let got = order.len().min(scratch.len());
+            return Err(Error::BufferTooSmall { buffer: "permute order/scratch", needed: n, got });
+        }
+        let order = &order[..n];
+        let seen = &mut scratch[..n];
+        seen.fill(0);
+        for &o in order {
+            match seen.get_mut(o as usize) {
+                Some(s) if *s == 0 => *s = 1,
+                _ => {
+                    return Err(Error::InvalidParam {
+                        name: "permute order entry",
+                        value: o as f64,
+                        expected: "each of 0..len exactly once",
+                    });
+                }
+            }
+        }
+        let c = &mut self.cols;
+        for col in [&mut c.x, &mut c.y, &mut c.z, &mut c.vx, &mut c.vy, &mut c.vz] {
+            gather(bytemuck::cast_slice_mut(&mut col[..n]), order, scratch);
+        }
+        for col in [&mut c.life, &mut c.age] {
+            gather(bytemuck::cast_slice_mut(&mut col[..n]), order, scratch);
+        }
+        gather(&mut c.id[..n], order, scratch);
+        gather(&mut c.kind[..n], order, bytemuck::cast_slice_mut(scratch));
+        Ok(())
+    }
+
     /// Removes every particle (ids keep counting).
     pub fn clear(&mut self) {
         self.len = 0;
     }
+}
+
+/// `col[i] = col[order[i]]` for every i, through `scratch`.
+fn gather<T: Copy>(col: &mut [T], order: &[u32], scratch: &mut [T]) {
+    let scratch = &mut scratch[..col.len()];
+    for (s, &o) in scratch.iter_mut().zip(order) {
+        *s = col[o as usize];
+    }
+    col.copy_from_slice(scratch);
 }
 
 #[cfg(test)]
@@ -426,6 +473,34 @@ mod tests {
         assert_eq!(pool.push(p(5.0, FoamKind::Spray)).map(|i| (i, pool.len())), Some((3, 3)));
         assert_eq!(FoamKind::from_u8(2), Some(FoamKind::Spray));
         assert_eq!(FoamKind::from_u8(3), None);
+    }
+
+    #[test]
+    fn permute_moves_every_column_together() {
+        let (mut f, mut k, mut id) = ([0f32; 32], [0u8; 4], [0u32; 4]);
+        let mut pool = FoamPool::new(FoamColumns::carve(&mut f, &mut k, &mut id).unwrap()).unwrap();
+        let kinds = [FoamKind::Wave, FoamKind::Surface, FoamKind::Spray];
+        for (i, &kind) in kinds.iter().enumerate() {
+            let v = i as f32;
+            let p = FoamParticle {
+                pos: [v, v + 10.0, v + 20.0],
+                vel: [v + 30.0, v + 40.0, v + 50.0],
+                life: v + 60.0,
+                age: v + 70.0,
+                kind,
+                id: 0,
+            };
+            pool.push(p).unwrap();
+        }
+        let before: [FoamParticle; 3] = core::array::from_fn(|i| pool.view().get(i));
+        let mut scratch = [7u32; 3];
+        for bad in [&[0, 0, 1][..], &[0, 1, 3], &[0, 1]] {
+            assert!(pool.permute(bad, &mut scratch).is_err(), "{bad:?}");
+        }
+        assert_eq!(pool.view().get(2), before[2], "a rejected order changes nothing");
+        pool.permute(&[2, 0, 1], &mut scratch).unwrap();
+        let after: [FoamParticle; 3] = core::array::from_fn(|i| pool.view().get(i));
+        assert_eq!(after, [before[2], before[0], before[1]]);
     }
 
     #[test]

@@ -1,16 +1,18 @@
 //! The invariants every frame keeps (issue 8, DESIGN "Tests and benches"): checked after
 //! [`crate::Pipeline::step`] on the workspace it wrote and the [`FrameStats`] it returned.
 //!
-//! [`check_frame`] is O(foam + nodes), allocates nothing and stops at the first violation. It
-//! covers:
+//! [`check_frame`] is O(foam + nodes), allocates nothing (it sorts the ids in the
+//! workspace's water-sample columns, which no one reads between frames) and stops at the
+//! first violation. It covers:
 //!
 //! - **Foam columns** (METHOD §5–11): every live x y z vx vy vz life age is finite; every kind
 //!   byte is a [`FoamKind`]; age ≥ 0; life > 0 once the lifetime stage ran this frame (it
 //!   deletes life ≤ 0, METHOD §11), life ≥ 0 otherwise (emission draws life from
 //!   [lifetime_min, lifetime_max], and lifetime_min may be 0).
-//! - **Ids**: strictly increasing along the pool modulo 2³², spanning fewer than 2³² values.
-//!   The pool hands out ids in increasing order and compacts stably, so this O(n) test is
-//!   equivalent to "every id unique" without a set.
+//! - **Ids**: every live id is unique (a radix sort of the (id, index) pairs, then a look at
+//!   neighbours; the pool is reordered by cell each frame, [`Stages::SORT_FOAM`], so the ids
+//!   are in no particular order). The violation names the later of two particles that share
+//!   an id.
 //! - **Counts**: alive ≤ the foam capacity; the kind counts of [`FrameStats::foam_by_kind`]
 //!   equal the pool's; the balance `foam_before + emitted − died = alive` (emitted counts only
 //!   particles stored, so dropped ones never enter it); `requested = emitted + dropped`
@@ -37,8 +39,8 @@ pub enum Check {
     FoamLife,
     /// Age < 0.
     FoamAge,
-    /// Ids are not strictly increasing (mod 2³²), so two may be equal.
-    FoamIdOrder,
+    /// Two live particles share an id.
+    FoamIdUnique,
     /// More foam alive than the pool's capacity.
     Capacity,
     /// `foam_by_kind` differs from the pool's kind counts.
@@ -71,7 +73,7 @@ impl Check {
             Check::FoamKind => "foam kind valid",
             Check::FoamLife => "foam life positive",
             Check::FoamAge => "foam age non-negative",
-            Check::FoamIdOrder => "foam ids strictly increasing (unique)",
+            Check::FoamIdUnique => "foam ids unique",
             Check::Capacity => "alive <= capacity",
             Check::KindCounts => "foam_by_kind matches the pool",
             Check::Balance => "foam_before + emitted - removed - died = alive",
@@ -131,7 +133,7 @@ impl fmt::Display for Violation {
 
 /// Checks every invariant of the module docs on `ws` after the frame that returned `st`;
 /// the first violation found is returned.
-pub fn check_frame(ws: &Workspace, st: &FrameStats) -> Result<(), Violation> {
+pub fn check_frame(ws: &mut Workspace, st: &FrameStats) -> Result<(), Violation> {
     let fail =
         |check, at, index, value: f64| Violation { check, frame: st.frame, at, index, value };
     let count = |check, expected: usize, got: usize| {
@@ -161,7 +163,7 @@ pub fn check_frame(ws: &Workspace, st: &FrameStats) -> Result<(), Violation> {
 }
 
 /// The per-particle checks.
-fn check_foam(ws: &Workspace, st: &FrameStats) -> Result<(), Violation> {
+fn check_foam(ws: &mut Workspace, st: &FrameStats) -> Result<(), Violation> {
     let f = ws.foam();
     let fail = |check, i: usize, value: f64| Violation {
         check,
@@ -187,14 +189,19 @@ fn check_foam(ws: &Workspace, st: &FrameStats) -> Result<(), Violation> {
     if let Some(i) = f.age.iter().position(|&a| !(a >= 0.0)) {
         return Err(fail(Check::FoamAge, i, f.age[i] as f64));
     }
-    // Strictly increasing modulo 2³² with a total span below 2³²: no id can repeat.
-    let mut span = 0u64;
-    for (i, w) in f.id.windows(2).enumerate() {
-        let step = w[1].wrapping_sub(w[0]);
-        span += step as u64;
-        if step == 0 || span >= 1 << 32 {
-            return Err(fail(Check::FoamIdOrder, i + 1, w[1] as f64));
-        }
+    let n = f.id.len();
+    let parts = ws.dynamics_parts();
+    let scratch: &mut [u32] = bytemuck::cast_slice_mut(&mut parts.samples[..]);
+    let (ids, r) = scratch.split_at_mut(n);
+    let (index, r) = r.split_at_mut(n);
+    let (tmp_ids, r) = r.split_at_mut(n);
+    ids.copy_from_slice(parts.foam.view().id);
+    for (k, i) in index.iter_mut().enumerate() {
+        *i = k as u32;
+    }
+    crate::sort::sort_pairs(u32::BITS, ids, index, tmp_ids, &mut r[..n]);
+    if let Some(k) = (1..n).find(|&k| ids[k] == ids[k - 1]) {
+        return Err(fail(Check::FoamIdUnique, index[k] as usize, ids[k] as f64));
     }
     Ok(())
 }
@@ -282,10 +289,10 @@ mod tests {
         let mut block = [0u64; 24 * 1024];
         let (layout, mut st) = frame(&mut block);
         let mut ws = Workspace::resume(layout, bytemuck::cast_slice_mut(&mut block[..])).unwrap();
-        assert_eq!(check_frame(&ws, &st), Ok(()), "the frame is good before corruption");
+        assert_eq!(check_frame(&mut ws, &st), Ok(()), "the frame is good before corruption");
         assert!(ws.foam().len() > 8 && st.ran.contains(Stages::LIFETIME), "{st:?}");
         corrupt(&mut ws, &mut st);
-        check_frame(&ws, &st).unwrap_err()
+        check_frame(&mut ws, &st).unwrap_err()
     }
 
     fn foam_case(corrupt: impl FnOnce(crate::foam::FoamColumns)) -> Violation {
@@ -303,24 +310,26 @@ mod tests {
         assert_eq!(foam_case(|c| c.life[1] = 0.0).index, 1);
         assert_eq!(foam_case(|c| c.age[4] = -1e-30).check, Check::FoamAge);
         let v = foam_case(|c| c.id[6] = c.id[5]);
-        assert_eq!((v.check, v.index), (Check::FoamIdOrder, 6));
-        assert_eq!(foam_case(|c| c.id.swap(0, 1)).check, Check::FoamIdOrder);
+        assert_eq!((v.check, v.index), (Check::FoamIdUnique, 6));
+        let v = foam_case(|c| c.id[2] = c.id[7]);
+        assert_eq!((v.check, v.index), (Check::FoamIdUnique, 7), "the later of the two");
     }
 
     #[test]
-    fn ids_may_wrap_around_but_not_span_more_than_2_pow_32() {
+    fn ids_may_wrap_around_and_come_in_any_order() {
         let mut block = [0u64; 24 * 1024];
         let (layout, st) = frame(&mut block);
         let mut ws = Workspace::resume(layout, bytemuck::cast_slice_mut(&mut block[..])).unwrap();
         let c = ws.dynamics_parts().foam.live_mut();
         let n = c.id.len() as u32;
-        for (k, id) in c.id.iter_mut().enumerate() {
+        for (k, id) in c.id.iter_mut().rev().enumerate() {
             *id = (k as u32).wrapping_sub(n / 2);
         }
-        assert_eq!(check_frame(&ws, &st), Ok(()));
+        assert_eq!(check_frame(&mut ws, &st), Ok(()));
         let c = ws.dynamics_parts().foam.live_mut();
-        c.id[1] = c.id[0].wrapping_sub(1);
-        assert_eq!(check_frame(&ws, &st).unwrap_err().check, Check::FoamIdOrder);
+        c.id[0] = c.id[1];
+        let v = check_frame(&mut ws, &st).unwrap_err();
+        assert_eq!((v.check, v.index), (Check::FoamIdUnique, 1));
     }
 
     #[test]

@@ -75,6 +75,7 @@ pub mod project;
 pub mod real;
 pub mod reference;
 pub mod rng;
+mod sort;
 pub mod source;
 pub mod splat;
 pub mod water;

@@ -1,7 +1,7 @@
 //! Neighbour grid over the water particles and the water velocity at a point (METHOD §8),
 //! with the spray-test neighbour count (§7), the vorticity (§9a) and the angular-momentum
-//! rotation rate (§13), all from one visit of the 27 cells around each query point; and the
-//! vorticity gradient η = ∇|ω| of the vorticity-confinement force (§9a) from four more.
+//! rotation rate (§13) and the vorticity gradient η = ∇|ω| of the vorticity-confinement force
+//! (§9a), all from one visit of the 27 cells around each query point.
 //!
 //! ## The grid
 //!
@@ -61,15 +61,20 @@
 //!   neighbours finite. Also written: the centre offset x̄ − x (for v_am = α_L ω_L × (x − x̄)).
 //!   The one-pass form uses the raw moments about the query point, Σŵd, Σŵddᵀ, Σŵd×v with
 //!   d = x_j − x, which are small (|d| < h_k) whatever the coordinates.
-//! - **η = ∇|ω|** (METHOD §9a, [`NeighborGrid::vorticity_gradient`], for wave foam): a
-//!   regular-tetrahedron stencil of radius s = `vorticity_step`·h_k (default h_k/2). ω is
-//!   sampled as above at the four points x + s·e_k ([`TETRAHEDRON`], [`stencil_points`]) and
-//!   η = (3/(4s))·Σ_k |ω(x + s·e_k)|·e_k ([`stencil_gradient`]; exact for a linear |ω|, since
-//!   Σ e_k = 0 and Σ e_k e_kᵀ = (4/3)·1). Four samples instead of the six of central
-//!   differences; the error for a smooth |ω| is O(s·|∇²|ω||). A stencil point without
-//!   neighbours counts |ω| = 0 (the fallback), so η = 0 far from the water and points into
-//!   the water across the free surface, where the sampled |ω| falls off. advect.rs turns it
-//!   into N = η/|η| (0 when η = 0) and f_vc = ε_vc·h_k·(N × ω), ω the vorticity at x itself.
+//! - **η = ∇|ω|** (METHOD §9a, for wave foam): the SPH gradient of the vorticity magnitude
+//!   of the water particles, η(x) = Σ_j V_j (|ω_j| − |ω(x)|) ∇ₓW(x − x_j), with ω_j the
+//!   vorticity above at water particle j's own position ([`NeighborGrid::water_vorticity`],
+//!   one pass over the water per frame) and ω(x) the one at the query point. The difference
+//!   form gives η = 0 for a constant |ω_j| whatever the neighbourhood (up to rounding). At
+//!   the free surface the SPH |ω_j| of the outer layer is underestimated (it lacks the
+//!   neighbours above), so η there points into the water, as any SPH estimate of ∇|ω|
+//!   does; far from the water (no neighbour) η = 0. Formed in one pass as −κ(Σ g d |ω_j| − |ω(x)|·Σ g d) with the Σ g d
+//!   of the vorticity sum; [`NeighborGrid::with_water_vorticity`] hands the grid the |ω_j|
+//!   column. *Decision*: METHOD says only η = ∇|ω|. This is the particle form of vorticity
+//!   confinement (as position-based fluids use it); it replaces a four-point stencil of ω
+//!   samples around each wave-foam particle, which cost four full neighbourhood visits per
+//!   particle (two thirds of a frame) against one per water particle now.
+//!   advect.rs turns η into N = η/|η| (0 when η = 0) and f_vc = ε_vc·h_k·(N × ω).
 //!
 //! ## Fast path
 //!
@@ -115,10 +120,11 @@
 //! - **ω_L**, as a backward error (the 3×3 solve can be ill-conditioned for a few collinear
 //!   neighbours, so a forward bound would be meaningless): with the reference's L and I,
 //!   ‖(I + ε·h_k²·1)·ω_L,fast − L‖ ≤ 2⁻¹⁶·(1 + n)(1 + 1/W)·(h_k·v_max + h_k²·‖ω_L,fast‖).
-//! - **η**: bit-identical to [`stencil_gradient`]`::<f64>` of the fast path's own |ω| (in f64)
-//!   at the four stencil points. Against `reference::vorticity_gradient`, per component,
-//!   |Δη| ≤ √3/(4s)·Σ_k (√3·b_k + 2⁻²⁰·|ω_k|), b_k the vorticity bound above at stencil point
-//!   k (or ‖ω_fast‖ + ‖ω_ref‖ there when only one of them falls back).
+//! - **|ω_j|** at water particle j: the vorticity bound above, times √3, at x = x_j.
+//! - **η** per component: |Δη| ≤ 1.5·κ/h_k·Σ_j (b_j + b_x) + 2⁻¹⁴·(1 + n)²·κ/h_k·(ω̄ + b̄), with
+//!   b_j the |ω_j| bound, b_x the bound of |ω(x)|, ω̄ the largest |ω_j| and |ω(x)| and b̄ the
+//!   largest b (|∇ŵ| ≤ 1.5/h_k, and the one-pass form cancels Σ g d |ω_j| against
+//!   |ω(x)|·Σ g d). Both paths take |ω_j| from their own water vorticity.
 //! - Fallback: W = 0 in the fast path ⇒ every output is exactly 0; fast and reference fall
 //!   back together unless all neighbours lie in the band. No output is ever non-finite.
 //! - Turning the optional outputs off leaves velocity, count and weight bit-identical.
@@ -128,12 +134,9 @@
 //! 0.06·‖B‖·h_k (measured 0.002); curl of a rigid rotation within 6 % of 2Ω (measured 3.8 %);
 //! ω_L within 1 % of Ω, in the bulk and on the free surface (measured 0.07 %); η of a
 //! linear |ω| (v = (0, 0, a·(y + y₀)²), |ω| = 2a·(y + y₀), default s = h_k/2, at least h_k + s
-//! from the boundary): the mean within 1 % of (0, 2a, 0) (measured 0.1 %), single points within
-//! 15° (measured 12.8°) and 40 % (measured 33 %), because the lattice ripple of a few per cent
-//! in the SPH |ω| is divided by s.
+//! from the boundary): see `core/tests/neighbors.rs` for the bounds and the measured errors.
 
 use crate::error::{Error, Result};
-use crate::foam::FoamKind;
 use crate::lane::{Lane, Wide};
 use crate::params::Params;
 use crate::real::Real;
@@ -166,9 +169,6 @@ pub struct NeighborParams {
     pub particle_volume: f32,
     /// ε of ω_L = (I + ε·h_k²)⁻¹ L (METHOD §13), relative to h_k². Default 10⁻⁴.
     pub angular_regularisation: f32,
-    /// s / h_k, the radius of the tetrahedral stencil of η = ∇|ω| (METHOD §9a), in (0, 1].
-    /// Default 0.5.
-    pub vorticity_step: f32,
 }
 
 impl NeighborParams {
@@ -180,7 +180,6 @@ impl NeighborParams {
             max_cells: 1 << 21,
             particle_volume: 8.0 * r * r * r,
             angular_regularisation: 1e-4,
-            vorticity_step: 0.5,
         }
     }
 
@@ -193,7 +192,6 @@ impl NeighborParams {
             max_cells,
             particle_volume: params.particle_volume,
             angular_regularisation: params.angular_regularisation,
-            vorticity_step: params.vorticity_step,
         }
     }
 
@@ -225,10 +223,6 @@ impl NeighborParams {
         let e = self.angular_regularisation;
         if !(pos(e) && e <= 1.0) {
             return bad("angular_regularisation", e as f64, "in (0, 1]");
-        }
-        let st = self.vorticity_step;
-        if !(pos(st) && st <= 1.0) {
-            return bad("vorticity_step", st as f64, "in (0, 1]");
         }
         Ok(())
     }
@@ -266,13 +260,18 @@ impl GridLayout {
     pub fn u32s(&self) -> usize {
         self.cell_starts() + 2 * self.capacity
     }
-    /// Total `f32` elements: 6·(capacity + [`PAD`]).
+    /// `f32` elements of [`NeighborBuffers`]: 6·(capacity + [`PAD`]).
     pub fn f32s(&self) -> usize {
         6 * self.sorted_len()
     }
-    /// Total bytes (4·(u32s + f32s)).
+    /// Entries of the water-vorticity column of [`NeighborGrid::with_water_vorticity`]:
+    /// capacity + [`PAD`].
+    pub fn vorticity_len(&self) -> usize {
+        self.sorted_len()
+    }
+    /// Total bytes (4·(u32s + f32s + vorticity_len)).
     pub fn bytes(&self) -> usize {
-        4 * (self.u32s() + self.f32s())
+        4 * (self.u32s() + self.f32s() + self.vorticity_len())
     }
 }
 
@@ -396,6 +395,21 @@ pub struct GridStats {
     pub grown: bool,
     /// Most particles in one cell.
     pub max_per_cell: u32,
+    /// Σ over cells of (particles in the cell)²: 27·this/inserted estimates the candidates a
+    /// query at a water particle visits ([`GridStats::mean_candidates`]).
+    pub sum_sq_per_cell: u64,
+}
+
+impl GridStats {
+    /// The mean number of candidates a query at a water particle visits, estimated as
+    /// 27·Σ n_c²/Σ n_c (≈ 213 for water of spacing 2r and h_k = 4r; 0 for an empty grid).
+    pub fn mean_candidates(&self) -> f64 {
+        if self.inserted == 0 {
+            0.0
+        } else {
+            27.0 * self.sum_sq_per_cell as f64 / self.inserted as f64
+        }
+    }
 }
 
 /// The sorted water particles (borrowed from [`NeighborBuffers`]).
@@ -413,6 +427,9 @@ pub struct NeighborGrid<'a> {
     pub cell_of: &'a [u32],
     /// Sorted copies x y z vx vy vz (`inserted` entries, then [`PAD`] padding).
     pub sorted: [&'a [f32]; 6],
+    /// |ω_j| of each sorted particle, once [`NeighborGrid::with_water_vorticity`] gave it
+    /// (η needs it).
+    pub water_vorticity: Option<&'a [f32]>,
 }
 
 impl<'a> NeighborGrid<'a> {
@@ -462,10 +479,11 @@ impl<'a> NeighborGrid<'a> {
         }
         // Exclusive prefix sum into cell_start[c] = first sorted index of cell c.
         let mut run = 0u32;
-        let mut max_per_cell = 0;
+        let (mut max_per_cell, mut sum_sq_per_cell) = (0, 0u64);
         for c in 0..cells {
             let k = cell_start[c + 1];
             max_per_cell = max_per_cell.max(k);
+            sum_sq_per_cell += k as u64 * k as u64;
             cell_start[c] = run;
             run += k;
         }
@@ -508,6 +526,7 @@ impl<'a> NeighborGrid<'a> {
             cell_size: geometry.cell,
             grown: geometry.cell > params.support() as f64 * CELL_MARGIN,
             max_per_cell,
+            sum_sq_per_cell,
         };
         let grid = Self {
             params: *params,
@@ -516,6 +535,7 @@ impl<'a> NeighborGrid<'a> {
             order: &order[..m],
             cell_of: &cell_of[..n],
             sorted: [sx, sy, sz, svx, svy, svz].map(|s| &s[..m + PAD]),
+            water_vorticity: None,
         };
         Ok((grid, stats))
     }
@@ -567,8 +587,9 @@ impl<'a> NeighborGrid<'a> {
 
     /// Samples the water at every query point `points` (x, y, z columns of equal length, e.g.
     /// a [`crate::FoamView`]'s positions) into `out` (fast path; see the module docs). The
-    /// optional outputs are computed iff they are given. Chunk the points (and the outputs
-    /// alike) to split the work between threads.
+    /// optional outputs are computed iff they are given; η needs the grid's
+    /// [`NeighborGrid::water_vorticity`] column (an error otherwise). Chunk the points (and
+    /// the outputs alike) to split the work between threads.
     pub fn sample(&self, points: [&[f32]; 3], out: &mut SamplesMut) -> Result<SampleStats> {
         let n = points[0].len();
         let check = |column, got: usize| match got == n {
@@ -585,23 +606,52 @@ impl<'a> NeighborGrid<'a> {
         for c in out.vorticity.iter().flatten() {
             check("vorticity", c.len())?;
         }
+        for c in out.eta.iter().flatten() {
+            check("eta", c.len())?;
+        }
         if let Some(a) = &out.angular {
             for c in a.omega.iter().chain(&a.centre_offset) {
                 check("angular", c.len())?;
             }
         }
+        if out.eta.is_some() && self.water_vorticity.is_none() {
+            return Err(Error::InvalidParam {
+                name: "SamplesMut::eta",
+                value: 0.0,
+                expected: "a grid given its water vorticity (NeighborGrid::with_water_vorticity)",
+            });
+        }
         let k = Finish::new(&self.params);
         let mut stats = SampleStats { queries: n, ..SampleStats::default() };
-        match (out.vorticity.is_some(), out.angular.is_some()) {
-            (false, false) => self.sample_all::<false, false>(&k, points, out, &mut stats),
-            (true, false) => self.sample_all::<true, false>(&k, points, out, &mut stats),
-            (false, true) => self.sample_all::<false, true>(&k, points, out, &mut stats),
-            (true, true) => self.sample_all::<true, true>(&k, points, out, &mut stats),
+        let (vort, ang, eta) = (out.vorticity.is_some(), out.angular.is_some(), out.eta.is_some());
+        match (vort, ang, eta) {
+            (false, false, false) => {
+                self.sample_all::<false, false, false>(&k, points, out, &mut stats)
+            }
+            (true, false, false) => {
+                self.sample_all::<true, false, false>(&k, points, out, &mut stats)
+            }
+            (false, true, false) => {
+                self.sample_all::<false, true, false>(&k, points, out, &mut stats)
+            }
+            (true, true, false) => {
+                self.sample_all::<true, true, false>(&k, points, out, &mut stats)
+            }
+            (false, false, true) => {
+                self.sample_all::<false, false, true>(&k, points, out, &mut stats)
+            }
+            (true, false, true) => {
+                self.sample_all::<true, false, true>(&k, points, out, &mut stats)
+            }
+            (false, true, true) => {
+                self.sample_all::<false, true, true>(&k, points, out, &mut stats)
+            }
+            (true, true, true) => self.sample_all::<true, true, true>(&k, points, out, &mut stats),
         }
         Ok(stats)
     }
 
-    fn sample_all<const VORT: bool, const ANG: bool>(
+    fn sample_all<const VORT: bool, const ANG: bool, const ETA: bool>(
         &self,
         k: &Finish,
         points: [&[f32]; 3],
@@ -611,72 +661,108 @@ impl<'a> NeighborGrid<'a> {
         let [px, py, pz] = points;
         for (i, ((&x, &y), &z)) in px.iter().zip(py).zip(pz).enumerate() {
             let p = [x, y, z];
-            let s = self.sample_point::<Wide, VORT, ANG>(k, p, stats);
+            let s = self.sample_point::<Wide, VORT, ANG, ETA>(k, p, stats);
             out.write(i, &s);
         }
     }
 
-    /// η = ∇|ω| (METHOD §9a) at every query point `points` whose `kind` is
-    /// [`FoamKind::Wave`] (every point when `kind` is `None`), written to `eta`; the other
-    /// points get 0. The gradient comes from the tetrahedral stencil of the module docs: |ω| at
-    /// the four [`NeighborGrid::stencil`] points, each sampled exactly as [`Self::sample`]
-    /// samples ω, combined by [`stencil_gradient`] in f64. A stencil point without neighbours
-    /// counts |ω| = 0 (the sampling fallback), so a point far from the water gets η = 0.
-    /// Chunk the points, kinds and outputs alike to split the work between threads. The stats
-    /// count the stencil samples (four per computed point).
-    pub fn vorticity_gradient(
-        &self,
-        points: [&[f32]; 3],
-        kind: Option<&[u8]>,
-        eta: [&mut [f32]; 3],
-    ) -> Result<SampleStats> {
-        let n = points[0].len();
-        let check = |column, got: usize| match got == n {
-            true => Ok(()),
-            false => Err(Error::LengthMismatch { column, expected: n, got }),
-        };
-        check("points.y", points[1].len())?;
-        check("points.z", points[2].len())?;
-        if let Some(k) = kind {
-            check("kind", k.len())?;
-        }
-        for (c, name) in eta.iter().zip(["eta.x", "eta.y", "eta.z"]) {
-            check(name, c.len())?;
+    /// |ω_j| (METHOD §9a, the vorticity of [`Self::sample`] at the particle's own position, in
+    /// f64 then rounded) of the sorted water particles `start..start + out.len()`, into `out`:
+    /// the column [`Self::with_water_vorticity`] takes, computed in chunks of sorted indices
+    /// to split the work between threads. Errors when the range runs past the particles.
+    pub fn water_vorticity(&self, start: usize, out: &mut [f32]) -> Result<SampleStats> {
+        let end = start.checked_add(out.len()).filter(|&e| e <= self.len());
+        if end.is_none() {
+            return Err(Error::LengthMismatch {
+                column: "water_vorticity",
+                expected: self.len().saturating_sub(start),
+                got: out.len(),
+            });
         }
         let k = Finish::new(&self.params);
-        let step = self.stencil_step();
-        let mut stats = SampleStats::default();
-        let [px, py, pz] = points;
-        let [ex, ey, ez] = eta;
-        for i in 0..n {
-            let wave = kind.is_none_or(|k| k[i] == FoamKind::Wave as u8);
-            let mut g = [0.0; 3];
-            if wave {
-                let mags = self.stencil([px[i], py[i], pz[i]]).map(|q| {
-                    let w = self.sample_point::<Wide, true, false>(&k, q, &mut stats).vorticity;
-                    magnitude(w)
-                });
-                stats.queries += 4;
-                g = stencil_gradient::<f64>(mags, step as f64).map(|c| c as f32);
-            }
-            (ex[i], ey[i], ez[i]) = (g[0], g[1], g[2]);
+        let mut stats = SampleStats { queries: out.len(), ..SampleStats::default() };
+        let [sx, sy, sz, ..] = self.sorted;
+        for (o, j) in out.iter_mut().zip(start..) {
+            let p = [sx[j], sy[j], sz[j]];
+            let w = self.sample_point::<Wide, true, false, false>(&k, p, &mut stats).vorticity;
+            *o = magnitude(w) as f32;
         }
         Ok(stats)
     }
 
-    /// s = `vorticity_step`·h_k, the stencil radius of η.
-    pub fn stencil_step(&self) -> f32 {
-        self.params.vorticity_step * self.params.support()
+    /// This grid with the |ω_j| column of [`Self::water_vorticity`] (≥ [`Self::len`] +
+    /// [`PAD`] entries, finite; the padding is read under a mask and may hold any finite
+    /// value), so [`Self::sample`] can give η.
+    pub fn with_water_vorticity(mut self, omega: &'a [f32]) -> Result<Self> {
+        let need = self.len() + PAD;
+        if omega.len() < need {
+            return Err(Error::BufferTooSmall {
+                buffer: "water vorticity",
+                needed: need,
+                got: omega.len(),
+            });
+        }
+        if let Some(j) = omega[..need].iter().position(|v| !v.is_finite()) {
+            return Err(Error::InvalidParam {
+                name: "water vorticity entry",
+                value: j as f64,
+                expected: "finite",
+            });
+        }
+        self.water_vorticity = Some(&omega[..need]);
+        Ok(self)
     }
 
-    /// The four stencil points x + s·e_k of η at `p` (e_k = [`TETRAHEDRON`], s =
-    /// [`Self::stencil_step`]), in f32: both the fast path and the reference sample there.
-    pub fn stencil(&self, p: [f32; 3]) -> [[f32; 3]; 4] {
-        stencil_points(p, self.stencil_step())
+    /// The stable order of the query points `points` by the grid cell each falls in
+    /// ([`GridGeometry::cell_of`], clamped to the grid), so that sampling them in that order
+    /// walks the sorted water particles nearly in sequence (points sorted by cell sample
+    /// ≈ 2.5× faster than points in random order, see "Fast path" above). `order` (n
+    /// entries) receives the permutation: entry i is the index of the i-th point in cell
+    /// order. `keys` (n) and `tmp` (2·n) are scratch. Returns false, leaving `order`
+    /// unwritten, when the points already are in cell order. An LSD radix sort of 11-bit digits: ⌈log₂(cells)/11⌉ ≤ 3 passes over the
+    /// keys and no comparison, so its cost is a few memory passes whatever the order.
+    pub fn cell_order(
+        &self,
+        points: [&[f32]; 3],
+        keys: &mut [u32],
+        order: &mut [u32],
+        tmp: &mut [u32],
+    ) -> Result<bool> {
+        let n = points[0].len();
+        let check = |column, got: usize, expected| match got >= expected {
+            true => Ok(()),
+            false => Err(Error::BufferTooSmall { buffer: column, needed: expected, got }),
+        };
+        if points[1].len() != n || points[2].len() != n {
+            let got = points[1].len().min(points[2].len());
+            return Err(Error::LengthMismatch { column: "points", expected: n, got });
+        }
+        check("cell_order keys", keys.len(), n)?;
+        check("cell_order order", order.len(), n)?;
+        check("cell_order tmp", tmp.len(), 2 * n)?;
+        let g = &self.geometry;
+        let mut sorted = true;
+        let mut last = 0;
+        for (i, key) in keys[..n].iter_mut().enumerate() {
+            *key = g.cell_of::<f64>([points[0][i], points[1][i], points[2][i]]);
+            sorted &= *key >= last;
+            last = *key;
+        }
+        if sorted {
+            return Ok(false);
+        }
+        let order = &mut order[..n];
+        for (i, o) in order.iter_mut().enumerate() {
+            *o = i as u32;
+        }
+        let (tmp_keys, tmp_order) = tmp[..2 * n].split_at_mut(n);
+        let bits = u32::BITS - (g.cells().max(2) as u32 - 1).leading_zeros();
+        crate::sort::sort_pairs(bits, &mut keys[..n], order, tmp_keys, tmp_order);
+        Ok(true)
     }
 
     #[inline(always)]
-    fn sample_point<L: Lane, const VORT: bool, const ANG: bool>(
+    fn sample_point<L: Lane, const VORT: bool, const ANG: bool, const ETA: bool>(
         &self,
         k: &Finish,
         p: [f32; 3],
@@ -689,6 +775,7 @@ impl<'a> NeighborGrid<'a> {
         let inv_h = L::splat(1.0 / k.h);
         let inv_h2 = L::splat(1.0 / (k.h * k.h));
         let [sx, sy, sz, svx, svy, svz] = self.sorted;
+        let omega = self.water_vorticity.unwrap_or(sx);
         for r in &rows[..nrows] {
             stats.candidates += r.len();
             let mut s = r.start;
@@ -700,14 +787,15 @@ impl<'a> NeighborGrid<'a> {
                 let m = r2.lt(h2) & L::ramp(0.0).lt(L::splat((r.end - s) as f32));
                 if L::bits(m) != 0 {
                     let v = [L::load(&svx[s..]), L::load(&svy[s..]), L::load(&svz[s..])];
-                    acc.add::<VORT, ANG>(m, [dx, dy, dz], r2, v, inv_h, inv_h2);
+                    let om = if ETA { L::load(&omega[s..]) } else { L::splat(0.0) };
+                    acc.add::<VORT, ANG, ETA>(m, [dx, dy, dz], r2, v, om, inv_h, inv_h2);
                 }
                 s += L::WIDTH;
             }
         }
-        let sums = acc.reduce::<VORT, ANG>();
+        let sums = acc.reduce::<VORT, ANG, ETA>();
         stats.neighbors += sums[N] as usize;
-        let s = k.finish::<VORT, ANG>(&sums);
+        let s = k.finish::<VORT, ANG, ETA>(&sums);
         if s.weight == 0.0 {
             stats.empty += 1;
         }
@@ -726,6 +814,8 @@ pub struct SamplesMut<'a> {
     pub weight: &'a mut [f32],
     /// ω (METHOD §9a), computed iff given.
     pub vorticity: Option<[&'a mut [f32]; 3]>,
+    /// η = ∇|ω| (METHOD §9a), computed iff given (the grid needs its water vorticity).
+    pub eta: Option<[&'a mut [f32]; 3]>,
     /// ω_L and x̄ − x (METHOD §13), computed iff given.
     pub angular: Option<AngularMut<'a>>,
 }
@@ -749,6 +839,11 @@ impl SamplesMut<'_> {
         self.weight[i] = s.weight;
         if let Some(w) = &mut self.vorticity {
             for (c, v) in w.iter_mut().zip(s.vorticity) {
+                c[i] = v;
+            }
+        }
+        if let Some(e) = &mut self.eta {
+            for (c, v) in e.iter_mut().zip(s.eta) {
                 c[i] = v;
             }
         }
@@ -799,39 +894,12 @@ pub struct WaterSample {
     pub weight: f32,
     /// ω.
     pub vorticity: [f32; 3],
+    /// η = ∇|ω|.
+    pub eta: [f32; 3],
     /// ω_L.
     pub omega_l: [f32; 3],
     /// x̄ − x.
     pub centre_offset: [f32; 3],
-}
-
-/// Unit vectors of a regular tetrahedron as sign patterns (e_k = pattern/√3): alternate
-/// corners of a cube, so Σ e_k = 0 and Σ e_k e_kᵀ = (4/3)·1.
-pub const TETRAHEDRON: [[f32; 3]; 4] =
-    [[1.0, 1.0, 1.0], [1.0, -1.0, -1.0], [-1.0, 1.0, -1.0], [-1.0, -1.0, 1.0]];
-
-/// x + s·e_k for the four [`TETRAHEDRON`] directions, in f32 (the offset s/√3 is rounded
-/// once, so every stencil point is exactly x ± that offset per axis before the final
-/// rounding of the sum).
-#[inline]
-pub fn stencil_points(p: [f32; 3], s: f32) -> [[f32; 3]; 4] {
-    let c = s / 1.732_050_8; // √3
-    TETRAHEDRON.map(|e| [0, 1, 2].map(|a| p[a] + e[a] * c))
-}
-
-/// ∇f ≈ (3/(4s))·Σ_k f(x + s·e_k)·e_k from the four stencil values `f` (METHOD §9a's η with
-/// f = |ω|). Exact for linear f: f(x + s·e_k) = f(x) + s·e_k·∇f, and Σ e_k = 0, Σ e_k e_kᵀ =
-/// (4/3)·1 give Σ f_k e_k = (4s/3)·∇f. With e_k = pattern/√3 it is (√3/(4s))·Σ f_k·pattern_k.
-#[inline]
-pub fn stencil_gradient<R: Real>(f: [R; 4], s: R) -> [R; 3] {
-    let c = R::from_f64(libm::sqrt(3.0) / 4.0) / s;
-    [0, 1, 2].map(|a| {
-        let mut sum = R::ZERO;
-        for (fk, e) in f.iter().zip(TETRAHEDRON) {
-            sum = if e[a] > 0.0 { sum + *fk } else { sum - *fk };
-        }
-        c * sum
-    })
 }
 
 /// |ω| in f64 of an f32 vorticity.
@@ -940,7 +1008,8 @@ const A: usize = 8; // Σ g d × v, 3
 const X: usize = 11; // Σ ŵ d, 3
 const M: usize = 14; // Σ ŵ d dᵀ: xx yy zz xy xz yz
 const C: usize = 20; // Σ ŵ d × v, 3
-const SUMS: usize = 23;
+const E: usize = 23; // Σ g d |ω_j|, 3
+const SUMS: usize = 26;
 
 struct Sums<L> {
     s: [L; SUMS],
@@ -953,12 +1022,14 @@ impl<L: Lane> Sums<L> {
     }
 
     #[inline(always)]
-    fn add<const VORT: bool, const ANG: bool>(
+    #[allow(clippy::too_many_arguments)]
+    fn add<const VORT: bool, const ANG: bool, const ETA: bool>(
         &mut self,
         m: L::Mask,
         d: [L; 3],
         r2: L,
         v: [L; 3],
+        omega: L,
         inv_h: L,
         inv_h2: L,
     ) {
@@ -981,7 +1052,7 @@ impl<L: Lane> Sums<L> {
         let cross = |d: [L; 3]| {
             [d[1] * v[2] - d[2] * v[1], d[2] * v[0] - d[0] * v[2], d[0] * v[1] - d[1] * v[0]]
         };
-        if VORT {
+        if VORT || ETA {
             // g = (dŵ/dq)/(q·h²): ∇ₓŵ = −g·d. Inner branch has no division (finite at q = 0).
             let g_in = six * (L::splat(3.0) * q - L::splat(2.0));
             let g_out = L::splat(0.0) - six * omq * omq / q;
@@ -991,6 +1062,13 @@ impl<L: Lane> Sums<L> {
             for a in 0..3 {
                 s[G + a] = s[G + a] + gd[a];
                 s[A + a] = s[A + a] + x[a];
+            }
+            if ETA {
+                // Masked, so the padding past a range never enters, whatever it holds.
+                let om = L::select(m, omega, zero);
+                for a in 0..3 {
+                    s[E + a] = s[E + a] + gd[a] * om;
+                }
             }
         }
         if ANG {
@@ -1011,10 +1089,14 @@ impl<L: Lane> Sums<L> {
 
     /// Horizontal sums of the lanes (only of the sums in use; the rest stay 0).
     #[inline(always)]
-    fn reduce<const VORT: bool, const ANG: bool>(&self) -> [f32; SUMS] {
+    fn reduce<const VORT: bool, const ANG: bool, const ETA: bool>(&self) -> [f32; SUMS] {
         let mut out = [0.0; SUMS];
         for (k, (o, l)) in out.iter_mut().zip(&self.s).enumerate() {
-            if k < G || (VORT && k < X) || (ANG && k >= X) {
+            let used = k < G
+                || ((VORT || ETA) && k < X)
+                || (ANG && (X..E).contains(&k))
+                || (ETA && k >= E);
+            if used {
                 for lane in 0..L::WIDTH {
                     *o += l.lane(lane);
                 }
@@ -1038,7 +1120,10 @@ impl Finish {
     }
 
     #[inline]
-    fn finish<const VORT: bool, const ANG: bool>(&self, s: &[f32; SUMS]) -> WaterSample {
+    fn finish<const VORT: bool, const ANG: bool, const ETA: bool>(
+        &self,
+        s: &[f32; SUMS],
+    ) -> WaterSample {
         let mut out = WaterSample { count: s[N] as u32, ..WaterSample::default() };
         if !(s[S] > 0.0) {
             return out;
@@ -1051,11 +1136,22 @@ impl Finish {
             [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
         };
         let get = |k: usize| [s[k] as f64, s[k + 1] as f64, s[k + 2] as f64];
-        if VORT {
+        if VORT || ETA {
             // ω = Σ V ∇W × (v_j − v) = −κ (Σ g d × v_j − (Σ g d) × v).
-            let gv = cross(get(G), v);
+            let g = get(G);
+            let gv = cross(g, v);
             let a = get(A);
-            out.vorticity = [0, 1, 2].map(|k| (-self.kappa * (a[k] - gv[k])) as f32);
+            let omega = [0, 1, 2].map(|k| -self.kappa * (a[k] - gv[k]));
+            if VORT {
+                out.vorticity = omega.map(|c| c as f32);
+            }
+            if ETA {
+                // η = Σ V (|ω_j| − |ω|) ∇ₓW = −κ (Σ g d |ω_j| − |ω|·Σ g d).
+                let mag =
+                    libm::sqrt(omega[0] * omega[0] + omega[1] * omega[1] + omega[2] * omega[2]);
+                let e = get(E);
+                out.eta = [0, 1, 2].map(|k| (-self.kappa * (e[k] - mag * g[k])) as f32);
+            }
         }
         if ANG {
             let xb = get(X).map(|c| c / w);

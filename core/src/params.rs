@@ -100,9 +100,6 @@ pub struct Params {
     pub particle_volume: f32,
     /// ε of ω_L = (I + ε·h_k²)⁻¹ L (METHOD §13), relative to h_k². Default 10⁻⁴.
     pub angular_regularisation: f32,
-    /// s / h_k, the radius of the tetrahedral stencil that estimates η = ∇|ω| for the
-    /// vorticity-confinement force (METHOD §9a). Default 0.5.
-    pub vorticity_step: f32,
     /// n_spray: foam with fewer water neighbours within h_k is airborne spray (METHOD §7,
     /// \[I12\]). Default 6.
     pub spray_neighbors: u32,
@@ -195,7 +192,6 @@ impl Params {
             kernel_support: 4.0,
             particle_volume: 8.0 * r * r * r,
             angular_regularisation: 1e-4,
-            vorticity_step: 0.5,
             spray_neighbors: 6,
             wave_drag: 0.8,
             surface_diffusion: 1e-4,
@@ -253,10 +249,6 @@ impl Params {
         positive("kernel_support·particle_radius", self.kernel_support * self.particle_radius)?;
         non_negative("particle_volume", self.particle_volume)?;
         positive("angular_regularisation", self.angular_regularisation)?;
-        positive("vorticity_step", self.vorticity_step)?;
-        if self.vorticity_step > 1.0 {
-            return Err(invalid("vorticity_step", self.vorticity_step, "in (0, 1]"));
-        }
         positive("wave_drag", self.wave_drag)?;
         if self.wave_drag > 1.0 {
             return Err(invalid("wave_drag", self.wave_drag, "in (0, 1]"));
@@ -380,7 +372,6 @@ mod tests {
             Params { kernel_support: 1e38, particle_radius: 1e3, ..d },
             "kernel_support·particle_radius",
         );
-        named(Params { vorticity_step: 2.0, ..d }, "vorticity_step");
         named(Params { density_max: 0.0, ..d }, "density_max");
         let keep_none = DensityRemoval::KeepLongest { per_node: 0 };
         named(Params { density_removal: keep_none, ..d }, "density_removal.per_node");

@@ -17,7 +17,8 @@ use crate::error::{Error, Result};
 use crate::foam::{FoamColumns, FoamKind, FoamView};
 use crate::lifetime::{Domain, LifetimeStats};
 use crate::neighbors::{
-    AngularMut, GridStats, NeighborBuffers, NeighborGrid, NeighborParams, SampleStats, SamplesMut,
+    AngularMut, GridStats, NeighborBuffers, NeighborGrid, NeighborParams, PAD, SampleStats,
+    SamplesMut,
 };
 use crate::params::{DensityRemoval, Params};
 use crate::project::ProjectStats;
@@ -52,10 +53,14 @@ impl Stages {
     pub const DENSITY: Self = Self(1 << 6);
     /// Ageing and deletion of dead and out-of-domain foam (METHOD §11).
     pub const LIFETIME: Self = Self(1 << 7);
+    /// Reordering the foam pool by neighbour-grid cell before the water is sampled (cache
+    /// locality for METHOD §8's queries; ids, and so removal and rendering, are unchanged).
+    /// Off keeps the pool in emission order.
+    pub const SORT_FOAM: Self = Self(1 << 8);
     /// Every stage.
-    pub const ALL: Self = Self((1 << 8) - 1);
+    pub const ALL: Self = Self((1 << 9) - 1);
     /// Every stage with its name, in pipeline order (for configs and reports).
-    pub const NAMED: [(&'static str, Self); 8] = [
+    pub const NAMED: [(&'static str, Self); 9] = [
         ("curvature", Self::CURVATURE),
         ("sources", Self::SOURCES),
         ("classify", Self::CLASSIFY),
@@ -64,6 +69,7 @@ impl Stages {
         ("angular_momentum", Self::ANGULAR_MOMENTUM),
         ("density", Self::DENSITY),
         ("lifetime", Self::LIFETIME),
+        ("sort_foam", Self::SORT_FOAM),
     ];
 
     /// Whether every stage of `other` is on.
@@ -162,7 +168,8 @@ pub enum Timed {
     Curvature,
     /// Candidate mask, marching squares, back-projection, emission (METHOD §3–6).
     Sources,
-    /// Neighbour grid and water sampling at the foam (METHOD §8, §9a, §13).
+    /// Neighbour grid, the foam's reorder by cell ([`Stages::SORT_FOAM`]) and water sampling
+    /// at the foam (METHOD §8, §9a, §13).
     Neighbors,
     /// Classification (METHOD §7).
     Classify,
@@ -230,6 +237,13 @@ pub struct FrameStats {
     pub grid: Option<GridStats>,
     /// Water sampling at the foam (METHOD §8).
     pub samples: Option<SampleStats>,
+    /// |ω_j| at the water particles for η (METHOD §9a), when the confinement ran.
+    pub water_vorticity: Option<SampleStats>,
+    /// The vorticity confinement was off this frame because the water's neighbourhoods
+    /// averaged more than [`MAX_MEAN_CANDIDATES`] candidates per particle
+    /// ([`GridStats::mean_candidates`]: a pile, where |ω_j| at every water particle would
+    /// cost the square of the pile's size).
+    pub vorticity_too_dense: bool,
     /// U of this frame (METHOD §7); 0 when no foam needed it.
     pub speed_scale: f32,
     /// Classification (METHOD §7).
@@ -264,6 +278,8 @@ impl FrameStats {
             sources: None,
             grid: None,
             samples: None,
+            water_vorticity: None,
+            vorticity_too_dense: false,
             speed_scale: 0.0,
             classify: None,
             advect: None,
@@ -569,7 +585,9 @@ impl Pipeline {
             grid_layout,
             n > 0 && (stages.contains(Stages::CLASSIFY) || stages.contains(Stages::ADVECT)),
         ) else {
-            st.skipped = st.skipped.with(wanted);
+            let sort =
+                if stages.contains(Stages::SORT_FOAM) { Stages::SORT_FOAM } else { Stages::NONE };
+            st.skipped = st.skipped.with(wanted).with(sort);
             return Ok(());
         };
         // The strengths of the stages that are off are zero, so advection skips their terms.
@@ -586,12 +604,53 @@ impl Pipeline {
         let confinement = params.vorticity_confinement > 0.0 && stages.contains(Stages::ADVECT);
         let parts = ws.dynamics_parts();
         let np = NeighborParams::from_params(&params, grid_layout.max_cells as u32);
-        let bufs = NeighborBuffers::carve(grid_layout, parts.grid_u32, parts.grid_f32)?;
+        let (grid_f32, omega) = parts.grid_f32.split_at_mut(grid_layout.f32s());
+        let bufs = NeighborBuffers::carve(grid_layout, parts.grid_u32, grid_f32)?;
         let (grid, grid_stats) = NeighborGrid::build(&np, water, bufs)?;
         st.grid = Some(grid_stats);
-        let chunks = Chunks::new(n, runner.chunks());
         let foam = parts.foam;
         let cap = parts.samples.len() / SAMPLE_COLUMNS;
+        if stages.contains(Stages::SORT_FOAM) {
+            // The sample columns are free until the sampling below writes them.
+            let scratch: &mut [u32] = bytemuck::cast_slice_mut(&mut parts.samples[..5 * cap]);
+            let (keys, r) = scratch.split_at_mut(cap);
+            let (order, r) = r.split_at_mut(cap);
+            let (tmp, gather) = r.split_at_mut(2 * cap);
+            let v = foam.view();
+            if grid.cell_order([v.x, v.y, v.z], keys, order, tmp)? {
+                foam.permute(order, gather)?;
+                st.ran = st.ran.with(Stages::SORT_FOAM);
+            } else {
+                st.skipped = st.skipped.with(Stages::SORT_FOAM);
+            }
+        }
+        timer.lap(runner, st, Timed::Neighbors);
+        // |ω_j| of the water, for η at the foam (METHOD §9a), in chunks of sorted particles;
+        // not in a pile, where it would cost (particles in a cell)² (see FrameStats).
+        st.vorticity_too_dense = confinement && grid_stats.mean_candidates() > MAX_MEAN_CANDIDATES;
+        let confinement = confinement && !st.vorticity_too_dense;
+        let grid = if confinement {
+            let m = grid.len();
+            let (body, pad) = omega[..m + PAD].split_at_mut(m);
+            pad.fill(0.0);
+            let wchunks = Chunks::new(m, runner.chunks());
+            let mut pieces = wchunks.split(body).into_iter();
+            let mut jobs: [Job<(usize, &mut [f32]), SampleStats>; MAX_CHUNKS] =
+                core::array::from_fn(|k| Job::new((k * wchunks.per, take(&mut pieces))));
+            let g = &grid;
+            st.water_vorticity = Some(run_jobs(
+                runner,
+                &mut jobs[..wchunks.used],
+                |(start, out)| g.water_vorticity(*start, out),
+                SampleStats::merge,
+            )?);
+            drop((jobs, pieces));
+            timer.lap(runner, st, Timed::Vorticity);
+            grid.with_water_vorticity(&omega[..m + PAD])?
+        } else {
+            grid
+        };
+        let chunks = Chunks::new(n, runner.chunks());
         let mut cols = parts.samples.chunks_exact_mut(cap).map(|c| &mut c[..n]);
         let mut col = || cols.next().expect("SAMPLE_COLUMNS columns");
         let (vx, vy, vz, weight) = (col(), col(), col(), col());
@@ -607,8 +666,9 @@ impl Pipeline {
             let [mut ox, mut oy, mut oz, mut cx, mut cy, mut cz] =
                 [&mut *ox, &mut *oy, &mut *oz, &mut *cx, &mut *cy, &mut *cz]
                     .map(|c| chunks.split(c).into_iter());
-            let [mut qx, mut qy, mut qz] =
-                [&mut *qx, &mut *qy, &mut *qz].map(|c| chunks.split(c).into_iter());
+            let [mut qx, mut qy, mut qz, mut ex, mut ey, mut ez] =
+                [&mut *qx, &mut *qy, &mut *qz, &mut *ex, &mut *ey, &mut *ez]
+                    .map(|c| chunks.split(c).into_iter());
             let mut counts = chunks.split(&mut *count).into_iter();
             let mut jobs: [Job<SampleJob, SampleStats>; MAX_CHUNKS] = core::array::from_fn(|_| {
                 let angular_out = AngularMut {
@@ -623,6 +683,7 @@ impl Pipeline {
                         weight: take(&mut w),
                         vorticity: confinement
                             .then(|| [take(&mut qx), take(&mut qy), take(&mut qz)]),
+                        eta: confinement.then(|| [take(&mut ex), take(&mut ey), take(&mut ez)]),
                         angular: angular.then_some(angular_out),
                     },
                 })
@@ -703,31 +764,7 @@ impl Pipeline {
             timer.lap(runner, st, Timed::Curvature);
         }
         let confinement = confinement && params.vorticity_confinement > 0.0;
-        if confinement {
-            let view = foam.view();
-            let [mut px, mut py, mut pz] =
-                [view.x, view.y, view.z].map(|c| chunks.shared(c).into_iter());
-            let mut kinds = chunks.shared(view.kind).into_iter();
-            let [mut ex_, mut ey_, mut ez_] =
-                [&mut *ex, &mut *ey, &mut *ez].map(|c| chunks.split(c).into_iter());
-            type EtaJob<'a> = ([&'a [f32]; 3], &'a [u8], [&'a mut [f32]; 3]);
-            let mut jobs: [Job<EtaJob, SampleStats>; MAX_CHUNKS] = core::array::from_fn(|_| {
-                Job::new((
-                    [take(&mut px), take(&mut py), take(&mut pz)],
-                    take(&mut kinds),
-                    [take(&mut ex_), take(&mut ey_), take(&mut ez_)],
-                ))
-            });
-            let g = &grid;
-            let eta = run_jobs(
-                runner,
-                &mut jobs[..chunks.used],
-                |(p, k, [x, y, z])| g.vorticity_gradient(*p, Some(k), [x, y, z]),
-                SampleStats::merge,
-            )?;
-            st.samples = st.samples.map(|s| s.merge(eta));
-            timer.lap(runner, st, Timed::Vorticity);
-        } else {
+        if !confinement {
             params.vorticity_confinement = 0.0;
         }
         let maps = parts.maps;
@@ -774,6 +811,10 @@ impl Pipeline {
         Ok(())
     }
 }
+
+/// Most mean candidates per water particle ([`GridStats::mean_candidates`]) for which a frame
+/// computes the water vorticity of η (METHOD §9a): 20× the ≈ 213 of water at rest spacing.
+pub const MAX_MEAN_CANDIDATES: f64 = 4096.0;
 
 /// f32 columns per foam particle of the workspace's water samples: velocity (3), kernel weight,
 /// angular velocity ω_L (3), centre offset (3), vorticity ω (3) and η = ∇|ω| (3).

@@ -137,7 +137,7 @@ impl Layout {
                 Count::Foam => self.capacities.foam,
                 Count::FoamNodes => (self.capacities.foam > 0) as usize * self.grid.nodes(),
                 Count::GridU32 => self.grid_layout().map_or(0, |g| g.u32s()),
-                Count::GridF32 => self.grid_layout().map_or(0, |g| g.f32s()),
+                Count::GridF32 => self.grid_layout().map_or(0, |g| g.f32s() + g.vorticity_len()),
             };
             Region { name, len: unit * per, elem }
         })

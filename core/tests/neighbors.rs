@@ -7,10 +7,9 @@
 mod common;
 
 use common::{EDGE_F32, Scene, config};
-use froth_core::FoamKind;
 use froth_core::neighbors::{
     AngularMut, CELL_MARGIN, GridLayout, GridStats, NeighborBuffers, NeighborGrid, NeighborParams,
-    PAD, SampleStats, SamplesMut, WaterSample, stencil_gradient, valid_particle,
+    PAD, SampleStats, SamplesMut, WaterSample, valid_particle,
 };
 use froth_core::reference::{self, RefSample};
 use froth_core::{Error, Real};
@@ -81,6 +80,7 @@ impl Samples {
             count: self.count[i],
             weight: self.weight[i],
             vorticity: at(&self.vort),
+            eta: [0.0; 3],
             omega_l: at(&self.omega),
             centre_offset: at(&self.offset),
         }
@@ -110,6 +110,7 @@ fn sample_with(grid: &NeighborGrid, points: &[[f32; 3]], vort: bool, ang: bool) 
         count: &mut s.count,
         weight: &mut s.weight,
         vorticity: vort.then_some([wx, wy, wz]),
+        eta: None,
         angular: ang.then_some(AngularMut { omega: [ox, oy, oz], centre_offset: [cx, cy, cz] }),
     };
     s.stats = grid.sample([&px, &py, &pz], &mut out).expect("matching columns");
@@ -348,6 +349,40 @@ fn near_border(fg: &FastGrid, origin: [f64; 3], p: [f32; 3]) -> bool {
 proptest! {
     #![proptest_config(config(384, 0x6e62_7231))]
 
+    /// `cell_order` is the stable sort of the points by `cell_of` (a brute-force stable sort
+    /// of the same keys), and reports an already sorted input instead of writing an order.
+    #[test]
+    fn cell_order_is_the_stable_sort_by_cell(
+        r in radius(),
+        ps in water(40),
+        qs in queries(200),
+        max_cells in prop_oneof![Just(1u32), 2u32..64, Just(1u32 << 21)],
+    ) {
+        let params = NeighborParams { max_cells, ..NeighborParams::for_radius(r) };
+        let w = scene(&scaled(&ps, params.support(), 0));
+        let points = resolve(&qs, &w, params.support());
+        let n = points.len();
+        let cols: [Vec<f32>; 3] = core::array::from_fn(|a| points.iter().map(|p| p[a]).collect());
+        let cols = [&cols[0][..], &cols[1], &cols[2]];
+        with_grid(&params, &w, |g, _| {
+            let (mut keys, mut order, mut tmp) = (vec![7; n], vec![u32::MAX; n], vec![7; 2 * n]);
+            let wrote = g.cell_order(cols, &mut keys, &mut order, &mut tmp).unwrap();
+            let cell: Vec<u32> = points.iter().map(|&p| g.geometry.cell_of::<f64>(p)).collect();
+            let mut want: Vec<u32> = (0..n as u32).collect();
+            want.sort_by_key(|&i| cell[i as usize]);
+            prop_assert_eq!(wrote, want.iter().enumerate().any(|(i, &o)| o as usize != i));
+            if wrote {
+                prop_assert_eq!(&order, &want);
+            } else {
+                prop_assert!(order.iter().all(|&o| o == u32::MAX), "left unwritten");
+            }
+            let short = g.cell_order(cols, &mut keys, &mut order, &mut tmp[..n]);
+            let short = matches!(short, Err(Error::BufferTooSmall { .. }));
+            prop_assert!(n == 0 || short, "a short tmp is an error");
+            Ok(())
+        })?;
+    }
+
     /// Fast grid = `neighbor_grid::<f64>` exactly (cells, offsets, stable order, sorted
     /// copies, stats); `::<f32>` agrees off the border band; every particle lies in its cell.
     #[test]
@@ -482,6 +517,37 @@ fn interior_points(m: usize, lo: f32, hi: f32) -> Vec<[f32; 3]> {
                 .map(|a| lo + (hi - lo) * frac(k * a) as f32)
         })
         .collect()
+}
+
+/// Grids of 41³ and 171³ cells need two and three radix passes (11 bits each); the order is
+/// still the stable sort by cell.
+#[test]
+fn cell_order_over_every_radix_pass_count() {
+    for (extent, max_cells) in [(40.0f32, 1u32 << 21), (170.0, 1 << 23)] {
+        let params = NeighborParams { max_cells, ..NeighborParams::for_radius(0.25) };
+        let h = params.support();
+        let w = scene(&[([0.0; 3], [0.0; 3]), ([extent * h; 3], [0.0; 3])]);
+        let mut seed = 0x2545_f491_u32;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 17;
+            seed ^= seed << 5;
+            (seed >> 8) as f32 / (1 << 24) as f32 * extent * h
+        };
+        let points: Vec<[f32; 3]> = (0..5000).map(|_| [next(), next(), next()]).collect();
+        let cols: [Vec<f32>; 3] = core::array::from_fn(|a| points.iter().map(|p| p[a]).collect());
+        with_grid(&params, &w, |g, stats| {
+            assert!(!stats.grown && g.geometry.cells() > 1 << 11, "{stats:?}");
+            let n = points.len();
+            let (mut keys, mut order, mut tmp) = (vec![0; n], vec![0; n], vec![0; 2 * n]);
+            let cols = [&cols[0][..], &cols[1], &cols[2]];
+            assert!(g.cell_order(cols, &mut keys, &mut order, &mut tmp).unwrap());
+            let cell: Vec<u32> = points.iter().map(|&p| g.geometry.cell_of::<f64>(p)).collect();
+            let mut want: Vec<u32> = (0..n as u32).collect();
+            want.sort_by_key(|&i| cell[i as usize]);
+            assert_eq!(order, want, "{} cells", g.geometry.cells());
+        });
+    }
 }
 
 #[test]
@@ -683,7 +749,6 @@ fn bad_parameters_and_buffers_are_named() {
     named(NeighborParams { max_cells: 0, ..p }, "max_cells");
     named(NeighborParams { particle_volume: -1.0, ..p }, "particle_volume");
     named(NeighborParams { angular_regularisation: 0.0, ..p }, "angular_regularisation");
-    named(NeighborParams { vorticity_step: 1.5, ..p }, "vorticity_step");
     // Buffers for fewer particles or fewer cells than needed.
     let layout = GridLayout::new(w.len() - 1, p.max_cells);
     let (mut u, mut v) = (vec![0u32; layout.u32s()], vec![0f32; layout.f32s()]);
@@ -704,6 +769,7 @@ fn bad_parameters_and_buffers_are_named() {
             count: &mut c,
             weight: &mut wt,
             vorticity: None,
+            eta: None,
             angular: None,
         };
         let e = g.sample([&x, &x, &x], &mut out).unwrap_err();
@@ -714,17 +780,52 @@ fn bad_parameters_and_buffers_are_named() {
 // ---------------------------------------------------------------------------------------------
 // η = ∇|ω| (METHOD §9a)
 
-/// η from `grid.vorticity_gradient` at `points` (only where `kind` is wave, when given).
-fn eta_with(grid: &NeighborGrid, points: &[[f32; 3]], kind: Option<&[u8]>) -> Vec<[f32; 3]> {
+/// Builds the grid of `water`, gives it its water vorticity (every particle, one call) and
+/// runs `f` on it.
+fn with_vorticity_grid<T>(
+    params: &NeighborParams,
+    water: &Scene,
+    f: impl FnOnce(&NeighborGrid) -> T,
+) -> T {
+    with_grid(params, water, |g, _| {
+        let mut omega = vec![0.0; g.len() + PAD];
+        let st = g.water_vorticity(0, &mut omega[..g.len()]).expect("the whole range");
+        assert_eq!(st.queries, g.len());
+        f(&g.with_water_vorticity(&omega).expect("finite"))
+    })
+}
+
+/// η at `points` from `grid.sample` (with ω and the angular term too when `all`), and the
+/// other outputs of that call.
+fn eta_with(grid: &NeighborGrid, points: &[[f32; 3]], all: bool) -> (Vec<[f32; 3]>, Samples) {
     let n = points.len();
     let col = |a: usize| points.iter().map(|p| p[a]).collect::<Vec<f32>>();
-    let (mut ex, mut ey, mut ez) = (vec![f32::NAN; n], vec![f32::NAN; n], vec![f32::NAN; n]);
-    let st = grid
-        .vorticity_gradient([&col(0), &col(1), &col(2)], kind, [&mut ex, &mut ey, &mut ez])
-        .expect("matching columns");
-    let wave = kind.map_or(n, |k| k.iter().filter(|&&k| k == FoamKind::Wave as u8).count());
-    assert_eq!(st.queries, 4 * wave);
-    (0..n).map(|i| [ex[i], ey[i], ez[i]]).collect()
+    let (px, py, pz) = (col(0), col(1), col(2));
+    let mut e = [vec![f32::NAN; n], vec![f32::NAN; n], vec![f32::NAN; n]];
+    let mut s = Samples {
+        vel: [vec![0.0; n], vec![0.0; n], vec![0.0; n]],
+        count: vec![0; n],
+        weight: vec![0.0; n],
+        vort: [vec![0.0; n], vec![0.0; n], vec![0.0; n]],
+        omega: [vec![0.0; n], vec![0.0; n], vec![0.0; n]],
+        offset: [vec![0.0; n], vec![0.0; n], vec![0.0; n]],
+        stats: SampleStats::default(),
+    };
+    let [vx, vy, vz] = &mut s.vel;
+    let [wx, wy, wz] = &mut s.vort;
+    let [ox, oy, oz] = &mut s.omega;
+    let [cx, cy, cz] = &mut s.offset;
+    let [ex, ey, ez] = &mut e;
+    let mut out = SamplesMut {
+        vel: [vx, vy, vz],
+        count: &mut s.count,
+        weight: &mut s.weight,
+        vorticity: all.then_some([wx, wy, wz]),
+        eta: Some([ex, ey, ez]),
+        angular: all.then_some(AngularMut { omega: [ox, oy, oz], centre_offset: [cx, cy, cz] }),
+    };
+    s.stats = grid.sample([&px, &py, &pz], &mut out).expect("matching columns");
+    ((0..n).map(|i| [e[0][i], e[1][i], e[2][i]]).collect(), s)
 }
 
 /// |ω| in f64 of an f32 vorticity, as the fast path forms it.
@@ -732,61 +833,87 @@ fn mag(w: [f32; 3]) -> f64 {
     norm(f64s(w))
 }
 
-proptest! {
-    #![proptest_config(config(256, 0x6e62_7232))]
+/// The sampling contract's bound on ‖ω_fast − ω_ref‖ at `q` (√3 × the per-component bound,
+/// or ‖ω_fast‖ + ‖ω_ref‖ when only one of them fell back).
+fn vorticity_bound(params: &NeighborParams, water: &Scene, q: [f32; 3], fast: &WaterSample) -> f64 {
+    let h = params.support() as f64;
+    let kappa = params.particle_volume as f64 * 8.0 / (core::f64::consts::PI * h.powi(3));
+    let r = reference::sample_water::<f64>(params, &water.view(), q);
+    let wmin = (fast.weight as f64).min(r.weight);
+    if wmin > 0.0 {
+        let n = fast.count.max(r.count) as f64;
+        let t = truth(params, water, q);
+        3f64.sqrt() * 2f64.powi(-14) * (1.0 + n).powi(2) * (1.0 + 1.0 / wmin) * kappa * t.vmax / h
+    } else {
+        mag(fast.vorticity) + norm(r.vorticity)
+    }
+}
 
-    /// Fast η is exactly `stencil_gradient::<f64>` of the fast |ω| at the four stencil points
-    /// (the sampler's own ω), and agrees with `reference::vorticity_gradient::<f32>` and
-    /// `::<f64>` to the bound the sampling contract implies (module docs); points whose kind
-    /// is not wave get 0; never a non-finite value.
+proptest! {
+    #![proptest_config(config(192, 0x6e62_7232))]
+
+    /// The water vorticity column is |ω| of the sampler at each particle, bit for bit; fast η
+    /// agrees with `reference::vorticity_gradient::<f32>` and `::<f64>` to the bound of the
+    /// module docs; η is the same with and without the other optional outputs, and they do
+    /// not change velocity, count or weight; never a non-finite value.
     #[test]
     fn vorticity_gradient_matches_references(
         r in radius(),
-        ps in water(40),
-        qs in queries(12),
-        kinds in prop::collection::vec(0u8..3, 12),
-        step in prop_oneof![Just(0.5f32), 0.05f32..=1.0],
+        ps in water(32),
+        qs in queries(10),
         snap in 0usize..4,
     ) {
-        let params = NeighborParams { vorticity_step: step, ..NeighborParams::for_radius(r) };
+        let params = NeighborParams::for_radius(r);
         let h = params.support();
-        let s = step * h;
         let w = scene(&scaled(&ps, h, snap));
         let points = resolve(&qs, &w, h);
-        let kind = &kinds[..points.len()];
-        let (eta, masked, stencils) = with_grid(&params, &w, |g, _| {
-            let pts: Vec<[f32; 3]> = points.iter().flat_map(|&p| g.stencil(p)).collect();
-            (eta_with(g, &points, None), eta_with(g, &points, Some(kind)), sample_with(g, &pts, true, false))
+        let water_pos: Vec<[f32; 3]> = (0..w.len()).map(|j| [w.x[j], w.y[j], w.z[j]]).collect();
+        let (eta, eta_all, plain, omega, at_water) = with_vorticity_grid(&params, &w, |g| {
+            let mut omega = vec![f32::NAN; w.len()];
+            for (k, &j) in g.order.iter().enumerate() {
+                omega[j as usize] = g.water_vorticity.unwrap()[k];
+            }
+            let (eta, only) = eta_with(g, &points, false);
+            let (eta_all, all) = eta_with(g, &points, true);
+            let plain = sample_with(g, &points, false, false);
+            for i in 0..points.len() {
+                assert_eq!(only.get(i).vel, plain.get(i).vel);
+                assert_eq!((only.count[i], only.weight[i]), (plain.count[i], plain.weight[i]));
+                assert_eq!(all.get(i).vel, plain.get(i).vel);
+            }
+            (eta, eta_all, all, omega, sample_with(g, &water_pos, true, false))
         });
         let kappa = params.particle_volume as f64 * 8.0 / (core::f64::consts::PI * (h as f64).powi(3));
+        let mut bound = vec![0.0; w.len()];
+        for (j, &pj) in water_pos.iter().enumerate() {
+            if !omega[j].is_nan() {
+                let f = at_water.get(j);
+                prop_assert_eq!(omega[j].to_bits(), (mag(f.vorticity) as f32).to_bits());
+                bound[j] = vorticity_bound(&params, &w, pj, &f);
+            }
+        }
         for (i, &p) in points.iter().enumerate() {
             let e = eta[i];
             prop_assert!(e.iter().all(|c| c.is_finite()), "query {} {:?}: η {:?}", i, p, e);
-            let want = if kind[i] == FoamKind::Wave as u8 { e } else { [0.0; 3] };
-            prop_assert_eq!(masked[i].map(f32::to_bits), want.map(f32::to_bits));
-            let f: [WaterSample; 4] = core::array::from_fn(|k| stencils.get(4 * i + k));
-            let own = stencil_gradient::<f64>(f.map(|f| mag(f.vorticity)), s as f64);
-            prop_assert_eq!(e.map(f32::to_bits), own.map(|c| (c as f32).to_bits()));
-            let r32 = reference::vorticity_gradient::<f32>(&params, &w.view(), p);
+            prop_assert_eq!(e.map(f32::to_bits), eta_all[i].map(f32::to_bits));
             let r64 = reference::vorticity_gradient::<f64>(&params, &w.view(), p);
-            // Per stencil point: ‖Δω_k‖ ≤ √3·(the sampling contract's per-component bound),
-            // or ‖ω_fast‖ + ‖ω_ref‖ where only one of them fell back; plus 2⁻²⁰·|ω_k| for the
-            // f32 combination.
-            let mut budget = 0.0;
-            for (k, fk) in f.iter().enumerate() {
-                let q = froth_core::neighbors::stencil_points(p, s)[k];
-                let t = truth(&params, &w, q);
-                let rk = reference::sample_water::<f64>(&params, &w.view(), q);
-                let wmin = (fk.weight as f64).min(rk.weight);
-                budget += if wmin > 0.0 {
-                    let n = fk.count.max(rk.count) as f64;
-                    let scale = (1.0 + n) * (1.0 + 1.0 / wmin);
-                    3f64.sqrt() * 2f64.powi(-14) * scale * (1.0 + n) * kappa * t.vmax / h as f64
-                } else {
-                    mag(fk.vorticity) + norm(rk.vorticity)
-                } + 2f64.powi(-20) * mag(fk.vorticity);
+            let r32 = reference::vorticity_gradient::<f32>(&params, &w.view(), p);
+            let fx = plain.get(i);
+            let bx = vorticity_bound(&params, &w, p, &fx);
+            let here = mag(fx.vorticity);
+            let (mut sum, mut top, mut top_b, mut n) = (0.0, here, bx, 0.0);
+            for (j, &pj) in water_pos.iter().enumerate() {
+                let d2: f64 = (0..3).map(|a| (pj[a] as f64 - p[a] as f64).powi(2)).sum();
+                if !omega[j].is_nan() && p.iter().all(|c| c.is_finite()) && d2 < (h as f64).powi(2) * (1.0 + 1e-5) {
+                    sum += bound[j] + bx;
+                    top = top.max(omega[j] as f64 + bound[j]);
+                    top_b = top_b.max(bound[j]);
+                    n += 1.0;
+                }
             }
-            let tol = 3f64.sqrt() / (4.0 * s as f64) * budget + 1e-30;
+            let tol = 1.5 * kappa / h as f64 * sum
+                + 2f64.powi(-14) * (1.0 + n) * (1.0 + n) * kappa / h as f64 * (top + top_b)
+                + 1e-30;
             for a in 0..3 {
                 for (rv, what) in [(r32[a].to_f64(), "f32"), (r64[a], "f64")] {
                     prop_assert!((e[a] as f64 - rv).abs() <= tol,
@@ -800,18 +927,17 @@ proptest! {
 #[test]
 fn vorticity_gradient_of_a_linear_vorticity_magnitude() {
     // v = (0, 0, a·(y + y0)²): ω = ∇×v = (2a·(y + y0), 0, 0), so |ω| = 2a·(y + y0) and
-    // η = (0, 2a, 0), at points at least h_k + s from the lattice boundary (full
-    // neighbourhoods at every stencil point). The SPH |ω| ripples by a few per cent with the
-    // position relative to the lattice and the stencil divides that by s, so single points
-    // scatter while the mean is accurate (stated): the mean η within 1 % of (0, 2a, 0)
-    // (measured 0.1 %), every point within 15° (measured 12.8°) and 40 % (measured 33 %).
+    // η = (0, 2a, 0), at points at least 2h_k from the lattice boundary (full neighbourhoods
+    // for the point and for every water particle it sums over). Stated bounds: the mean η
+    // within 5 % of (0, 2a, 0) (measured 2.0 %), every point within 10 % (measured 5.6 %)
+    // and 5° (measured 1.4°).
     let (a, y0) = (1.5, 0.2);
     let (r, n) = (0.05f32, 16);
     let w = lattice(r, n, |x| [0.0, 0.0, a * (x[1] + y0) * (x[1] + y0)]);
     let params = NeighborParams::for_radius(r);
-    let reach = params.support() * (1.0 + params.vorticity_step);
+    let reach = 2.0 * params.support();
     let pts = interior_points(300, reach, (n - 1) as f32 * 2.0 * r - reach);
-    let eta = with_grid(&params, &w, |g, _| eta_with(g, &pts, None));
+    let eta = with_vorticity_grid(&params, &w, |g| eta_with(g, &pts, false).0);
     let want = [0.0, 2.0 * a, 0.0];
     let (mut worst_mag, mut worst_angle, mut mean) = (0f64, 0f64, [0f64; 3]);
     for e in &eta {
@@ -828,53 +954,72 @@ fn vorticity_gradient_of_a_linear_vorticity_magnitude() {
         "linear |ω|: mean η error {mean_err:.4}, worst |η| error {worst_mag:.4}, \
          worst angle {worst_angle:.2}°"
     );
-    assert!(mean_err <= 0.01, "mean η {mean:?}");
-    assert!(worst_mag <= 0.4 && worst_angle <= 15.0, "|η| {worst_mag}, angle {worst_angle}°");
+    assert!(mean_err <= 0.05, "mean η {mean:?}");
+    assert!(worst_mag <= 0.1 && worst_angle <= 5.0, "|η| {worst_mag}, angle {worst_angle}°");
 }
 
 #[test]
 fn vorticity_gradient_outside_the_water_is_zero() {
-    // Points whose four stencil points have no neighbour, non-finite points, empty water.
+    // Points without a water neighbour, non-finite points, empty water: η = 0.
     let w = lattice(0.05, 6, rigid);
     let params = NeighborParams::for_radius(0.05);
     let top = 5.0 * 0.1;
-    let reach = params.support() * (1.0 + params.vorticity_step);
+    let h = params.support();
     let pts = [
-        [0.25, 0.25, top + reach + 1e-3],
-        [-reach - 1e-3, 0.25, 0.25],
+        [0.25, 0.25, top + h + 1e-3],
+        [-h - 1e-3, 0.25, 0.25],
         [10.0, -3.0, 4.0],
         [f32::NAN, 0.0, 0.0],
         [0.0, f32::INFINITY, 0.0],
     ];
-    let eta = with_grid(&params, &w, |g, _| eta_with(g, &pts, None));
+    let eta = with_vorticity_grid(&params, &w, |g| eta_with(g, &pts, false).0);
     assert!(eta.iter().all(|e| *e == [0.0; 3]), "{eta:?}");
-    let eta = with_grid(&params, &scene(&[]), |g, _| eta_with(g, &pts, None));
+    let eta = with_vorticity_grid(&params, &scene(&[]), |g| eta_with(g, &pts, false).0);
     assert!(eta.iter().all(|e| *e == [0.0; 3]), "{eta:?}");
-    // A point just above the surface of a sheared block: some stencil points in the water,
-    // some not; η is finite.
+    // Just above and on the top face of a sheared block (|ω| = 6y inside): the SPH |ω_j| of
+    // the outer layer is underestimated (no neighbours above), so η is finite and points
+    // into the water, as the module docs say.
     let w = lattice(0.05, 6, |x| [0.0, 0.0, 3.0 * x[1] * x[1]]);
-    let pts = [[0.25, top + 0.5 * params.support(), 0.25], [0.25, top, 0.25]];
-    let eta = with_grid(&params, &w, |g, _| eta_with(g, &pts, None));
-    assert!(eta.iter().flatten().all(|c| c.is_finite()) && eta[1] != [0.0; 3], "{eta:?}");
+    let pts = [[0.25, top + 0.5 * h, 0.25], [0.25, top, 0.25]];
+    let eta = with_vorticity_grid(&params, &w, |g| eta_with(g, &pts, false).0);
+    assert!(eta.iter().flatten().all(|c| c.is_finite()), "{eta:?}");
+    assert!(eta.iter().all(|e| e[1] < 0.0), "{eta:?}");
 }
 
 #[test]
-fn vorticity_gradient_chunks_and_checks_lengths() {
-    // Chunked calls give the same η as one call; mismatched columns are named.
+fn water_vorticity_chunks_and_checks() {
+    // Chunked water vorticity equals one call; bad ranges, short or non-finite columns and η
+    // without a water vorticity are errors.
     let w = lattice(0.05, 8, rigid);
     let params = NeighborParams::for_radius(0.05);
-    let pts = interior_points(37, -0.1, 0.8);
-    let kind: Vec<u8> = (0..pts.len()).map(|i| (i % 3) as u8).collect();
     with_grid(&params, &w, |g, _| {
-        let whole = eta_with(g, &pts, Some(&kind));
-        let mut parts = eta_with(g, &pts[..16], Some(&kind[..16]));
-        parts.extend(eta_with(g, &pts[16..], Some(&kind[16..])));
+        let m = g.len();
+        let mut whole = vec![0.0; m + PAD];
+        g.water_vorticity(0, &mut whole[..m]).unwrap();
+        let mut parts = vec![0.0; m + PAD];
+        let (a, b) = parts[..m].split_at_mut(100);
+        g.water_vorticity(0, a).unwrap();
+        g.water_vorticity(100, b).unwrap();
         assert_eq!(whole, parts);
-        let (x, mut e) = ([0f32; 2], [[0f32; 2]; 3]);
-        let [a, b, c] = &mut e;
-        let err = g.vorticity_gradient([&x, &x, &x], Some(&[0]), [a, b, c]).unwrap_err();
-        assert_eq!(err, Error::LengthMismatch { column: "kind", expected: 2, got: 1 });
-        let err = g.vorticity_gradient([&x, &x, &x], None, [a, b, &mut c[..1]]).unwrap_err();
-        assert_eq!(err, Error::LengthMismatch { column: "eta.z", expected: 2, got: 1 });
+        let e = g.water_vorticity(m - 1, &mut parts[..2]).unwrap_err();
+        assert!(matches!(e, Error::LengthMismatch { column: "water_vorticity", .. }), "{e:?}");
+        let short = g.with_water_vorticity(&whole[..m]).map(|_| ()).unwrap_err();
+        assert!(matches!(short, Error::BufferTooSmall { .. }), "{short:?}");
+        whole[m + 3] = f32::NAN;
+        assert!(g.with_water_vorticity(&whole).is_err());
+        let x = [0.1f32];
+        let (mut v, mut c, mut wt, mut e) = ([[0f32; 1]; 3], [0u32], [0f32], [[0f32; 1]; 3]);
+        let [v0, v1, v2] = &mut v;
+        let [e0, e1, e2] = &mut e;
+        let mut out = SamplesMut {
+            vel: [v0, v1, v2],
+            count: &mut c,
+            weight: &mut wt,
+            vorticity: None,
+            eta: Some([e0, e1, e2]),
+            angular: None,
+        };
+        let err = g.sample([&x, &x, &x], &mut out).unwrap_err();
+        assert!(matches!(err, Error::InvalidParam { name: "SamplesMut::eta", .. }), "{err:?}");
     });
 }

@@ -285,6 +285,8 @@ fn vorticity_confinement_reaches_the_wave_foam() {
     let (with, stats) = run_with(&mut Serial, 12, params());
     let (without, _) = run_with(&mut Serial, 12, Params { vorticity_confinement: 0.0, ..params() });
     assert!(stats.iter().any(|s| s.ran.contains(Stages::WAVE_CORRECTION)));
+    assert!(stats.iter().all(|s| !s.vorticity_too_dense), "water at rest spacing is no pile");
+    assert!(stats.iter().any(|s| s.water_vorticity.is_some_and(|w| w.queries > 0)));
     let first_wave =
         stats.iter().position(|s| s.foam_by_kind[FoamKind::Wave as usize] > 0).unwrap();
     assert_eq!(with[..first_wave], without[..first_wave], "no wave foam, no force");
@@ -298,7 +300,7 @@ fn vorticity_confinement_reaches_the_wave_foam() {
 /// CI runs all three builds. The value was recorded on x86-64; other targets run the test only
 /// when asked (`--ignored`), since their SIMD backends need not sum in the same order.
 const FOAM_AFTER_40_FRAMES: u64 =
-    if cfg!(feature = "force-scalar") { 0xffb4_ece6_685c_854c } else { 0xc6af_1302_046e_e749 };
+    if cfg!(feature = "force-scalar") { 0x2b97_a97c_fb0d_3251 } else { 0xc114_5f70_d277_e519 };
 
 #[test]
 #[cfg_attr(not(target_arch = "x86_64"), ignore = "golden value recorded on x86-64")]

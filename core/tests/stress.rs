@@ -710,7 +710,7 @@ fn run_pipeline(
     let mut out = Vec::with_capacity(frames);
     for _ in 0..frames {
         let st = pipe.step(&mut ws, water, dt)?;
-        if let Err(v) = check_frame(&ws, &st) {
+        if let Err(v) = check_frame(&mut ws, &st) {
             panic!("{v}");
         }
         if let Some(prev) = out.last() {
@@ -905,6 +905,8 @@ fn piles_keep_the_invariants(n: usize) {
         let sampled = stats[1].samples.expect("foam samples the water");
         assert!(stats[0].emitted() > 0 && stats[1].grid.is_some(), "{:?}", stats[0]);
         assert!(sampled.candidates >= n, "{sampled:?}");
+        // |ω_j| at every particle of the pile would cost n²: the confinement is off instead.
+        assert!(stats[1].vorticity_too_dense && stats[1].water_vorticity.is_none());
     }
 }
 

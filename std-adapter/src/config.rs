@@ -812,7 +812,6 @@ section! {
         kernel_support: f32, "§8", "1 (multiple of r)", "h_k/r, the support of the interpolation kernel.";
         particle_volume: f32, "§9a", "world length³", "V_j of the vorticity sum, the same for every water particle.", derived "(2r)³";
         angular_regularisation: f32, "§13", "1 (relative to h_k²)", "ε of ω_L = (I + ε·h_k²)⁻¹ L.";
-        vorticity_step: f32, "§9a", "1 (fraction of h_k)", "s/h_k, the radius of the stencil estimating ∇|ω|, in (0, 1].";
         spray_neighbors: u32, "§7", "particles", "n_spray: foam with fewer water neighbours within h_k is spray.";
         wave_drag: f32, "§8", "1 per step", "k_d, the per-step drag of wave foam toward the water velocity, in (0, 1].";
         surface_diffusion: f32, "§8", "m²/s", "D_s, the surface-foam diffusion.";
@@ -850,6 +849,7 @@ const STAGE_DOCS: [(&str, &str); Stages::NAMED.len()] = [
     ("angular_momentum", "Angular-momentum boost of wave foam (METHOD §13; also needs α_L > 0)."),
     ("density", "Screen-space foam density: removal, spreading, hidden ageing (METHOD §10)."),
     ("lifetime", "Ageing and deletion of dead and out-of-domain foam (METHOD §11)."),
+    ("sort_foam", "Reorder the foam by neighbour-grid cell before sampling (speed only)."),
 ];
 
 // STAGE_DOCS must name the stages of Stages::NAMED in its order: checked when compiling.

@@ -121,8 +121,8 @@ fn the_built_in_scene_soaks_with_invariants_constant_memory_and_stationary_foam(
             allocations += ALLOCATIONS.load(Ordering::Relaxed) - before;
             live_peak = live_peak.max(live);
         }
-        let ws = sim.workspace();
-        if let Err(v) = check_frame(&ws, &st) {
+        let mut ws = sim.workspace();
+        if let Err(v) = check_frame(&mut ws, &st) {
             panic!("{v}");
         }
         assert_eq!(st.foam_before, alive_before, "frame {f}: the pool carried over");

@@ -9,7 +9,7 @@
 use clap::Parser;
 use froth::scene::{Scene, SceneConfig};
 use froth::{FoamSim, WaterFrame};
-use froth_core::{Capacities, Params, Timed};
+use froth_core::{Capacities, Params, Stages, Timed};
 
 #[derive(Parser)]
 struct Args {
@@ -33,6 +33,9 @@ struct Args {
     /// Foam pool capacity.
     #[arg(long, default_value_t = 1 << 20)]
     foam: usize,
+    /// Stages to turn off, comma-separated names of `Stages::NAMED` (e.g. `sort_foam`).
+    #[arg(long, value_delimiter = ',')]
+    without: Vec<String>,
 }
 
 /// Peak resident set of this process in MiB (Linux; 0 elsewhere).
@@ -52,7 +55,19 @@ fn median_and_spread(mut v: Vec<f64>) -> (f64, f64, f64) {
 
 fn main() -> froth::Result<()> {
     let args = Args::parse();
+    let mut stages = Stages::ALL;
+    for name in &args.without {
+        let Some(&(_, bit)) = Stages::NAMED.iter().find(|(n, _)| n == name) else {
+            let known: Vec<_> = Stages::NAMED.iter().map(|(n, _)| *n).collect();
+            eprintln!("unknown stage `{name}`; the stages are {}", known.join(", "));
+            std::process::exit(2);
+        };
+        stages = stages.without(bit);
+    }
     println!("build: {}", froth_benches::build_name());
+    if !args.without.is_empty() {
+        println!("without: {}", args.without.join(", "));
+    }
     print!("| water | threads | foam alive | ");
     for t in Timed::ALL {
         print!("{} | ", t.name());
@@ -72,7 +87,7 @@ fn main() -> froth::Result<()> {
         }
         for &threads in &args.threads {
             let caps = Capacities { water: n, triangles: 1 << 19, foam: args.foam };
-            let mut sim = FoamSim::new(camera, params, caps, threads)?;
+            let mut sim = FoamSim::new(camera, params, caps, threads)?.with_stages(stages);
             let (mut per_stage, mut totals, mut alive) =
                 (vec![Vec::new(); Timed::COUNT], Vec::new(), 0);
             for (i, w) in frames.iter().enumerate() {

@@ -5,7 +5,7 @@
 use crate::error::Result;
 use crate::neighbors::{
     CELL_MARGIN, GridGeometry, GridStats, NeighborParams, kernel_shape, kernel_shape_derivative,
-    solve_sym3, stencil_gradient, stencil_points, valid_particle,
+    solve_sym3, valid_particle,
 };
 use crate::real::Real;
 use crate::water::WaterView;
@@ -50,6 +50,7 @@ pub fn neighbor_grid<R: Real>(
         }
     }
     let max_per_cell = cell_start[1..=cells].iter().copied().max().unwrap_or(0);
+    let sum_sq_per_cell = cell_start[1..=cells].iter().map(|&k| k as u64 * k as u64).sum();
     for c in 0..cells {
         cell_start[c + 1] += cell_start[c];
     }
@@ -68,6 +69,7 @@ pub fn neighbor_grid<R: Real>(
         cell_size: g.cell,
         grown: g.cell > params.support() as f64 * CELL_MARGIN,
         max_per_cell,
+        sum_sq_per_cell,
     };
     Ok((g, stats))
 }
@@ -182,21 +184,42 @@ pub fn sample_water<R: Real>(
     out
 }
 
-/// Reference η = ∇|ω| at `p` (METHOD §9a; see
-/// [`crate::neighbors::NeighborGrid::vorticity_gradient`]): |ω| of [`sample_water`] in `R` at
-/// the four shared f32 stencil points, s = `vorticity_step`·h_k, combined by
-/// [`stencil_gradient`] in `R` (parameters validated by the caller).
+/// Reference η = ∇|ω| at `p` (METHOD §9a; see the module docs of [`crate::neighbors`]):
+/// η = Σ_j V (|ω_j| − |ω(p)|)·∇ₓW(p − x_j) over the valid particles within h_k, with ω_j the
+/// [`sample_water`] vorticity at x_j and ω(p) the one at `p`, everything in `R` by brute
+/// force (O(n²) per point; parameters validated by the caller). 0 when `p` has no neighbour.
 pub fn vorticity_gradient<R: Real>(
     params: &NeighborParams,
     water: &WaterView,
     p: [f32; 3],
 ) -> [R; 3] {
-    let s = params.vorticity_step * params.support();
-    let mags = stencil_points(p, s).map(|q| {
-        let w = sample_water::<R>(params, water, q).vorticity;
-        (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt()
-    });
-    stencil_gradient(mags, R::from_f32(s))
+    let mut eta = [R::ZERO; 3];
+    if !p.iter().all(|c| c.is_finite()) {
+        return eta;
+    }
+    let mag = |w: [R; 3]| (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt();
+    let here = mag(sample_water::<R>(params, water, p).vorticity);
+    let h = R::from_f32(params.support());
+    let pi = R::from_f64(core::f64::consts::PI);
+    let kappa = R::from_f32(params.particle_volume) * R::from_f32(8.0) / (pi * h * h * h);
+    for j in 0..water.len() {
+        let pj = [water.x[j], water.y[j], water.z[j]];
+        if !valid_particle(pj, [water.vx[j], water.vy[j], water.vz[j]]) {
+            continue;
+        }
+        let d = [0, 1, 2].map(|a| R::from_f32(pj[a]) - R::from_f32(p[a]));
+        let r2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+        let r = r2.sqrt();
+        if !(r2 < h * h && r > R::ZERO) {
+            continue;
+        }
+        let there = mag(sample_water::<R>(params, water, pj).vorticity);
+        let dw = kappa * kernel_shape_derivative(r / h) / h;
+        for a in 0..3 {
+            eta[a] = eta[a] - (there - here) * dw * d[a] / r;
+        }
+    }
+    eta
 }
 
 fn cross<R: Real>(a: [R; 3], b: [R; 3]) -> [R; 3] {
