@@ -349,6 +349,47 @@ fn near_border(fg: &FastGrid, origin: [f64; 3], p: [f32; 3]) -> bool {
 proptest! {
     #![proptest_config(config(384, 0x6e62_7231))]
 
+    /// `rows_around` holds every valid particle within h_k of the query (brute force in f64,
+    /// with the sampler's own f32 test too), in grown and ungrown grids.
+    #[test]
+    fn rows_around_holds_every_neighbour(
+        r in radius(),
+        ps in water(40),
+        qs in queries(40),
+        max_cells in prop_oneof![Just(1u32), 2u32..64, Just(1u32 << 21)],
+        snap in 0usize..4,
+    ) {
+        let params = NeighborParams { max_cells, ..NeighborParams::for_radius(r) };
+        let h = params.support();
+        let w = scene(&scaled(&ps, h, snap));
+        let points = resolve(&qs, &w, h);
+        with_grid(&params, &w, |g, _| {
+            for &p in &points {
+                let (rows, k) = g.rows_around(p);
+                let inside: Vec<u32> = rows[..k].iter().flat_map(|r| g.order[r.clone()].to_vec()).collect();
+                prop_assert_eq!(inside.len(), {
+                    let mut u = inside.clone();
+                    u.sort_unstable();
+                    u.dedup();
+                    u.len()
+                }, "a range repeats a particle");
+                for j in 0..w.len() {
+                    let (pj, vj) = ([w.x[j], w.y[j], w.z[j]], [w.vx[j], w.vy[j], w.vz[j]]);
+                    if !valid_particle(pj, vj) || !p.iter().all(|c| c.is_finite()) {
+                        continue;
+                    }
+                    let d = [0, 1, 2].map(|a| pj[a] - p[a]);
+                    let f32_in = d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < h * h;
+                    let d64: f64 = (0..3).map(|a| (pj[a] as f64 - p[a] as f64).powi(2)).sum();
+                    if f32_in || d64 < (h as f64).powi(2) {
+                        prop_assert!(inside.contains(&(j as u32)), "particle {} of {:?} missing", j, p);
+                    }
+                }
+            }
+            Ok(())
+        })?;
+    }
+
     /// `cell_order` is the stable sort of the points by `cell_of` (a brute-force stable sort
     /// of the same keys), and reports an already sorted input instead of writing an order.
     #[test]
