@@ -278,7 +278,7 @@ fn water_vorticity(grid: &NeighborGrid, omega: &mut [f32]) -> SampleStats {
     omega[..n]
         .par_chunks_mut(CHUNK)
         .enumerate()
-        .map(|(k, out)| grid.water_vorticity(k * CHUNK, out).expect("water vorticity"))
+        .map(|(k, out)| grid.water_vorticity(k * CHUNK, out, None).expect("water vorticity"))
         .reduce(SampleStats::default, SampleStats::merge)
 }
 

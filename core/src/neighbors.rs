@@ -269,9 +269,14 @@ impl GridLayout {
     pub fn vorticity_len(&self) -> usize {
         self.sorted_len()
     }
-    /// Total bytes (4·(u32s + f32s + vorticity_len)).
+    /// `u32` words of one cell bitset of [`NeighborGrid::cells_near`] for up to `max_cells`
+    /// cells: ⌈max_cells/32⌉.
+    pub fn cell_words(&self) -> usize {
+        self.max_cells.div_ceil(32)
+    }
+    /// Total bytes (4·(u32s + f32s + vorticity_len + two cell bitsets)).
     pub fn bytes(&self) -> usize {
-        4 * (self.u32s() + self.f32s() + self.vorticity_len())
+        4 * (self.u32s() + self.f32s() + self.vorticity_len() + 2 * self.cell_words())
     }
 }
 
@@ -669,8 +674,17 @@ impl<'a> NeighborGrid<'a> {
     /// |ω_j| (METHOD §9a, the vorticity of [`Self::sample`] at the particle's own position, in
     /// f64 then rounded) of the sorted water particles `start..start + out.len()`, into `out`:
     /// the column [`Self::with_water_vorticity`] takes, computed in chunks of sorted indices
-    /// to split the work between threads. Errors when the range runs past the particles.
-    pub fn water_vorticity(&self, start: usize, out: &mut [f32]) -> Result<SampleStats> {
+    /// to split the work between threads. With `near` (a cell bitset from
+    /// [`Self::cells_near`]) only the particles of marked cells are computed and the others get
+    /// 0: no query point of that bitset can reach them. The stats count the computed ones.
+    /// Errors when the range runs past the particles or `near` is shorter than
+    /// [`Self::cell_words`].
+    pub fn water_vorticity(
+        &self,
+        start: usize,
+        out: &mut [f32],
+        near: Option<&[u32]>,
+    ) -> Result<SampleStats> {
         let end = start.checked_add(out.len()).filter(|&e| e <= self.len());
         if end.is_none() {
             return Err(Error::LengthMismatch {
@@ -679,15 +693,103 @@ impl<'a> NeighborGrid<'a> {
                 got: out.len(),
             });
         }
+        if let Some(near) = near
+            && near.len() < self.cell_words()
+        {
+            let got = near.len();
+            return Err(Error::BufferTooSmall {
+                buffer: "near cells",
+                needed: self.cell_words(),
+                got,
+            });
+        }
         let k = Finish::new(&self.params);
-        let mut stats = SampleStats { queries: out.len(), ..SampleStats::default() };
+        let mut stats = SampleStats::default();
         let [sx, sy, sz, ..] = self.sorted;
         for (o, j) in out.iter_mut().zip(start..) {
-            let p = [sx[j], sy[j], sz[j]];
-            let w = self.sample_point::<Wide, true, false, false>(&k, p, &mut stats).vorticity;
-            *o = magnitude(w) as f32;
+            let wanted = near.is_none_or(|near| {
+                let c = self.cell_of[self.order[j] as usize] as usize;
+                near[c / 32] >> (c % 32) & 1 == 1
+            });
+            *o = if wanted {
+                let p = [sx[j], sy[j], sz[j]];
+                stats.queries += 1;
+                magnitude(
+                    self.sample_point::<Wide, true, false, false>(&k, p, &mut stats).vorticity,
+                ) as f32
+            } else {
+                0.0
+            };
         }
         Ok(stats)
+    }
+
+    /// `u32` words of a bitset over this grid's cells (one bit per cell).
+    pub fn cell_words(&self) -> usize {
+        self.geometry.cells().div_ceil(32)
+    }
+
+    /// Marks in `near` every cell that holds a particle within h_k of one of `points`, or
+    /// may: the cells within one cell (per axis) of each point's cell, the same 27 cells a
+    /// query there visits ([`Self::rows_around`]). `seen` is scratch. Both take
+    /// [`Self::cell_words`] words. Non-finite points and points more than a cell outside the
+    /// grid mark nothing. Returns how many cells are marked.
+    pub fn cells_near(
+        &self,
+        points: [&[f32]; 3],
+        seen: &mut [u32],
+        near: &mut [u32],
+    ) -> Result<usize> {
+        let words = self.cell_words();
+        if seen.len() < words || near.len() < words {
+            let got = seen.len().min(near.len());
+            return Err(Error::BufferTooSmall { buffer: "near cells", needed: words, got });
+        }
+        let n = points[0].len();
+        if points[1].len() != n || points[2].len() != n {
+            let got = points[1].len().min(points[2].len());
+            return Err(Error::LengthMismatch { column: "points", expected: n, got });
+        }
+        let (seen, near) = (&mut seen[..words], &mut near[..words]);
+        seen.fill(0);
+        near.fill(0);
+        let g = &self.geometry;
+        let dims = g.dims.map(|d| d as i64);
+        let [px, py, pz] = points;
+        for ((&x, &y), &z) in px.iter().zip(py).zip(pz) {
+            let p = [x, y, z];
+            if !p.iter().all(|c| c.is_finite()) {
+                continue;
+            }
+            let c = [0, 1, 2].map(|a| g.coord::<f64>(a, p[a]));
+            if (0..3).any(|a| c[a] < -1 || c[a] > dims[a]) {
+                continue;
+            }
+            // A point one cell outside reaches the edge cells; clamping it there marks a
+            // superset of them.
+            let c = [0, 1, 2].map(|a| c[a].clamp(0, dims[a] - 1) as usize);
+            let cell = (c[2] * g.dims[1] as usize + c[1]) * g.dims[0] as usize + c[0];
+            seen[cell / 32] |= 1 << (cell % 32);
+        }
+        let (nx, ny) = (g.dims[0] as usize, g.dims[1] as usize);
+        let span = |c: usize, d: i64| c.saturating_sub(1)..=(c + 1).min(d as usize - 1);
+        for (w, &word) in seen.iter().enumerate() {
+            let mut bits = word;
+            while bits != 0 {
+                let cell = w * 32 + bits.trailing_zeros() as usize;
+                bits &= bits - 1;
+                let (cx, cy, cz) = (cell % nx, cell / nx % ny, cell / (nx * ny));
+                for z in span(cz, dims[2]) {
+                    for y in span(cy, dims[1]) {
+                        for x in span(cx, dims[0]) {
+                            let m = (z * ny + y) * nx + x;
+                            near[m / 32] |= 1 << (m % 32);
+                        }
+                    }
+                }
+            }
+        }
+        Ok(near.iter().map(|w| w.count_ones() as usize).sum())
     }
 
     /// This grid with the |ω_j| column of [`Self::water_vorticity`] (≥ [`Self::len`] +

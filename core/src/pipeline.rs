@@ -605,7 +605,8 @@ impl Pipeline {
         let parts = ws.dynamics_parts();
         let np = NeighborParams::from_params(&params, grid_layout.max_cells as u32);
         let (grid_f32, omega) = parts.grid_f32.split_at_mut(grid_layout.f32s());
-        let bufs = NeighborBuffers::carve(grid_layout, parts.grid_u32, grid_f32)?;
+        let (grid_u32, marks) = parts.grid_u32.split_at_mut(grid_layout.u32s());
+        let bufs = NeighborBuffers::carve(grid_layout, grid_u32, grid_f32)?;
         let (grid, grid_stats) = NeighborGrid::build(&np, water, bufs)?;
         st.grid = Some(grid_stats);
         let foam = parts.foam;
@@ -633,6 +634,11 @@ impl Pipeline {
             let m = grid.len();
             let (body, pad) = omega[..m + PAD].split_at_mut(m);
             pad.fill(0.0);
+            // Only the water within reach of some foam particle (METHOD §9a needs |ω_j| there).
+            let (seen, near) = marks.split_at_mut(marks.len() / 2);
+            let v = foam.view();
+            grid.cells_near([v.x, v.y, v.z], seen, near)?;
+            let near = &*near;
             let wchunks = Chunks::new(m, runner.chunks());
             let mut pieces = wchunks.split(body).into_iter();
             let mut jobs: [Job<(usize, &mut [f32]), SampleStats>; MAX_CHUNKS] =
@@ -641,7 +647,7 @@ impl Pipeline {
             st.water_vorticity = Some(run_jobs(
                 runner,
                 &mut jobs[..wchunks.used],
-                |(start, out)| g.water_vorticity(*start, out),
+                |(start, out)| g.water_vorticity(*start, out, Some(near)),
                 SampleStats::merge,
             )?);
             drop((jobs, pieces));

@@ -136,7 +136,7 @@ impl Layout {
                 Count::Triangles => self.capacities.triangles,
                 Count::Foam => self.capacities.foam,
                 Count::FoamNodes => (self.capacities.foam > 0) as usize * self.grid.nodes(),
-                Count::GridU32 => self.grid_layout().map_or(0, |g| g.u32s()),
+                Count::GridU32 => self.grid_layout().map_or(0, |g| g.u32s() + 2 * g.cell_words()),
                 Count::GridF32 => self.grid_layout().map_or(0, |g| g.f32s() + g.vorticity_len()),
             };
             Region { name, len: unit * per, elem }

@@ -830,7 +830,7 @@ fn with_vorticity_grid<T>(
 ) -> T {
     with_grid(params, water, |g, _| {
         let mut omega = vec![0.0; g.len() + PAD];
-        let st = g.water_vorticity(0, &mut omega[..g.len()]).expect("the whole range");
+        let st = g.water_vorticity(0, &mut omega[..g.len()], None).expect("the whole range");
         assert_eq!(st.queries, g.len());
         f(&g.with_water_vorticity(&omega).expect("finite"))
     })
@@ -965,6 +965,61 @@ proptest! {
     }
 }
 
+proptest! {
+    #![proptest_config(config(128, 0x6e62_7233))]
+
+    /// `cells_near` marks the cell of every valid particle within h_k of a point, and η from
+    /// a water vorticity restricted to the marked cells is bit-identical to η from the full
+    /// one; the restricted column is the full one in marked cells and 0 elsewhere.
+    #[test]
+    fn vorticity_near_the_points_gives_the_same_eta(
+        r in radius(),
+        ps in water(40),
+        qs in queries(12),
+        max_cells in prop_oneof![Just(1u32), 2u32..64, Just(1u32 << 21)],
+        snap in 0usize..4,
+    ) {
+        let params = NeighborParams { max_cells, ..NeighborParams::for_radius(r) };
+        let h = params.support();
+        let w = scene(&scaled(&ps, h, snap));
+        let points = resolve(&qs, &w, h);
+        let cols: [Vec<f32>; 3] = core::array::from_fn(|a| points.iter().map(|p| p[a]).collect());
+        with_grid(&params, &w, |g, _| {
+            let words = g.cell_words();
+            let (mut seen, mut near) = (vec![7u32; words], vec![7u32; words]);
+            let marked = g.cells_near([&cols[0], &cols[1], &cols[2]], &mut seen, &mut near).unwrap();
+            let is_marked = |c: u32| near[c as usize / 32] >> (c % 32) & 1 == 1;
+            prop_assert_eq!(marked, (0..g.geometry.cells() as u32).filter(|&c| is_marked(c)).count());
+            for &p in &points {
+                for j in 0..w.len() {
+                    let (pj, vj) = ([w.x[j], w.y[j], w.z[j]], [w.vx[j], w.vy[j], w.vz[j]]);
+                    if !valid_particle(pj, vj) || !p.iter().all(|c| c.is_finite()) {
+                        continue;
+                    }
+                    let d = [0, 1, 2].map(|a| pj[a] - p[a]);
+                    if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < h * h {
+                        prop_assert!(is_marked(g.cell_of[j]), "particle {} near {:?} unmarked", j, p);
+                    }
+                }
+            }
+            let m = g.len();
+            let (mut full, mut part) = (vec![0.0; m + PAD], vec![0.0; m + PAD]);
+            g.water_vorticity(0, &mut full[..m], None).unwrap();
+            let st = g.water_vorticity(0, &mut part[..m], Some(&near)).unwrap();
+            let inside: Vec<bool> = g.order.iter().map(|&i| is_marked(g.cell_of[i as usize])).collect();
+            prop_assert_eq!(st.queries, inside.iter().filter(|&&b| b).count());
+            for k in 0..m {
+                let want = if inside[k] { full[k] } else { 0.0 };
+                prop_assert_eq!(part[k].to_bits(), want.to_bits());
+            }
+            let (a, _) = eta_with(&g.with_water_vorticity(&full).unwrap(), &points, false);
+            let (b, _) = eta_with(&g.with_water_vorticity(&part).unwrap(), &points, false);
+            prop_assert_eq!(a, b);
+            Ok(())
+        })?;
+    }
+}
+
 #[test]
 fn vorticity_gradient_of_a_linear_vorticity_magnitude() {
     // v = (0, 0, a·(y + y0)²): ω = ∇×v = (2a·(y + y0), 0, 0), so |ω| = 2a·(y + y0) and
@@ -1036,13 +1091,13 @@ fn water_vorticity_chunks_and_checks() {
     with_grid(&params, &w, |g, _| {
         let m = g.len();
         let mut whole = vec![0.0; m + PAD];
-        g.water_vorticity(0, &mut whole[..m]).unwrap();
+        g.water_vorticity(0, &mut whole[..m], None).unwrap();
         let mut parts = vec![0.0; m + PAD];
         let (a, b) = parts[..m].split_at_mut(100);
-        g.water_vorticity(0, a).unwrap();
-        g.water_vorticity(100, b).unwrap();
+        g.water_vorticity(0, a, None).unwrap();
+        g.water_vorticity(100, b, None).unwrap();
         assert_eq!(whole, parts);
-        let e = g.water_vorticity(m - 1, &mut parts[..2]).unwrap_err();
+        let e = g.water_vorticity(m - 1, &mut parts[..2], None).unwrap_err();
         assert!(matches!(e, Error::LengthMismatch { column: "water_vorticity", .. }), "{e:?}");
         let short = g.with_water_vorticity(&whole[..m]).map(|_| ()).unwrap_err();
         assert!(matches!(short, Error::BufferTooSmall { .. }), "{short:?}");
