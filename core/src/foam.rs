@@ -377,19 +377,37 @@ impl<'a> FoamPool<'a> {
     /// Keeps the particles for which `keep` is true, in order (a stable compaction); returns
     /// how many were removed. Ids are kept.
     pub fn retain(&mut self, mut keep: impl FnMut(&FoamParticle) -> bool) -> usize {
-        let mut w = 0;
+        // Kept particles move in runs (one memmove per column between two removed ones), so
+        // the rare deaths of a frame cost a few block copies, not a rewrite of the pool.
+        let (mut w, mut run) = (0, 0);
         for r in 0..self.len {
-            let p = self.view().get(r);
-            if keep(&p) {
-                if w != r {
-                    self.write(w, p);
-                }
-                w += 1;
+            if !keep(&self.view().get(r)) {
+                self.move_run(run..r, w);
+                w += r - run;
+                run = r + 1;
             }
         }
+        let len = self.len;
+        self.move_run(run..len, w);
+        w += len - run;
         let removed = self.len - w;
         self.len = w;
         removed
+    }
+
+    /// Moves the entries `from` to start at `to` (≤ from.start) in every column.
+    fn move_run(&mut self, from: core::ops::Range<usize>, to: usize) {
+        if from.start == to || from.is_empty() {
+            return;
+        }
+        let c = &mut self.cols;
+        for col in [&mut c.x, &mut c.y, &mut c.z, &mut c.vx, &mut c.vy, &mut c.vz] {
+            col.copy_within(from.clone(), to);
+        }
+        c.life.copy_within(from.clone(), to);
+        c.age.copy_within(from.clone(), to);
+        c.kind.copy_within(from.clone(), to);
+        c.id.copy_within(from, to);
     }
 
     /// Reorders the live particles so that entry i becomes the old entry `order[i]` (`order`
