@@ -762,10 +762,12 @@ fn cell(v: Option<f64>, f: impl Fn(f64) -> String) -> String {
 }
 
 fn table(points: &[Point]) -> String {
-    let mut s = String::from(
-        "| knob | value | ms/frame (min–max) | project+splat | curvature | sources | neighbours | classify | advect | density | lifetime | peak foam | workspace MiB | depth RMS | depth max | mask IoU | emit err | PSNR dB | drift m |\n",
-    );
-    s.push_str(&format!("|{}\n", " --- |".repeat(19)));
+    let mut s = String::from("| knob | value | ms/frame (min–max) |");
+    for t in Timed::ALL {
+        let _ = write!(s, " {} |", t.name());
+    }
+    s.push_str(" peak foam | workspace MiB | depth RMS | depth max | mask IoU | emit err | PSNR dB | drift m |\n");
+    s.push_str(&format!("|{}\n", " --- |".repeat(11 + Timed::COUNT)));
     for p in points {
         let star = if p.timed == "all" { "" } else { " *" };
         let _ = write!(
