@@ -138,6 +138,25 @@ struct Truth {
     vmax: f64,
 }
 
+/// The valid particles of `water` within `h` of `p` by the sampler's f32 test or in f64
+/// (none for a non-finite `p`).
+fn within(water: &Scene, p: [f32; 3], h: f32) -> Vec<usize> {
+    if !p.iter().all(|c| c.is_finite()) {
+        return Vec::new();
+    }
+    (0..water.len())
+        .filter(|&j| {
+            let pj = [water.x[j], water.y[j], water.z[j]];
+            if !valid_particle(pj, [water.vx[j], water.vy[j], water.vz[j]]) {
+                return false;
+            }
+            let d = [0, 1, 2].map(|a| pj[a] - p[a]);
+            let d64: f64 = (0..3).map(|a| (pj[a] as f64 - p[a] as f64).powi(2)).sum();
+            d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < h * h || d64 < (h as f64).powi(2)
+        })
+        .collect()
+}
+
 fn truth(params: &NeighborParams, water: &Scene, p: [f32; 3]) -> Truth {
     let h2 = (params.support() as f64).powi(2);
     let mut t = Truth { strict: 0, wide: 0, vmax: 0.0 };
@@ -373,17 +392,8 @@ proptest! {
                     u.dedup();
                     u.len()
                 }, "a range repeats a particle");
-                for j in 0..w.len() {
-                    let (pj, vj) = ([w.x[j], w.y[j], w.z[j]], [w.vx[j], w.vy[j], w.vz[j]]);
-                    if !valid_particle(pj, vj) || !p.iter().all(|c| c.is_finite()) {
-                        continue;
-                    }
-                    let d = [0, 1, 2].map(|a| pj[a] - p[a]);
-                    let f32_in = d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < h * h;
-                    let d64: f64 = (0..3).map(|a| (pj[a] as f64 - p[a] as f64).powi(2)).sum();
-                    if f32_in || d64 < (h as f64).powi(2) {
-                        prop_assert!(inside.contains(&(j as u32)), "particle {} of {:?} missing", j, p);
-                    }
+                for j in within(&w, p, h) {
+                    prop_assert!(inside.contains(&(j as u32)), "particle {} of {:?} missing", j, p);
                 }
             }
             Ok(())
@@ -991,15 +1001,8 @@ proptest! {
             let is_marked = |c: u32| near[c as usize / 32] >> (c % 32) & 1 == 1;
             prop_assert_eq!(marked, (0..g.geometry.cells() as u32).filter(|&c| is_marked(c)).count());
             for &p in &points {
-                for j in 0..w.len() {
-                    let (pj, vj) = ([w.x[j], w.y[j], w.z[j]], [w.vx[j], w.vy[j], w.vz[j]]);
-                    if !valid_particle(pj, vj) || !p.iter().all(|c| c.is_finite()) {
-                        continue;
-                    }
-                    let d = [0, 1, 2].map(|a| pj[a] - p[a]);
-                    if d[0] * d[0] + d[1] * d[1] + d[2] * d[2] < h * h {
-                        prop_assert!(is_marked(g.cell_of[j]), "particle {} near {:?} unmarked", j, p);
-                    }
+                for j in within(&w, p, h) {
+                    prop_assert!(is_marked(g.cell_of[j]), "particle {} near {:?} unmarked", j, p);
                 }
             }
             let m = g.len();
