@@ -173,7 +173,8 @@ pub enum Timed {
     Neighbors,
     /// Classification (METHOD §7).
     Classify,
-    /// η = ∇|ω| at the wave foam for the vorticity confinement (METHOD §9a).
+    /// |ω_j| at the water particles within reach of foam, of which η = ∇|ω| for the vorticity
+    /// confinement is the SPH gradient (METHOD §9a).
     Vorticity,
     /// Advection (METHOD §8–9).
     Advect,
@@ -638,19 +639,7 @@ impl Pipeline {
             let (seen, near) = marks.split_at_mut(marks.len() / 2);
             let v = foam.view();
             grid.cells_near([v.x, v.y, v.z], seen, near)?;
-            let near = &*near;
-            let wchunks = Chunks::new(m, runner.chunks());
-            let mut pieces = wchunks.split(body).into_iter();
-            let mut jobs: [Job<(usize, &mut [f32]), SampleStats>; MAX_CHUNKS] =
-                core::array::from_fn(|k| Job::new((k * wchunks.per, take(&mut pieces))));
-            let g = &grid;
-            st.water_vorticity = Some(run_jobs(
-                runner,
-                &mut jobs[..wchunks.used],
-                |(start, out)| g.water_vorticity(*start, out, Some(near)),
-                SampleStats::merge,
-            )?);
-            drop((jobs, pieces));
+            st.water_vorticity = Some(water_vorticity(runner, &grid, body, near)?);
             timer.lap(runner, st, Timed::Vorticity);
             grid.with_water_vorticity(&omega[..m + PAD])?
         } else {
@@ -873,6 +862,26 @@ fn run_jobs<R: Runner, T: Send, S: Send + Default>(
     runner.for_each(jobs, |j| j.out = Some(f(&mut j.input)));
     jobs.iter_mut()
         .try_fold(S::default(), |acc, j| Ok(merge(acc, j.out.take().expect("every job ran")?)))
+}
+
+/// |ω_j| of the sorted water particles into `out` (one entry each), those outside the cells
+/// `near` marks 0, in chunks of sorted indices through `runner`.
+fn water_vorticity<R: Runner>(
+    runner: &mut R,
+    grid: &NeighborGrid,
+    out: &mut [f32],
+    near: &[u32],
+) -> Result<SampleStats> {
+    let chunks = Chunks::new(out.len(), runner.chunks());
+    let mut pieces = chunks.split(out).into_iter();
+    let mut jobs: [Job<(usize, &mut [f32]), SampleStats>; MAX_CHUNKS] =
+        core::array::from_fn(|k| Job::new((k * chunks.per, take(&mut pieces))));
+    run_jobs(
+        runner,
+        &mut jobs[..chunks.used],
+        |(start, out)| grid.water_vorticity(*start, out, Some(near)),
+        SampleStats::merge,
+    )
 }
 
 struct SampleJob<'a> {
