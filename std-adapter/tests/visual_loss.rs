@@ -7,7 +7,8 @@
 //! Inside the saturated foam the pictures agree; the difference is at the edges of the foam
 //! (fewer overlapping splats there) and in the sparse foam that later drifts away from the
 //! dense regions removal thinned. The bounds asserted below are these measurements, so a change
-//! that makes the removal lossier fails.
+//! that makes the removal lossier fails. `benches/src/bin/thinning.rs` runs this comparison
+//! for other ρ_max, spreading steps and screens (README "The cost of thinning").
 
 use froth::picture::psnr;
 use froth::render::{RenderOptions, foam_picture};
