@@ -2,6 +2,8 @@
 //! Pareto front and the default marked, log–log scaling series with their fitted slopes, and
 //! speed-up against thread count.
 
+use plotters::coord::Shift;
+use plotters::coord::ranged1d::AsRangedCoord;
 use plotters::prelude::*;
 use std::error::Error;
 use std::path::Path;
@@ -24,6 +26,31 @@ pub struct TradePoint {
     pub front: bool,
 }
 
+/// A white 900×620 SVG page at `path`.
+fn canvas(path: &Path) -> Result<DrawingArea<SVGBackend<'_>, Shift>, Box<dyn Error>> {
+    let root = SVGBackend::new(path, (900, 620)).into_drawing_area();
+    root.fill(&WHITE)?;
+    Ok(root)
+}
+
+/// A chart on an SVG page with axes of coordinate types `X` and `Y`.
+type Chart<'a, 'b, X, Y> = ChartContext<'a, SVGBackend<'b>, Cartesian2d<X, Y>>;
+
+/// The chart every plot here draws on: `title` over axes `x` and `y` (linear or log ranges).
+fn chart<'a, 'b, X: AsRangedCoord, Y: AsRangedCoord>(
+    root: &'a DrawingArea<SVGBackend<'b>, Shift>,
+    title: &str,
+    x: X,
+    y: Y,
+) -> Result<Chart<'a, 'b, X::CoordDescType, Y::CoordDescType>, Box<dyn Error>> {
+    Ok(ChartBuilder::on(root)
+        .caption(title, ("sans-serif", 18))
+        .margin(14)
+        .x_label_area_size(44)
+        .y_label_area_size(64)
+        .build_cartesian_2d(x, y)?)
+}
+
 fn bounds(v: impl Iterator<Item = f64> + Clone) -> (f64, f64) {
     let lo = v.clone().fold(f64::INFINITY, f64::min);
     let hi = v.fold(f64::NEG_INFINITY, f64::max);
@@ -38,14 +65,9 @@ pub fn trade_off(path: &Path, title: &str, error_name: &str, points: &[TradePoin
     let x = |e: f64| if e > 0.0 { e } else { floor };
     let (x0, x1) = bounds(points.iter().map(|p| x(p.error)));
     let (y0, y1) = bounds(points.iter().map(|p| p.ms));
-    let root = SVGBackend::new(path, (900, 620)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 18))
-        .margin(14)
-        .x_label_area_size(44)
-        .y_label_area_size(64)
-        .build_cartesian_2d((x0 / 2.0..x1 * 2.0).log_scale(), (y0 / 1.5..y1 * 1.5).log_scale())?;
+    let root = canvas(path)?;
+    let mut chart =
+        chart(&root, title, (x0 / 2.0..x1 * 2.0).log_scale(), (y0 / 1.5..y1 * 1.5).log_scale())?;
     chart
         .configure_mesh()
         .x_desc(format!("{error_name} (0 drawn at {floor:.1e})"))
@@ -116,14 +138,9 @@ pub fn log_log(
     let all = || series.iter().flat_map(|s| s.points.iter()).filter(|p| p.0 > 0.0 && p.1 > 0.0);
     let (x0, x1) = bounds(all().map(|p| p.0));
     let (y0, y1) = bounds(all().map(|p| p.1));
-    let root = SVGBackend::new(path, (900, 620)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 18))
-        .margin(14)
-        .x_label_area_size(44)
-        .y_label_area_size(64)
-        .build_cartesian_2d((x0 / 1.5..x1 * 1.5).log_scale(), (y0 / 1.5..y1 * 1.5).log_scale())?;
+    let root = canvas(path)?;
+    let mut chart =
+        chart(&root, title, (x0 / 1.5..x1 * 1.5).log_scale(), (y0 / 1.5..y1 * 1.5).log_scale())?;
     chart.configure_mesh().x_desc(x_desc).y_desc(y_desc).draw()?;
     for (k, s) in series.iter().enumerate() {
         let c = PALETTE[k % PALETTE.len()];
@@ -148,14 +165,8 @@ pub fn log_log(
 /// line y = x.
 pub fn speed_up(path: &Path, title: &str, series: &[Series]) -> PlotResult {
     let tmax = series.iter().flat_map(|s| s.points.iter().map(|p| p.0)).fold(2.0, f64::max);
-    let root = SVGBackend::new(path, (900, 620)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 18))
-        .margin(14)
-        .x_label_area_size(44)
-        .y_label_area_size(64)
-        .build_cartesian_2d(0.8..tmax + 0.2, 0.0..tmax + 0.2)?;
+    let root = canvas(path)?;
+    let mut chart = chart(&root, title, 0.8..tmax + 0.2, 0.0..tmax + 0.2)?;
     chart.configure_mesh().x_desc("threads").y_desc("speed-up over 1 thread").draw()?;
     chart
         .draw_series(LineSeries::new([(1.0, 1.0), (tmax, tmax)], BLACK.mix(0.4)))?

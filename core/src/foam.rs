@@ -436,16 +436,31 @@ impl<'a> FoamPool<'a> {
                 }
             }
         }
-        let c = &mut self.cols;
-        for col in [&mut c.x, &mut c.y, &mut c.z, &mut c.vx, &mut c.vy, &mut c.vz] {
-            gather(bytemuck::cast_slice_mut(&mut col[..n]), order, scratch);
-        }
-        for col in [&mut c.life, &mut c.age] {
+        self.apply_order(order, scratch);
+        Ok(())
+    }
+
+    /// [`FoamPool::permute`] without its checks, for an `order` that is a permutation of the
+    /// live entries by construction (the pipeline's cell order): the per-frame path skips the
+    /// extra pass over the pool. `order` and `scratch` need ≥ len entries.
+    pub(crate) fn apply_order(&mut self, order: &[u32], scratch: &mut [u32]) {
+        let n = self.len;
+        let (order, c) = (&order[..n], &mut self.cols);
+        let f32s = [
+            &mut c.x,
+            &mut c.y,
+            &mut c.z,
+            &mut c.vx,
+            &mut c.vy,
+            &mut c.vz,
+            &mut c.life,
+            &mut c.age,
+        ];
+        for col in f32s {
             gather(bytemuck::cast_slice_mut(&mut col[..n]), order, scratch);
         }
         gather(&mut c.id[..n], order, scratch);
         gather(&mut c.kind[..n], order, bytemuck::cast_slice_mut(scratch));
-        Ok(())
     }
 
     /// Removes every particle (ids keep counting).

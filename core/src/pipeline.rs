@@ -91,6 +91,16 @@ impl Stages {
     pub const fn bits(self) -> u16 {
         self.0
     }
+
+    /// The stage called `name` in [`Stages::NAMED`], if there is one.
+    pub fn named(name: &str) -> Option<Self> {
+        Self::NAMED.iter().find(|(n, _)| *n == name).map(|&(_, bit)| bit)
+    }
+
+    /// The names of [`Stages::NAMED`] in order (for "unknown stage" messages).
+    pub fn names() -> impl Iterator<Item = &'static str> {
+        Self::NAMED.iter().map(|(n, _)| *n)
+    }
 }
 
 impl Default for Stages {
@@ -112,6 +122,9 @@ mod tests {
         assert!(!s.contains(Stages::DENSITY) && s.contains(Stages::SOURCES));
         assert!(s.contains(Stages::NONE));
         assert_eq!(s.with(Stages::DENSITY), Stages::default());
+        assert_eq!(Stages::named("sort_foam"), Some(Stages::SORT_FOAM));
+        assert_eq!(Stages::named("sorting"), None);
+        assert_eq!(Stages::names().count(), Stages::NAMED.len());
     }
 }
 
@@ -620,7 +633,7 @@ impl Pipeline {
             let (tmp, gather) = r.split_at_mut(2 * cap);
             let v = foam.view();
             if grid.cell_order([v.x, v.y, v.z], keys, order, tmp)? {
-                foam.permute(order, gather)?;
+                foam.apply_order(order, gather);
                 st.ran = st.ran.with(Stages::SORT_FOAM);
             } else {
                 st.skipped = st.skipped.with(Stages::SORT_FOAM);

@@ -87,10 +87,29 @@ impl Samples {
     }
 }
 
+/// The x, y, z columns of `points`.
+fn columns(points: &[[f32; 3]]) -> [Vec<f32>; 3] {
+    core::array::from_fn(|a| points.iter().map(|p| p[a]).collect())
+}
+
+/// The parameters, water and resolved query points of a proptest case on a grid of at most
+/// `max_cells` cells.
+fn case(
+    r: f32,
+    ps: &[([f32; 3], [f32; 3])],
+    qs: &[Query],
+    max_cells: u32,
+    snap: usize,
+) -> (NeighborParams, Scene, Vec<[f32; 3]>) {
+    let params = NeighborParams { max_cells, ..NeighborParams::for_radius(r) };
+    let w = scene(&scaled(ps, params.support(), snap));
+    let points = resolve(qs, &w, params.support());
+    (params, w, points)
+}
+
 fn sample_with(grid: &NeighborGrid, points: &[[f32; 3]], vort: bool, ang: bool) -> Samples {
     let n = points.len();
-    let col = |a: usize| points.iter().map(|p| p[a]).collect::<Vec<f32>>();
-    let (px, py, pz) = (col(0), col(1), col(2));
+    let [px, py, pz] = columns(points);
     let z = || vec![f32::NAN; n];
     let mut s = Samples {
         vel: [z(), z(), z()],
@@ -378,10 +397,8 @@ proptest! {
         max_cells in prop_oneof![Just(1u32), 2u32..64, Just(1u32 << 21)],
         snap in 0usize..4,
     ) {
-        let params = NeighborParams { max_cells, ..NeighborParams::for_radius(r) };
+        let (params, w, points) = case(r, &ps, &qs, max_cells, snap);
         let h = params.support();
-        let w = scene(&scaled(&ps, h, snap));
-        let points = resolve(&qs, &w, h);
         with_grid(&params, &w, |g, _| {
             for &p in &points {
                 let (rows, k) = g.rows_around(p);
@@ -409,11 +426,9 @@ proptest! {
         qs in queries(200),
         max_cells in prop_oneof![Just(1u32), 2u32..64, Just(1u32 << 21)],
     ) {
-        let params = NeighborParams { max_cells, ..NeighborParams::for_radius(r) };
-        let w = scene(&scaled(&ps, params.support(), 0));
-        let points = resolve(&qs, &w, params.support());
+        let (params, w, points) = case(r, &ps, &qs, max_cells, 0);
         let n = points.len();
-        let cols: [Vec<f32>; 3] = core::array::from_fn(|a| points.iter().map(|p| p[a]).collect());
+        let cols = columns(&points);
         let cols = [&cols[0][..], &cols[1], &cols[2]];
         with_grid(&params, &w, |g, _| {
             let (mut keys, mut order, mut tmp) = (vec![7; n], vec![u32::MAX; n], vec![7; 2 * n]);
@@ -515,10 +530,7 @@ proptest! {
         max_cells in prop_oneof![3 => Just(1u32 << 21), 1 => 1u32..16],
         snap in 0usize..4,
     ) {
-        let params = NeighborParams { max_cells, ..NeighborParams::for_radius(r) };
-        let h = params.support();
-        let w = scene(&scaled(&ps, h, snap));
-        let points = resolve(&qs, &w, h);
+        let (params, w, points) = case(r, &ps, &qs, max_cells, snap);
         let (fast, plain) = with_grid(&params, &w, |g, _| {
             (sample_with(g, &points, true, true), sample_with(g, &points, false, false))
         });
@@ -586,7 +598,7 @@ fn cell_order_over_every_radix_pass_count() {
             (seed >> 8) as f32 / (1 << 24) as f32 * extent * h
         };
         let points: Vec<[f32; 3]> = (0..5000).map(|_| [next(), next(), next()]).collect();
-        let cols: [Vec<f32>; 3] = core::array::from_fn(|a| points.iter().map(|p| p[a]).collect());
+        let cols = columns(&points);
         with_grid(&params, &w, |g, stats| {
             assert!(!stats.grown && g.geometry.cells() > 1 << 11, "{stats:?}");
             let n = points.len();
@@ -850,8 +862,7 @@ fn with_vorticity_grid<T>(
 /// other outputs of that call.
 fn eta_with(grid: &NeighborGrid, points: &[[f32; 3]], all: bool) -> (Vec<[f32; 3]>, Samples) {
     let n = points.len();
-    let col = |a: usize| points.iter().map(|p| p[a]).collect::<Vec<f32>>();
-    let (px, py, pz) = (col(0), col(1), col(2));
+    let [px, py, pz] = columns(points);
     let mut e = [vec![f32::NAN; n], vec![f32::NAN; n], vec![f32::NAN; n]];
     let mut s = Samples {
         vel: [vec![0.0; n], vec![0.0; n], vec![0.0; n]],
@@ -914,10 +925,9 @@ proptest! {
         qs in queries(10),
         snap in 0usize..4,
     ) {
-        let params = NeighborParams::for_radius(r);
+        let max_cells = NeighborParams::for_radius(r).max_cells;
+        let (params, w, points) = case(r, &ps, &qs, max_cells, snap);
         let h = params.support();
-        let w = scene(&scaled(&ps, h, snap));
-        let points = resolve(&qs, &w, h);
         let water_pos: Vec<[f32; 3]> = (0..w.len()).map(|j| [w.x[j], w.y[j], w.z[j]]).collect();
         let (eta, eta_all, plain, omega, at_water) = with_vorticity_grid(&params, &w, |g| {
             let mut omega = vec![f32::NAN; w.len()];
@@ -989,11 +999,9 @@ proptest! {
         max_cells in prop_oneof![Just(1u32), 2u32..64, Just(1u32 << 21)],
         snap in 0usize..4,
     ) {
-        let params = NeighborParams { max_cells, ..NeighborParams::for_radius(r) };
+        let (params, w, points) = case(r, &ps, &qs, max_cells, snap);
         let h = params.support();
-        let w = scene(&scaled(&ps, h, snap));
-        let points = resolve(&qs, &w, h);
-        let cols: [Vec<f32>; 3] = core::array::from_fn(|a| points.iter().map(|p| p[a]).collect());
+        let cols = columns(&points);
         with_grid(&params, &w, |g, _| {
             let words = g.cell_words();
             let (mut seen, mut near) = (vec![7u32; words], vec![7u32; words]);

@@ -927,8 +927,8 @@ impl ConfigFile {
         let r = self.params.particle_radius.unwrap_or(d.params.particle_radius);
         let mut stages = Stages::ALL;
         for (name, &on) in &self.stages {
-            let Some(&(_, bit)) = Stages::NAMED.iter().find(|(n, _)| n == name) else {
-                let known: Vec<&str> = Stages::NAMED.iter().map(|(n, _)| *n).collect();
+            let Some(bit) = Stages::named(name) else {
+                let known: Vec<&str> = Stages::names().collect();
                 return Err(Fault::new(format!("stages.{name}"), unknown_key(name, &known)));
             };
             if !on {

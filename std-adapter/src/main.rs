@@ -22,7 +22,7 @@ enum Command {
     /// frame as PNG pictures and PLY foam files, plus stats.csv.
     Demo {
         /// Output directory.
-        #[arg(long, default_value = "out")]
+        #[arg(long, default_value_os_t = DemoOptions::default().out)]
         out: PathBuf,
         /// Frames to run.
         #[arg(long, default_value_t = DemoOptions::default().frames)]
@@ -31,16 +31,16 @@ enum Command {
         #[arg(long, default_value_t = DemoOptions::default().particles)]
         particles: usize,
         /// Screen width in pixels.
-        #[arg(long, default_value_t = 1920)]
+        #[arg(long, default_value_t = DemoOptions::default().width)]
         width: u32,
         /// Screen height in pixels.
-        #[arg(long, default_value_t = 1080)]
+        #[arg(long, default_value_t = DemoOptions::default().height)]
         height: u32,
         /// Node spacing h in pixels.
-        #[arg(long, default_value_t = 2.0)]
+        #[arg(long, default_value_t = DemoOptions::default().spacing)]
         spacing: f32,
         /// Worker threads (0: one per core).
-        #[arg(long, default_value_t = 0)]
+        #[arg(long, default_value_t = DemoOptions::default().threads)]
         threads: usize,
         /// Write pictures every k-th frame (0: none).
         #[arg(long, default_value_t = DemoOptions::default().picture_every)]

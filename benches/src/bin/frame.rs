@@ -57,8 +57,8 @@ fn main() -> froth::Result<()> {
     let args = Args::parse();
     let mut stages = Stages::ALL;
     for name in &args.without {
-        let Some(&(_, bit)) = Stages::NAMED.iter().find(|(n, _)| n == name) else {
-            let known: Vec<_> = Stages::NAMED.iter().map(|(n, _)| *n).collect();
+        let Some(bit) = Stages::named(name) else {
+            let known: Vec<_> = Stages::names().collect();
             eprintln!("unknown stage `{name}`; the stages are {}", known.join(", "));
             std::process::exit(2);
         };
