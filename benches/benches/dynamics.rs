@@ -33,6 +33,7 @@ use froth_core::classify::ClassifyInput;
 use froth_core::neighbors::{
     GridLayout, NeighborBuffers, NeighborGrid, NeighborParams, SampleStats, SamplesMut,
 };
+use froth_core::water_grid::{WaterGrid, WaterGridBuffers, WaterGridLayout, WaterGridParams};
 use froth_core::{
     Camera, Capacities, CurvatureMut, FoamColumns, FoamKind, Maps, Params, ScreenGrid, WaterView,
     reference,
@@ -292,7 +293,24 @@ fn ranges(n: usize) -> Vec<std::ops::Range<usize>> {
     (0..n).step_by(CHUNK).map(|a| a..(a + CHUNK).min(n)).collect()
 }
 
-fn sample(grid: &NeighborGrid, pos: [&[f32]; 3], out: &mut Samples) -> SampleStats {
+/// A water sampler: the particle grid's or the node grid's `sample`.
+trait Sampler: Sync {
+    fn sample(&self, pos: [&[f32]; 3], out: &mut SamplesMut) -> froth_core::Result<SampleStats>;
+}
+
+impl Sampler for NeighborGrid<'_> {
+    fn sample(&self, pos: [&[f32]; 3], out: &mut SamplesMut) -> froth_core::Result<SampleStats> {
+        NeighborGrid::sample(self, pos, out)
+    }
+}
+
+impl Sampler for WaterGrid<'_> {
+    fn sample(&self, pos: [&[f32]; 3], out: &mut SamplesMut) -> froth_core::Result<SampleStats> {
+        WaterGrid::sample(self, pos, out)
+    }
+}
+
+fn sample(grid: &impl Sampler, pos: [&[f32]; 3], out: &mut Samples) -> SampleStats {
     let Samples { vel, count, weight, vort, eta } = out;
     let mut v = vel.each_mut().map(|c| c.chunks_mut(CHUNK));
     let mut w = vort.each_mut().map(|c| c.chunks_mut(CHUNK));
@@ -362,7 +380,7 @@ fn advect(s: &Setup, foam: &mut Foam, out: &Samples) -> usize {
 }
 
 /// One frame of the three stages (the grid and its water vorticity prebuilt).
-fn frame(s: &Setup, grid: &NeighborGrid, foam: &mut Foam, out: &mut Samples) {
+fn frame(s: &Setup, grid: &impl Sampler, foam: &mut Foam, out: &mut Samples) {
     sample(grid, foam.pos(), out);
     classify(s, foam, out);
     advect(s, foam, out);
@@ -489,6 +507,36 @@ fn dynamics(c: &mut Criterion) {
                 BatchSize::LargeInput,
             )
         });
+    }
+    // The grid sampler (`WaterSampler::Grid`): its build on one thread, and its sampling.
+    let wp = WaterGridParams::from_params(&s.params, WaterGridLayout::default_nodes(WATER));
+    let wl = WaterGridLayout::new(WATER, wp.max_nodes);
+    let (mut wu, mut wf) = (vec![0u32; wl.u32s()], vec![0f32; wl.f32s()]);
+    g.throughput(Throughput::Elements(WATER as u64));
+    for (name, vorticity) in [("water_grid_build", false), ("water_grid_build_vorticity", true)] {
+        g.bench_function(BenchmarkId::new(name, WATER), |b| {
+            b.iter(|| {
+                let bufs = WaterGridBuffers::carve(wl, &mut wu, &mut wf).expect("buffers");
+                black_box(WaterGrid::build(&wp, &view, bufs, vorticity).expect("grid").1)
+            })
+        });
+    }
+    let bufs = WaterGridBuffers::carve(wl, &mut wu, &mut wf).expect("buffers");
+    let (wgrid, wstats) = WaterGrid::build(&wp, &view, bufs, true).expect("grid");
+    eprintln!("water grid: {wstats:?}");
+    for (n, order) in FOAM.into_iter().flat_map(|n| [(n, "random"), (n, "sorted")]) {
+        let mut foam = foam_on_surface(&s, n);
+        if order == "sorted" {
+            foam = sorted_by_cell(&grid, &foam);
+        }
+        let mut out = Samples::new(n);
+        g.throughput(Throughput::Elements(n as u64));
+        for (t, pool) in pools.iter().enumerate() {
+            let id = BenchmarkId::new(format!("grid_sample_{}t_{order}", t + 1), n);
+            g.bench_function(id, |b| {
+                b.iter(|| pool.install(|| black_box(sample(&wgrid, foam.pos(), &mut out))))
+            });
+        }
     }
     // Brute-force reference sampling: O(water) per point, so a few points stand for all.
     let foam = foam_on_surface(&s, REF_POINTS);

@@ -79,6 +79,7 @@ mod sort;
 pub mod source;
 pub mod splat;
 pub mod water;
+pub mod water_grid;
 pub mod workspace;
 
 pub use camera::Camera;
@@ -86,7 +87,7 @@ pub use curvature::{CurvatureConsts, CurvatureMut, CurvatureStats};
 pub use error::{Error, Result};
 pub use foam::{FoamColumns, FoamKind, FoamParticle, FoamPool, FoamView};
 pub use grid::{MAX_NODES, Maps, MapsMut, ScreenGrid, TILE};
-pub use params::{Capacities, DensityRemoval, EmissionArea, Params};
+pub use params::{Capacities, DensityRemoval, EmissionArea, Params, WaterSampler};
 pub use pipeline::{Frame, FrameStats, Pipeline, Runner, Serial, Stages, Timed};
 pub use project::{ProjectConsts, ProjectStats};
 pub use real::Real;

@@ -597,28 +597,7 @@ impl<'a> NeighborGrid<'a> {
     /// the outputs alike) to split the work between threads.
     pub fn sample(&self, points: [&[f32]; 3], out: &mut SamplesMut) -> Result<SampleStats> {
         let n = points[0].len();
-        let check = |column, got: usize| match got == n {
-            true => Ok(()),
-            false => Err(Error::LengthMismatch { column, expected: n, got }),
-        };
-        check("points.y", points[1].len())?;
-        check("points.z", points[2].len())?;
-        for (c, name) in out.vel.iter().zip(["vel.x", "vel.y", "vel.z"]) {
-            check(name, c.len())?;
-        }
-        check("count", out.count.len())?;
-        check("weight", out.weight.len())?;
-        for c in out.vorticity.iter().flatten() {
-            check("vorticity", c.len())?;
-        }
-        for c in out.eta.iter().flatten() {
-            check("eta", c.len())?;
-        }
-        if let Some(a) = &out.angular {
-            for c in a.omega.iter().chain(&a.centre_offset) {
-                check("angular", c.len())?;
-            }
-        }
+        out.check(points)?;
         if out.eta.is_some() && self.water_vorticity.is_none() {
             return Err(Error::InvalidParam {
                 name: "SamplesMut::eta",
@@ -830,37 +809,9 @@ impl<'a> NeighborGrid<'a> {
         order: &mut [u32],
         tmp: &mut [u32],
     ) -> Result<bool> {
-        let n = points[0].len();
-        let check = |column, got: usize, expected| match got >= expected {
-            true => Ok(()),
-            false => Err(Error::BufferTooSmall { buffer: column, needed: expected, got }),
-        };
-        if points[1].len() != n || points[2].len() != n {
-            let got = points[1].len().min(points[2].len());
-            return Err(Error::LengthMismatch { column: "points", expected: n, got });
-        }
-        check("cell_order keys", keys.len(), n)?;
-        check("cell_order order", order.len(), n)?;
-        check("cell_order tmp", tmp.len(), 2 * n)?;
         let g = &self.geometry;
-        let mut sorted = true;
-        let mut last = 0;
-        for (i, key) in keys[..n].iter_mut().enumerate() {
-            *key = g.cell_of::<f64>([points[0][i], points[1][i], points[2][i]]);
-            sorted &= *key >= last;
-            last = *key;
-        }
-        if sorted {
-            return Ok(false);
-        }
-        let order = &mut order[..n];
-        for (i, o) in order.iter_mut().enumerate() {
-            *o = i as u32;
-        }
-        let (tmp_keys, tmp_order) = tmp[..2 * n].split_at_mut(n);
         let bits = u32::BITS - (g.cells().max(2) as u32 - 1).leading_zeros();
-        crate::sort::sort_pairs(bits, &mut keys[..n], order, tmp_keys, tmp_order);
-        Ok(true)
+        crate::sort::order_points(points, bits, |p| g.cell_of::<f64>(p), keys, order, tmp)
     }
 
     #[inline(always)]
@@ -932,8 +883,37 @@ pub struct AngularMut<'a> {
 }
 
 impl SamplesMut<'_> {
+    /// Errors with [`Error::LengthMismatch`] unless every point column and every output column
+    /// given has the length of `points[0]`.
+    pub(crate) fn check(&self, points: [&[f32]; 3]) -> Result<()> {
+        let n = points[0].len();
+        let check = |column, got: usize| match got == n {
+            true => Ok(()),
+            false => Err(Error::LengthMismatch { column, expected: n, got }),
+        };
+        check("points.y", points[1].len())?;
+        check("points.z", points[2].len())?;
+        for (c, name) in self.vel.iter().zip(["vel.x", "vel.y", "vel.z"]) {
+            check(name, c.len())?;
+        }
+        check("count", self.count.len())?;
+        check("weight", self.weight.len())?;
+        for c in self.vorticity.iter().flatten() {
+            check("vorticity", c.len())?;
+        }
+        for c in self.eta.iter().flatten() {
+            check("eta", c.len())?;
+        }
+        if let Some(a) = &self.angular {
+            for c in a.omega.iter().chain(&a.centre_offset) {
+                check("angular", c.len())?;
+            }
+        }
+        Ok(())
+    }
+
     #[inline]
-    fn write(&mut self, i: usize, s: &WaterSample) {
+    pub(crate) fn write(&mut self, i: usize, s: &WaterSample) {
         for a in 0..3 {
             self.vel[a][i] = s.vel[a];
         }
@@ -1062,7 +1042,7 @@ pub(crate) fn solve_sym3<R: Real>(i: [R; 6], e: R, l: [R; 3]) -> [R; 3] {
     ]
 }
 
-fn bounds_lanes(water: &WaterView) -> Option<([f32; 3], [f32; 3])> {
+pub(crate) fn bounds_lanes(water: &WaterView) -> Option<([f32; 3], [f32; 3])> {
     let n = water.len();
     let mut lo = [<Wide as Lane>::splat(f32::INFINITY); 3];
     let mut hi = [<Wide as Lane>::splat(f32::NEG_INFINITY); 3];

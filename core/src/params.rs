@@ -33,6 +33,20 @@ pub enum DensityRemoval {
     },
 }
 
+/// How the water is sampled at the foam (METHOD §8 velocity, §7 neighbour count, §9a ω and η).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum WaterSampler {
+    /// An SPH query over the water particles within h_k of each foam particle
+    /// ([`crate::neighbors`], METHOD §8 as written; default).
+    #[default]
+    Particles,
+    /// Trilinear interpolation of a node grid of spacing h_k/2 the water is splatted onto once
+    /// per frame ([`crate::water_grid`]): 8 node reads per foam particle instead of ≈ 200
+    /// candidates, at a measured loss against `Particles`. Needs a workspace laid out with
+    /// water-grid nodes ([`crate::Layout::with_water_grid_nodes`]) and `angular_momentum` = 0.
+    Grid,
+}
+
 /// The tunable parameters of every stage (METHOD §1–§11, §13, §14). Lengths are
 /// in the solver's units (metres in the examples), screen quantities in pixels, times in seconds.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -95,6 +109,8 @@ pub struct Params {
     /// h_k / r: the support of the interpolation kernel, h_k = `kernel_support`·r (METHOD §8,
     /// \[I12\]). Default 4.
     pub kernel_support: f32,
+    /// How the water is sampled at the foam (METHOD §8). Default [`WaterSampler::Particles`].
+    pub water_sampler: WaterSampler,
     /// V_j = m_j/ρ_j of the vorticity sum (METHOD §9a), the same for every water particle.
     /// Default (2r)³ (a lattice of spacing 2r).
     pub particle_volume: f32,
@@ -190,6 +206,7 @@ impl Params {
             speed_from_percentile: false,
             classify_by_foam_speed: false,
             kernel_support: 4.0,
+            water_sampler: WaterSampler::Particles,
             particle_volume: 8.0 * r * r * r,
             angular_regularisation: 1e-4,
             spray_neighbors: 6,
@@ -264,6 +281,10 @@ impl Params {
         }
         non_negative("surface_tolerance", self.surface_tolerance)?;
         non_negative("angular_momentum", self.angular_momentum)?;
+        if self.water_sampler == WaterSampler::Grid && self.angular_momentum > 0.0 {
+            let expected = "0 with water_sampler = Grid (METHOD §13 needs the particle sampler)";
+            return Err(invalid("angular_momentum", self.angular_momentum, expected));
+        }
         non_negative("wave_decay", self.wave_decay)?;
         for (name, g) in ["gravity.x", "gravity.y", "gravity.z"].into_iter().zip(self.gravity) {
             finite(name, g)?;
@@ -368,6 +389,9 @@ mod tests {
         named(Params { lifetime_accel_ref: 0.0, ..d }, "lifetime_accel_ref");
         named(Params { reference_spacing: 1e30, ..d }, "reference_spacing² / 2");
         named(Params { kernel_support: 0.0, ..d }, "kernel_support");
+        let grid = Params { water_sampler: WaterSampler::Grid, ..d };
+        assert_eq!(grid.validate(), Ok(()));
+        named(Params { angular_momentum: 0.5, ..grid }, "angular_momentum");
         named(
             Params { kernel_support: 1e38, particle_radius: 1e3, ..d },
             "kernel_support·particle_radius",

@@ -20,11 +20,14 @@ use crate::neighbors::{
     AngularMut, GridStats, NeighborBuffers, NeighborGrid, NeighborParams, PAD, SampleStats,
     SamplesMut,
 };
-use crate::params::{DensityRemoval, Params};
+use crate::params::{DensityRemoval, Params, WaterSampler};
 use crate::project::ProjectStats;
 use crate::source::SourceStats;
 use crate::splat::SplatStats;
 use crate::water::WaterView;
+use crate::water_grid::{
+    self as wg, WaterGrid, WaterGridBuffers, WaterGridLayout, WaterGridParams,
+};
 use crate::workspace::Workspace;
 
 /// The optional stages of a frame as a bit set (DESIGN "Stages"). Projection and splat always
@@ -55,7 +58,7 @@ impl Stages {
     pub const LIFETIME: Self = Self(1 << 7);
     /// Reordering the foam pool by neighbour-grid cell before the water is sampled (cache
     /// locality for METHOD §8's queries; ids, and so removal and rendering, are unchanged).
-    /// Off keeps the pool in emission order.
+    /// Off keeps the pool in emission order. The grid sampler ([`WaterSampler::Grid`]) skips it.
     pub const SORT_FOAM: Self = Self(1 << 8);
     /// Every stage.
     pub const ALL: Self = Self((1 << 9) - 1);
@@ -182,12 +185,14 @@ pub enum Timed {
     /// Candidate mask, marching squares, back-projection, emission (METHOD §3–6).
     Sources,
     /// Neighbour grid, the foam's reorder by cell ([`Stages::SORT_FOAM`]) and water sampling
-    /// at the foam (METHOD §8, §9a, §13).
+    /// at the foam (METHOD §8, §9a, §13); with [`WaterSampler::Grid`] the node grid's bins and
+    /// scatter and the sampling.
     Neighbors,
     /// Classification (METHOD §7).
     Classify,
     /// |ω_j| at the water particles within reach of foam, of which η = ∇|ω| for the vorticity
-    /// confinement is the SPH gradient (METHOD §9a).
+    /// confinement is the SPH gradient (METHOD §9a); with [`WaterSampler::Grid`], A_n = m_n·|ω_n|
+    /// at the nodes.
     Vorticity,
     /// Advection (METHOD §8–9).
     Advect,
@@ -247,8 +252,10 @@ pub struct FrameStats {
     pub curvature: Option<CurvatureStats>,
     /// Candidates, triangles and emission (METHOD §3–6).
     pub sources: Option<SourceStats>,
-    /// The neighbour grid over the water (METHOD §8).
+    /// The neighbour grid over the water (METHOD §8), with the particle sampler.
     pub grid: Option<GridStats>,
+    /// The node grid of the grid sampler ([`WaterSampler::Grid`]).
+    pub water_grid: Option<wg::WaterGridStats>,
     /// Water sampling at the foam (METHOD §8).
     pub samples: Option<SampleStats>,
     /// |ω_j| at the water particles for η (METHOD §9a), when the confinement ran.
@@ -291,6 +298,7 @@ impl FrameStats {
             curvature: None,
             sources: None,
             grid: None,
+            water_grid: None,
             samples: None,
             water_vorticity: None,
             vorticity_too_dense: false,
@@ -595,6 +603,7 @@ impl Pipeline {
                 .fold(Stages::NONE, |s, b| if stages.contains(b) { s.with(b) } else { s });
         let n = ws.foam().len();
         let grid_layout = ws.layout().grid_layout();
+        let ws_water_grid_layout = ws.layout().water_grid_layout();
         let (Some(grid_layout), true) = (
             grid_layout,
             n > 0 && (stages.contains(Stages::CLASSIFY) || stages.contains(Stages::ADVECT)),
@@ -617,46 +626,81 @@ impl Pipeline {
         let angular = params.angular_momentum > 0.0;
         let confinement = params.vorticity_confinement > 0.0 && stages.contains(Stages::ADVECT);
         let parts = ws.dynamics_parts();
-        let np = NeighborParams::from_params(&params, grid_layout.max_cells as u32);
-        let (grid_f32, omega) = parts.grid_f32.split_at_mut(grid_layout.f32s());
-        let (grid_u32, marks) = parts.grid_u32.split_at_mut(grid_layout.u32s());
-        let bufs = NeighborBuffers::carve(grid_layout, grid_u32, grid_f32)?;
-        let (grid, grid_stats) = NeighborGrid::build(&np, water, bufs)?;
-        st.grid = Some(grid_stats);
         let foam = parts.foam;
         let cap = parts.samples.len() / SAMPLE_COLUMNS;
-        if stages.contains(Stages::SORT_FOAM) {
-            // The sample columns are free until the sampling below writes them.
-            let scratch: &mut [u32] = bytemuck::cast_slice_mut(&mut parts.samples[..5 * cap]);
-            let (keys, r) = scratch.split_at_mut(cap);
-            let (order, r) = r.split_at_mut(cap);
-            let (tmp, gather) = r.split_at_mut(2 * cap);
-            let v = foam.view();
-            if grid.cell_order([v.x, v.y, v.z], keys, order, tmp)? {
-                foam.apply_order(order, gather);
-                st.ran = st.ran.with(Stages::SORT_FOAM);
-            } else {
-                st.skipped = st.skipped.with(Stages::SORT_FOAM);
+        let (sampler, confinement) = match params.water_sampler {
+            WaterSampler::Particles => {
+                let np = NeighborParams::from_params(&params, grid_layout.max_cells as u32);
+                let (grid_f32, omega) = parts.grid_f32.split_at_mut(grid_layout.f32s());
+                let (grid_u32, marks) = parts.grid_u32.split_at_mut(grid_layout.u32s());
+                let bufs = NeighborBuffers::carve(grid_layout, grid_u32, grid_f32)?;
+                let (grid, grid_stats) = NeighborGrid::build(&np, water, bufs)?;
+                st.grid = Some(grid_stats);
+                if stages.contains(Stages::SORT_FOAM) {
+                    // The sample columns are free until the sampling below writes them.
+                    let scratch: &mut [u32] =
+                        bytemuck::cast_slice_mut(&mut parts.samples[..5 * cap]);
+                    let (keys, r) = scratch.split_at_mut(cap);
+                    let (order, r) = r.split_at_mut(cap);
+                    let (tmp, gather) = r.split_at_mut(2 * cap);
+                    let v = foam.view();
+                    if grid.cell_order([v.x, v.y, v.z], keys, order, tmp)? {
+                        foam.apply_order(order, gather);
+                        st.ran = st.ran.with(Stages::SORT_FOAM);
+                    } else {
+                        st.skipped = st.skipped.with(Stages::SORT_FOAM);
+                    }
+                }
+                timer.lap(runner, st, Timed::Neighbors);
+                // |ω_j| of the water, for η at the foam (METHOD §9a), in chunks of sorted
+                // particles; not in a pile, where it would cost (particles in a cell)² (see
+                // FrameStats).
+                st.vorticity_too_dense =
+                    confinement && grid_stats.mean_candidates() > MAX_MEAN_CANDIDATES;
+                let confinement = confinement && !st.vorticity_too_dense;
+                let grid = if confinement {
+                    let m = grid.len();
+                    let (body, pad) = omega[..m + PAD].split_at_mut(m);
+                    pad.fill(0.0);
+                    // Only the water within reach of some foam particle (METHOD §9a needs
+                    // |ω_j| there).
+                    let (seen, near) = marks.split_at_mut(marks.len() / 2);
+                    let v = foam.view();
+                    grid.cells_near([v.x, v.y, v.z], seen, near)?;
+                    st.water_vorticity = Some(water_vorticity(runner, &grid, body, near)?);
+                    timer.lap(runner, st, Timed::Vorticity);
+                    grid.with_water_vorticity(&omega[..m + PAD])?
+                } else {
+                    grid
+                };
+                (Sampler::Particles(grid), confinement)
             }
-        }
-        timer.lap(runner, st, Timed::Neighbors);
-        // |ω_j| of the water, for η at the foam (METHOD §9a), in chunks of sorted particles;
-        // not in a pile, where it would cost (particles in a cell)² (see FrameStats).
-        st.vorticity_too_dense = confinement && grid_stats.mean_candidates() > MAX_MEAN_CANDIDATES;
-        let confinement = confinement && !st.vorticity_too_dense;
-        let grid = if confinement {
-            let m = grid.len();
-            let (body, pad) = omega[..m + PAD].split_at_mut(m);
-            pad.fill(0.0);
-            // Only the water within reach of some foam particle (METHOD §9a needs |ω_j| there).
-            let (seen, near) = marks.split_at_mut(marks.len() / 2);
-            let v = foam.view();
-            grid.cells_near([v.x, v.y, v.z], seen, near)?;
-            st.water_vorticity = Some(water_vorticity(runner, &grid, body, near)?);
-            timer.lap(runner, st, Timed::Vorticity);
-            grid.with_water_vorticity(&omega[..m + PAD])?
-        } else {
-            grid
+            WaterSampler::Grid => {
+                let layout = ws_water_grid_layout.ok_or(Error::BufferTooSmall {
+                    buffer: "water_grid (Layout::with_water_grid_nodes)",
+                    needed: WaterGridLayout::new(
+                        grid_layout.capacity,
+                        WaterGridLayout::default_nodes(grid_layout.capacity),
+                    )
+                    .bytes(),
+                    got: 0,
+                })?;
+                let grid = water_grid(
+                    runner,
+                    &WaterGridParams::from_params(&params, layout.max_nodes),
+                    water,
+                    WaterGridBuffers::carve(layout, parts.water_grid_u32, parts.water_grid_f32)?,
+                    confinement,
+                    st,
+                    timer,
+                )?;
+                if stages.contains(Stages::SORT_FOAM) {
+                    // Measured: no gain for eight node reads per foam particle over a pool in
+                    // emission order, ≈ 20 ms cost at 10⁶ foam (benches/RESULTS.md).
+                    st.skipped = st.skipped.with(Stages::SORT_FOAM);
+                }
+                (Sampler::Grid(grid), confinement)
+            }
         };
         let chunks = Chunks::new(n, runner.chunks());
         let mut cols = parts.samples.chunks_exact_mut(cap).map(|c| &mut c[..n]);
@@ -700,7 +744,7 @@ impl Pipeline {
             st.samples = Some(run_jobs(
                 runner,
                 jobs,
-                |j| grid.sample(j.points, &mut j.out),
+                |j| sampler.sample(j.points, &mut j.out),
                 SampleStats::merge,
             )?);
         }
@@ -895,6 +939,91 @@ fn water_vorticity<R: Runner>(
         |(start, out)| grid.water_vorticity(*start, out, Some(near)),
         SampleStats::merge,
     )
+}
+
+/// The water sampler of a frame ([`WaterSampler`]).
+enum Sampler<'a> {
+    Particles(NeighborGrid<'a>),
+    Grid(WaterGrid<'a>),
+}
+
+impl Sampler<'_> {
+    fn sample(&self, points: [&[f32]; 3], out: &mut SamplesMut) -> Result<SampleStats> {
+        match self {
+            Sampler::Particles(g) => g.sample(points, out),
+            Sampler::Grid(g) => g.sample(points, out),
+        }
+    }
+}
+
+/// The grid sampler's nodes (METHOD §8, [`crate::water_grid`]) through `runner`: the bins on
+/// this thread, the even slabs in parallel (each job first clearing its node planes), then
+/// the odd slabs, then A_n for η when `vorticity`, in z-plane chunks. Any split gives the same
+/// bits (the module docs of `water_grid`).
+fn water_grid<'b, R: Runner>(
+    runner: &mut R,
+    params: &WaterGridParams,
+    water: &WaterView,
+    bufs: WaterGridBuffers<'b>,
+    vorticity: bool,
+    st: &mut FrameStats,
+    timer: &mut Timer,
+) -> Result<WaterGrid<'b>> {
+    let WaterGridBuffers { slab_start, order, nodes, omega } = bufs;
+    let (bins, stats) = wg::bin(params, water, slab_start, order)?;
+    st.water_grid = Some(stats);
+    let g = bins.geometry;
+    let nodes = &mut nodes[..wg::NODE_FLOATS * g.nodes()];
+    let slabs = g.slabs();
+    let pairs = slabs.div_ceil(2);
+    let pair_len = 2 * wg::SLAB_PLANES * wg::NODE_FLOATS * g.plane();
+    let per = pairs.div_ceil(runner.chunks().clamp(1, MAX_CHUNKS));
+    let pieces = Chunks { per: per * pair_len, used: pairs.div_ceil(per) };
+    for odd in [0, 1] {
+        let offset = (odd * wg::SLAB_PLANES * wg::NODE_FLOATS * g.plane()).min(nodes.len());
+        let mut split = pieces.split(&mut nodes[offset..]).into_iter();
+        let mut jobs: [Job<(usize, &mut [f32]), ()>; MAX_CHUNKS] =
+            core::array::from_fn(|k| Job::new((k * per, take(&mut split))));
+        run_jobs(
+            runner,
+            &mut jobs[..pieces.used],
+            |(first_pair, piece)| {
+                if odd == 0 {
+                    piece.fill(0.0);
+                }
+                let mine =
+                    (*first_pair..*first_pair + per).map(|q| 2 * q + odd).filter(|&s| s < slabs);
+                let first_plane = (2 * *first_pair + odd) * wg::SLAB_PLANES;
+                bins.scatter(water, mine, piece, first_plane)
+            },
+            |_, _| (),
+        )?;
+    }
+    timer.lap(runner, st, Timed::Neighbors);
+    let omega = if vorticity {
+        let plane = g.plane();
+        let planes = g.dims[2] as usize;
+        let per = planes.div_ceil(runner.chunks().clamp(1, MAX_CHUNKS));
+        let bands = Chunks { per: per * plane, used: planes.div_ceil(per) };
+        let omega = &mut omega[..g.nodes()];
+        {
+            let mut split = bands.split(&mut *omega).into_iter();
+            let mut jobs: [Job<(usize, &mut [f32]), ()>; MAX_CHUNKS] =
+                core::array::from_fn(|k| Job::new((k * per, take(&mut split))));
+            let nodes = &*nodes;
+            run_jobs(
+                runner,
+                &mut jobs[..bands.used],
+                |(first_plane, out)| wg::node_vorticity(params, &g, nodes, out, *first_plane),
+                |_, _| (),
+            )?;
+        }
+        timer.lap(runner, st, Timed::Vorticity);
+        Some(&*omega)
+    } else {
+        None
+    };
+    Ok(WaterGrid { params: *params, geometry: g, nodes, omega })
 }
 
 struct SampleJob<'a> {

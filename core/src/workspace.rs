@@ -16,7 +16,7 @@ use crate::foam::{FoamColumns, FoamPool, FoamView};
 use crate::grid::{Maps, MapsMut, ScreenGrid};
 use crate::lifetime::{Domain, LifetimeStats};
 use crate::neighbors::GridLayout;
-use crate::params::{Capacities, Params};
+use crate::params::{Capacities, Params, WaterSampler};
 use crate::pipeline::SAMPLE_COLUMNS;
 use crate::project::ProjectStats;
 use crate::source::{
@@ -25,6 +25,7 @@ use crate::source::{
 };
 use crate::splat::SplatStats;
 use crate::water::WaterView;
+use crate::water_grid::WaterGridLayout;
 use bytemuck::Pod;
 
 /// Alignment of every region (a cache line; also the widest SIMD load).
@@ -47,6 +48,10 @@ pub struct Layout {
     pub grid: ScreenGrid,
     /// The capacities.
     pub capacities: Capacities,
+    /// Nodes of the grid sampler ([`crate::WaterSampler::Grid`], [`crate::water_grid`]); 0
+    /// (the default of [`Layout::new`]) carves none, and a frame with foam that asks for the
+    /// grid sampler then fails with [`Error::BufferTooSmall`].
+    pub water_grid_nodes: usize,
 }
 
 /// One named region of a layout.
@@ -73,6 +78,8 @@ enum Count {
     FoamNodes,
     GridU32,
     GridF32,
+    WaterGridU32,
+    WaterGridF32,
 }
 
 /// Most cells of the workspace's neighbour grid ([`NeighborParams::max_cells`]): twice the
@@ -82,7 +89,7 @@ fn grid_cells(water: usize) -> u32 {
 }
 
 /// Every region in carving order: name, length unit, elements per unit, bytes per element.
-const REGIONS: [(&str, Count, usize, usize); 34] = [
+const REGIONS: [(&str, Count, usize, usize); 36] = [
     ("header", Count::Header, 1, 8),
     ("projected.xp", Count::Water, 1, 4),
     ("projected.yp", Count::Water, 1, 4),
@@ -110,6 +117,8 @@ const REGIONS: [(&str, Count, usize, usize); 34] = [
     ("foam.id", Count::Foam, 1, 4),
     ("neighbors.u32", Count::GridU32, 1, 4),
     ("neighbors.f32", Count::GridF32, 1, 4),
+    ("water_grid.u32", Count::WaterGridU32, 1, 4),
+    ("water_grid.f32", Count::WaterGridF32, 1, 4),
     ("samples.f32", Count::Foam, SAMPLE_COLUMNS, 4),
     ("samples.count", Count::Foam, 1, 4),
     ("density.f32", Count::Foam, DENSITY_F32_COLUMNS, 4),
@@ -120,9 +129,16 @@ const REGIONS: [(&str, Count, usize, usize); 34] = [
 ];
 
 impl Layout {
-    /// The layout for a grid (from [`crate::Camera::grid`]) and capacities.
+    /// The layout for a grid (from [`crate::Camera::grid`]) and capacities, without the grid
+    /// sampler's nodes.
     pub fn new(grid: ScreenGrid, capacities: Capacities) -> Self {
-        Self { grid, capacities }
+        Self { grid, capacities, water_grid_nodes: 0 }
+    }
+
+    /// This layout with room for a grid sampler of `nodes` nodes
+    /// ([`WaterGridLayout::default_nodes`] is froth's choice for a water capacity).
+    pub fn with_water_grid_nodes(self, nodes: usize) -> Self {
+        Self { water_grid_nodes: nodes, ..self }
     }
 
     /// The regions in carving order.
@@ -138,6 +154,8 @@ impl Layout {
                 Count::FoamNodes => (self.capacities.foam > 0) as usize * self.grid.nodes(),
                 Count::GridU32 => self.grid_layout().map_or(0, |g| g.u32s() + 2 * g.cell_words()),
                 Count::GridF32 => self.grid_layout().map_or(0, |g| g.f32s() + g.vorticity_len()),
+                Count::WaterGridU32 => self.water_grid_layout().map_or(0, |g| g.u32s()),
+                Count::WaterGridF32 => self.water_grid_layout().map_or(0, |g| g.f32s()),
             };
             Region { name, len: unit * per, elem }
         })
@@ -147,6 +165,22 @@ impl Layout {
     pub fn grid_layout(&self) -> Option<GridLayout> {
         (self.capacities.foam > 0)
             .then(|| GridLayout::new(self.capacities.water, grid_cells(self.capacities.water)))
+    }
+
+    /// This layout with the nodes `sampler` needs: [`WaterGridLayout::default_nodes`] of the
+    /// water capacity for [`WaterSampler::Grid`], none for [`WaterSampler::Particles`].
+    pub fn for_sampler(self, sampler: WaterSampler) -> Self {
+        let nodes = match sampler {
+            WaterSampler::Particles => 0,
+            WaterSampler::Grid => WaterGridLayout::default_nodes(self.capacities.water),
+        };
+        self.with_water_grid_nodes(nodes)
+    }
+
+    /// The grid sampler's buffer sizes, `None` without foam capacity or water-grid nodes.
+    pub fn water_grid_layout(&self) -> Option<WaterGridLayout> {
+        (self.capacities.foam > 0 && self.water_grid_nodes > 0)
+            .then(|| WaterGridLayout::new(self.capacities.water, self.water_grid_nodes))
     }
 
     /// A fingerprint of the layout, stored in the header so [`Workspace::resume`] can tell a
@@ -162,6 +196,7 @@ impl Layout {
             self.capacities.water as u64,
             self.capacities.triangles as u64,
             self.capacities.foam as u64,
+            self.water_grid_nodes as u64,
         ];
         words.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, w| (h ^ w).wrapping_mul(0x0100_0000_01b3))
     }
@@ -329,6 +364,8 @@ pub struct Workspace<'a> {
     foam: FoamPool<'a>,
     grid_u32: &'a mut [u32],
     grid_f32: &'a mut [f32],
+    water_grid_u32: &'a mut [u32],
+    water_grid_f32: &'a mut [f32],
     samples: &'a mut [f32],
     sample_count: &'a mut [u32],
     density_f32: &'a mut [f32],
@@ -405,6 +442,8 @@ impl<'a> Workspace<'a> {
         let foam_id = c.take::<u32>(next())?;
         let grid_u32 = c.take::<u32>(next())?;
         let grid_f32 = c.take::<f32>(next())?;
+        let water_grid_u32 = c.take::<u32>(next())?;
+        let water_grid_f32 = c.take::<f32>(next())?;
         let samples = c.take::<f32>(next())?;
         let sample_count = c.take::<u32>(next())?;
         let density_f32 = c.take::<f32>(next())?;
@@ -451,6 +490,8 @@ impl<'a> Workspace<'a> {
             foam,
             grid_u32,
             grid_f32,
+            water_grid_u32,
+            water_grid_f32,
             samples,
             sample_count,
             density_f32,
@@ -591,6 +632,8 @@ impl<'a> Workspace<'a> {
             foam: &mut self.foam,
             grid_u32: self.grid_u32,
             grid_f32: self.grid_f32,
+            water_grid_u32: self.water_grid_u32,
+            water_grid_f32: self.water_grid_f32,
             samples: self.samples,
             sample_count: self.sample_count,
             maps: self.maps.as_maps(),
@@ -639,6 +682,8 @@ pub(crate) struct DynamicsParts<'w, 'a> {
     pub(crate) foam: &'w mut FoamPool<'a>,
     pub(crate) grid_u32: &'w mut [u32],
     pub(crate) grid_f32: &'w mut [f32],
+    pub(crate) water_grid_u32: &'w mut [u32],
+    pub(crate) water_grid_f32: &'w mut [f32],
     pub(crate) samples: &'w mut [f32],
     pub(crate) sample_count: &'w mut [u32],
     pub(crate) maps: Maps<'w>,

@@ -28,7 +28,9 @@
 
 use crate::error::{Error, Result};
 use froth_core::lifetime::Domain;
-use froth_core::{Camera, Capacities, DensityRemoval, EmissionArea, Layout, Params, Stages};
+use froth_core::{
+    Camera, Capacities, DensityRemoval, EmissionArea, Layout, Params, Stages, WaterSampler,
+};
 use glam::{Mat4, Vec3};
 use serde::Deserialize;
 use std::collections::BTreeMap;
@@ -296,7 +298,7 @@ impl Config {
         };
         writeln!(s, "stages on: {}; off: {}", names(on), names(off)).unwrap();
         let c = self.capacities;
-        let bytes = Layout::new(g, c).bytes();
+        let bytes = Layout::new(g, c).for_sampler(p.water_sampler).bytes();
         writeln!(
             s,
             "capacities: water {}, triangles {}, foam {}: workspace {:.1} MiB",
@@ -668,6 +670,33 @@ impl ToToml for EmissionArea {
     }
 }
 
+/// `water_sampler` in a file: "particles" or "grid".
+#[derive(Clone, Copy, Deserialize)]
+#[serde(rename_all = "snake_case")]
+enum WaterSamplerFile {
+    Particles,
+    Grid,
+}
+
+impl From<WaterSamplerFile> for WaterSampler {
+    fn from(s: WaterSamplerFile) -> Self {
+        match s {
+            WaterSamplerFile::Particles => WaterSampler::Particles,
+            WaterSamplerFile::Grid => WaterSampler::Grid,
+        }
+    }
+}
+
+impl ToToml for WaterSampler {
+    fn to_toml(&self) -> String {
+        match self {
+            WaterSampler::Particles => "\"particles\"",
+            WaterSampler::Grid => "\"grid\"",
+        }
+        .to_string()
+    }
+}
+
 /// `density_removal` in a file: "off", "random" or `{ keep_longest = { per_node = N } }`.
 #[derive(Clone, Copy, Deserialize)]
 #[serde(rename_all = "snake_case", deny_unknown_fields)]
@@ -810,6 +839,7 @@ section! {
         speed_from_percentile: bool, "§7", "none", "Take U as half the 95th percentile of the frame's water speed instead of speed_scale.";
         classify_by_foam_speed: bool, "§7", "none", "Classify by the foam's own speed instead of the water speed at it.";
         kernel_support: f32, "§8", "1 (multiple of r)", "h_k/r, the support of the interpolation kernel.";
+        water_sampler: WaterSamplerFile, "§8", "none", "How the water is sampled at the foam: \"particles\" (an SPH query per foam particle, as METHOD writes it) or \"grid\" (a node grid of spacing h_k/2 splatted once per frame; 8 node reads per foam particle, no angular_momentum).";
         particle_volume: f32, "§9a", "world length³", "V_j of the vorticity sum, the same for every water particle.", derived "(2r)³";
         angular_regularisation: f32, "§13", "1 (relative to h_k²)", "ε of ω_L = (I + ε·h_k²)⁻¹ L.";
         spray_neighbors: u32, "§7", "particles", "n_spray: foam with fewer water neighbours within h_k is spray.";

@@ -13,8 +13,8 @@ use crate::owned::OwnedWorkspace;
 use crate::par::ProjectSplat;
 use froth_core::lifetime::Domain;
 use froth_core::{
-    Camera, Capacities, Frame, FrameStats, Params, Pipeline, ProjectStats, Runner, SplatStats,
-    Stages, WaterView, Workspace,
+    Camera, Capacities, Frame, FrameStats, Layout, Params, Pipeline, ProjectStats, Runner,
+    SplatStats, Stages, WaterView, Workspace,
 };
 use rayon::prelude::*;
 use std::sync::Arc;
@@ -112,7 +112,8 @@ impl FoamSim {
         threads: usize,
     ) -> Result<Self> {
         let pipeline = Pipeline::new(camera, params)?;
-        let owned = OwnedWorkspace::for_camera(&camera, capacities)?;
+        let layout = Layout::new(camera.grid(), capacities).for_sampler(params.water_sampler);
+        let owned = OwnedWorkspace::new(layout)?;
         Ok(Self { owned, pipeline, runner: RayonRunner::new(threads)? })
     }
 

@@ -4,12 +4,13 @@
 //! resident memory. Prints a Markdown table.
 //!
 //! `cargo run --release -p froth-benches --bin frame -- --particles 100000,1000000 --threads 1,2`
-//! (add `RUSTFLAGS="-C target-cpu=x86-64-v3"` for AVX2; the table names the build).
+//! (add `RUSTFLAGS="-C target-cpu=x86-64-v3"` for AVX2; the table names the build; `--sampler
+//! grid` for the grid sampler of the water).
 
 use clap::Parser;
 use froth::scene::{Scene, SceneConfig};
 use froth::{FoamSim, WaterFrame};
-use froth_core::{Capacities, Params, Stages, Timed};
+use froth_core::{Capacities, Params, Stages, Timed, WaterSampler};
 
 #[derive(Parser)]
 struct Args {
@@ -36,6 +37,9 @@ struct Args {
     /// Stages to turn off, comma-separated names of `Stages::NAMED` (e.g. `sort_foam`).
     #[arg(long, value_delimiter = ',')]
     without: Vec<String>,
+    /// The water sampler: `particles` (SPH per foam particle) or `grid`.
+    #[arg(long, default_value = "particles", value_parser = ["particles", "grid"])]
+    sampler: String,
 }
 
 /// Peak resident set of this process in MiB (Linux; 0 elsewhere).
@@ -64,7 +68,11 @@ fn main() -> froth::Result<()> {
         };
         stages = stages.without(bit);
     }
-    println!("build: {}", froth_benches::build_name());
+    let sampler = match args.sampler.as_str() {
+        "grid" => WaterSampler::Grid,
+        _ => WaterSampler::Particles,
+    };
+    println!("build: {}; water sampler: {}", froth_benches::build_name(), args.sampler);
     if !args.without.is_empty() {
         println!("without: {}", args.without.join(", "));
     }
@@ -77,7 +85,10 @@ fn main() -> froth::Result<()> {
     for &n in &args.particles {
         let scene = Scene::try_new(SceneConfig { particles: n, ..SceneConfig::default() })?;
         let camera = scene.default_camera(args.width, args.height, 2.0)?;
-        let params = Params::for_radius(scene.config().particle_radius());
+        let params = Params {
+            water_sampler: sampler,
+            ..Params::for_radius(scene.config().particle_radius())
+        };
         let total = args.warm_up + args.frames;
         let mut frames: Vec<WaterFrame> = Vec::with_capacity(total as usize);
         for f in 1..=total {

@@ -12,6 +12,7 @@ mod neighbors;
 mod project;
 mod source;
 mod splat;
+mod water_grid;
 
 pub use advect::advect;
 pub use classify::classify;
@@ -21,3 +22,4 @@ pub use neighbors::{RefSample, neighbor_grid, sample_water, vorticity_gradient};
 pub use project::{RefProjected, project};
 pub use source::{RefFoam, RefPool, RefTriangle, back_project, candidate_mask, emit, march};
 pub use splat::{RefMaps, splat};
+pub use water_grid::{RefGridSample, sample_water_grid, water_grid};

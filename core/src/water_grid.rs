@@ -1,0 +1,765 @@
+//! The grid sampler of the water: METHOD §8's velocity, §7's neighbour count and §9a's ω and
+//! η = ∇|ω| at the foam, from a node grid the water is splatted onto once per frame, instead of
+//! one SPH neighbourhood query per foam particle ([`crate::neighbors`]). Chosen by
+//! [`crate::WaterSampler::Grid`]; the particle sampler stays the default and the reference this
+//! one is measured against.
+//!
+//! *Decision* (METHOD §8 says SPH per foam particle): a query there visits ≈ 213 candidates for
+//! ≈ 33 neighbours, ≈ 330–500 ns per foam particle per thread, which puts 10⁶ foam particles at
+//! 0.3 s on two cores. Here the cost is 8 node writes per water particle and 8 node reads per
+//! foam particle, whatever the foam count.
+//!
+//! ## The grid
+//!
+//! Nodes x_n = origin + g·(i, j, k) with spacing g = h_k/2 ([`WaterGridParams::spacing`]), over
+//! the bounding box of the valid water particles (valid as in [`crate::neighbors`]) with one
+//! empty layer of nodes on every side: origin = lo − g, dims = ⌊extent/g⌋ + 4 per axis, numbered
+//! x fastest. Every particle writes to nodes 1..=dims−2 of each axis, so layers 0 and dims−1 stay
+//! empty, every node with mass has its six neighbours inside the grid, and a query outside
+//! nodes 0..=dims−1 has no mass around it. **Fallback**: when the nodes would exceed
+//! [`WaterGridParams::max_nodes`], g grows until they fit and [`WaterGridStats::grown`] says so;
+//! the smoothing then widens with g.
+//!
+//! Each node stores the mass m_n = Σ_p w_np and the momentum M_n = Σ_p w_np v_p, with w_np the
+//! trilinear weight of particle p at node n (a particle's eight weights sum to 1), as
+//! `[Mx, My, Mz, m]` (four f32, [`NODE_FLOATS`]). m_n/g³ is the number density at the node.
+//!
+//! ## The quantities at a query point x
+//!
+//! m(x) = Σ_c w_c m_c and M(x) = Σ_c w_c M_c over the 8 corners c of x's cell, with trilinear
+//! weights w_c, and their gradients from the gradients of w_c. With κ_g = V/g³ (V =
+//! [`WaterGridParams::particle_volume`], as in the particle sampler):
+//!
+//! - **velocity** v_w(x) = M(x)/m(x): a normalised interpolation whose kernel (the particle's
+//!   tent convolved with the query's, support ±h_k per axis) plays the role of METHOD §8's W;
+//!   a constant field is reproduced to rounding;
+//! - **count** (spray test, §7): the number of particles the local density puts within h_k,
+//!   round(m(x)·(4π/3)·(h_k/g)³) (≈ 33 in water of spacing 2r, like the particle count);
+//! - **weight** m(x). **Fallback**: m(x) ≤ [`MIN_MASS`], a non-finite x or x outside the grid
+//!   give the empty sample (every output 0) and count in [`SampleStats::empty`];
+//! - **vorticity** ω = κ_g·(∇×M − ∇m × v_w), the continuous form of the particle sampler's
+//!   Σ_j V ∇W × (v_j − v_w) with Σ_j W v_j ↦ M/g³ (so the same underestimate at the surface);
+//! - **η = ∇|ω|** = κ_g·(∇A − |ω(x)|·∇m) with A_n = m_n·|ω_n| the node values of
+//!   [`node_vorticity`], ω_n from central differences of M and m at the node: the particle
+//!   sampler's Σ_j V (|ω_j| − |ω(x)|) ∇W with Σ_j W |ω_j| ↦ A/g³.
+//!
+//! METHOD §13's angular momentum needs the particles themselves and is not offered here
+//! (`Params::validate` rejects it with this sampler).
+//!
+//! ## Threads
+//!
+//! The particles are binned by the z-plane of their base node into slabs of [`SLAB_PLANES`]
+//! planes ([`bin`], a stable counting sort). Slab s writes planes s·P..=(s+1)·P only, so the
+//! even slabs can be scattered at once, and then the odd ones ([`WaterBins::scatter`]); every
+//! node receives its contributions in the same order (even slab, then odd slab, each in index
+//! order) whatever the thread count, so the grid is bit-identical for any split.
+//!
+//! ## Fast path and tolerance contract
+//!
+//! The scatter adds w·[vx, vy, vz, 1] to a node as one half-width lane vector
+//! (`wide::f32x4`); the gather reads each corner node as one such vector and accumulates it
+//! with the corner's four weights (value and gradient). Against
+//! [`crate::reference::water_grid`] and [`crate::reference::sample_water_grid`] (plain loops in
+//! R = f32 or f64):
+//!
+//! - geometry, bins, and (for R = f32) every node value are identical: the same f64 location and
+//!   the same f32 additions in the same order;
+//! - node |ω_n|·m_n for R = f32: identical (the same scalar expression);
+//! - at a query point, each interpolated sum of the fast path adds the same 8 terms in another
+//!   order: |Δ| ≤ 2⁻²¹·Σ_c |w_c·value_c| (and likewise with ∇w_c); so |Δm| ≤ 2⁻²¹·m, the velocity
+//!   per component |Δv| ≤ 2⁻¹⁹·u, ω and η ≤ 2⁻¹⁶·κ_g·(G_M + G_m·u) and 2⁻¹⁶·κ_g·(G_A + G_m·|ω|),
+//!   with u the largest |M_c|/m_c, G_M, G_m, G_A the sums Σ_c |∇w_c|·|M_c|, |m_c|, |A_c|
+//!   (`core/tests/water_grid.rs` checks these bounds against `reference::<f32>`).
+//!
+//! Accuracy against the particle sampler (water on a lattice of spacing 2r, h_k = 4r, in the
+//! bulk): see `core/tests/water_grid.rs` for the bounds and the measured errors.
+
+use crate::error::{Error, Result};
+use crate::lane::{Half, Lane};
+use crate::neighbors::{SampleStats, SamplesMut, WaterSample, bounds_lanes, valid_particle};
+use crate::params::Params;
+use crate::water::WaterView;
+
+/// Node planes per slab of the scatter (see the module docs).
+pub const SLAB_PLANES: usize = 4;
+/// f32 values per node: Mx, My, Mz, m.
+pub const NODE_FLOATS: usize = 4;
+/// Fewest nodes a grid can have (4 per axis: the empty layers and one cell).
+pub const MIN_NODES: usize = 64;
+/// Interpolated mass at or below which a query point is empty (the smallest normal f32, so the
+/// division by m cannot overflow).
+pub const MIN_MASS: f32 = f32::MIN_POSITIVE;
+
+/// Parameters of the grid sampler (METHOD §8, §9a).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WaterGridParams {
+    /// h_k = `kernel_support`·r (METHOD §8): the node spacing is h_k/2.
+    pub support: f32,
+    /// V of the vorticity, as [`crate::Params::particle_volume`].
+    pub particle_volume: f32,
+    /// Most nodes (≥ [`MIN_NODES`], < 2³²); the spacing grows beyond h_k/2 when the water's box
+    /// would need more.
+    pub max_nodes: usize,
+}
+
+impl WaterGridParams {
+    /// The grid-sampler parameters of `params` for at most `max_nodes` nodes.
+    pub fn from_params(params: &Params, max_nodes: usize) -> Self {
+        Self {
+            support: params.kernel_support * params.particle_radius,
+            particle_volume: params.particle_volume,
+            max_nodes,
+        }
+    }
+
+    /// The node spacing before any growth, g = h_k/2.
+    pub fn spacing(&self) -> f64 {
+        self.support as f64 / 2.0
+    }
+
+    /// Checks every field; the error names the first one out of range.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |name, v: f64, expected| Err(Error::InvalidParam { name, value: v, expected });
+        let h = self.support;
+        if !(h.is_finite() && (1e-6..=1e12).contains(&h)) {
+            return bad("kernel_support·particle_radius", h as f64, "in [1e-6, 1e12]");
+        }
+        let v = self.particle_volume;
+        if !(v.is_finite() && v > 0.0 && (self.volume_factor(self.spacing()) as f32).is_finite()) {
+            return bad("particle_volume", v as f64, "> 0, V·8/h_k³ finite");
+        }
+        if !(MIN_NODES..u32::MAX as usize).contains(&self.max_nodes) {
+            return bad("water_grid_nodes", self.max_nodes as f64, "in [64, 2^32 - 1)");
+        }
+        Ok(())
+    }
+
+    /// κ_g = V/g³ for spacing g.
+    pub(crate) fn volume_factor(&self, g: f64) -> f64 {
+        self.particle_volume as f64 / (g * g * g)
+    }
+}
+
+/// Where the nodes are: shared by the fast path and the reference.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WaterGridGeometry {
+    /// Position of node (0, 0, 0): the water's minimum corner less one spacing.
+    pub origin: [f64; 3],
+    /// Node spacing g ≥ h_k/2.
+    pub spacing: f64,
+    /// 1/g.
+    pub inv_spacing: f64,
+    /// Nodes per axis (≥ 4).
+    pub dims: [u32; 3],
+}
+
+impl WaterGridGeometry {
+    /// The grid over the valid positions `lo..=hi` (`None`: no valid particle) for `params`
+    /// (validated by the caller).
+    pub fn for_bounds(params: &WaterGridParams, bounds: Option<([f32; 3], [f32; 3])>) -> Self {
+        let g0 = params.spacing();
+        let Some((lo, hi)) = bounds else {
+            return Self { origin: [0.0; 3], spacing: g0, inv_spacing: 1.0 / g0, dims: [4; 3] };
+        };
+        let extent = [0, 1, 2].map(|a| hi[a] as f64 - lo[a] as f64);
+        let count = |g: f64| extent.iter().map(|e| libm::floor(e / g) + 4.0).product::<f64>();
+        let max = params.max_nodes as f64;
+        let mut g = g0;
+        let mut tries = 0;
+        while count(g) > max {
+            tries += 1;
+            g *= libm::cbrt(count(g) / max).max(1.0 + 1.0 / 1024.0);
+            if tries > 64 {
+                // Cannot happen for finite extents; one cell holds everything.
+                g = extent.iter().fold(g0, |m, &e| m.max(2.0 * e));
+            }
+        }
+        let dims = extent.map(|e| (libm::floor(e / g) + 4.0) as u32);
+        Self { origin: [0, 1, 2].map(|a| lo[a] as f64 - g), spacing: g, inv_spacing: 1.0 / g, dims }
+    }
+
+    /// Number of nodes.
+    pub fn nodes(&self) -> usize {
+        self.dims.iter().map(|&d| d as usize).product()
+    }
+
+    /// Nodes per z-plane.
+    pub fn plane(&self) -> usize {
+        self.dims[0] as usize * self.dims[1] as usize
+    }
+
+    /// Number of slabs of [`SLAB_PLANES`] planes.
+    pub fn slabs(&self) -> usize {
+        (self.dims[2] as usize).div_ceil(SLAB_PLANES)
+    }
+
+    /// The base node (clamped to 1..=dims−3 per axis) and the fractions in [0, 1] (f64; the
+    /// fast path rounds them to f32) of a valid particle position: the particle writes nodes
+    /// base..=base+1.
+    #[inline]
+    pub fn scatter_base(&self, p: [f32; 3]) -> ([usize; 3], [f64; 3]) {
+        let (i, fi) = self.scatter_axis(0, p[0]);
+        let (j, fj) = self.scatter_axis(1, p[1]);
+        let (k, fk) = self.scatter_axis(2, p[2]);
+        ([i, j, k], [fi, fj, fk])
+    }
+
+    /// The base node coordinate and fraction of [`Self::scatter_base`] along `axis`.
+    #[inline(always)]
+    fn scatter_axis(&self, axis: usize, v: f32) -> (usize, f64) {
+        let t = (v as f64 - self.origin[axis]) * self.inv_spacing;
+        // ⌊t⌋ without a libm call: the saturating cast truncates, then negatives step down.
+        let i = t as i64;
+        let i = if (i as f64) > t { i - 1 } else { i };
+        let i = i.clamp(1, self.dims[axis] as i64 - 3);
+        (i as usize, (t - i as f64).clamp(0.0, 1.0))
+    }
+
+    /// The slab of a valid particle at height `z` (its base node's plane / [`SLAB_PLANES`]).
+    #[inline]
+    pub fn slab_of(&self, z: f32) -> usize {
+        self.scatter_axis(2, z).0 / SLAB_PLANES
+    }
+
+    /// The base node (0..=dims−2 per axis) and fractions (f64) of a query point, `None` when
+    /// it is not finite or outside the nodes (where no node has mass).
+    #[inline]
+    pub fn locate(&self, p: [f32; 3]) -> Option<([usize; 3], [f64; 3])> {
+        let mut base = [0; 3];
+        let mut frac = [0.0; 3];
+        for a in 0..3 {
+            let t = (p[a] as f64 - self.origin[a]) * self.inv_spacing;
+            // NaN fails both comparisons.
+            if !(t >= 0.0 && t < (self.dims[a] - 1) as f64) {
+                return None;
+            }
+            let i = t as usize;
+            base[a] = i;
+            frac[a] = t - i as f64;
+        }
+        Some((base, frac))
+    }
+
+    /// Index of node (i, j, k).
+    #[inline]
+    pub fn index(&self, i: usize, j: usize, k: usize) -> usize {
+        (k * self.dims[1] as usize + j) * self.dims[0] as usize + i
+    }
+}
+
+/// How many elements the grid sampler's buffers need.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct WaterGridLayout {
+    /// Most water particles.
+    pub capacity: usize,
+    /// Most nodes ([`WaterGridParams::max_nodes`]).
+    pub max_nodes: usize,
+}
+
+impl WaterGridLayout {
+    /// The layout for `capacity` water particles and at most `max_nodes` nodes.
+    pub fn new(capacity: usize, max_nodes: usize) -> Self {
+        Self { capacity, max_nodes }
+    }
+
+    /// The node budget froth's adapters use for `capacity` water particles: 4 per particle
+    /// within [2¹², 2²⁴] (water of spacing 2r has about one particle per node, so a box up to
+    /// four times the water's volume keeps g = h_k/2).
+    pub fn default_nodes(capacity: usize) -> usize {
+        capacity.saturating_mul(4).clamp(1 << 12, 1 << 24)
+    }
+
+    /// `slab_start` entries: enough for any grid of `max_nodes` (≥ 16 nodes per plane).
+    pub fn slab_starts(&self) -> usize {
+        self.max_nodes / (16 * SLAB_PLANES) + 2
+    }
+
+    /// `u32` elements: `slab_start` and `order` (one per particle).
+    pub fn u32s(&self) -> usize {
+        self.slab_starts() + self.capacity
+    }
+
+    /// `f32` elements: the nodes ([`NODE_FLOATS`] each) and A_n (one each).
+    pub fn f32s(&self) -> usize {
+        (NODE_FLOATS + 1) * self.max_nodes
+    }
+
+    /// Total bytes.
+    pub fn bytes(&self) -> usize {
+        4 * (self.u32s() + self.f32s())
+    }
+}
+
+/// The caller's memory for a grid sampler (see [`WaterGridLayout`]).
+#[derive(Debug)]
+pub struct WaterGridBuffers<'a> {
+    /// Slab offsets into `order`.
+    pub slab_start: &'a mut [u32],
+    /// Water indices sorted by slab.
+    pub order: &'a mut [u32],
+    /// `[Mx, My, Mz, m]` per node.
+    pub nodes: &'a mut [f32],
+    /// A_n = m_n·|ω_n| per node (η).
+    pub omega: &'a mut [f32],
+}
+
+impl<'a> WaterGridBuffers<'a> {
+    /// Carves the buffers of `layout` out of one `u32` and one `f32` block.
+    pub fn carve(
+        layout: WaterGridLayout,
+        u32s: &'a mut [u32],
+        f32s: &'a mut [f32],
+    ) -> Result<Self> {
+        let too_small = |buffer, needed, got| Error::BufferTooSmall { buffer, needed, got };
+        if u32s.len() < layout.u32s() {
+            return Err(too_small("water grid u32s", layout.u32s(), u32s.len()));
+        }
+        if f32s.len() < layout.f32s() {
+            return Err(too_small("water grid f32s", layout.f32s(), f32s.len()));
+        }
+        let (slab_start, r) = u32s.split_at_mut(layout.slab_starts());
+        let order = &mut r[..layout.capacity];
+        let (nodes, r) = f32s.split_at_mut(NODE_FLOATS * layout.max_nodes);
+        let omega = &mut r[..layout.max_nodes];
+        Ok(Self { slab_start, order, nodes, omega })
+    }
+}
+
+/// What [`bin`] found.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct WaterGridStats {
+    /// Water particles given.
+    pub input: usize,
+    /// Particles splatted onto the grid.
+    pub inserted: usize,
+    /// Left out: a non-finite position or velocity, or |v| > [`crate::neighbors::MAX_SPEED`].
+    pub invalid: usize,
+    /// Nodes per axis.
+    pub dims: [u32; 3],
+    /// Node spacing g.
+    pub spacing: f64,
+    /// The fallback of the module docs ran: g > h_k/2 to fit `max_nodes`.
+    pub grown: bool,
+}
+
+/// The water binned by slab: what the scatter reads.
+#[derive(Clone, Copy, Debug)]
+pub struct WaterBins<'a> {
+    /// The parameters.
+    pub params: WaterGridParams,
+    /// Where the nodes are.
+    pub geometry: WaterGridGeometry,
+    /// The particles of slab s are `order[slab_start[s]..slab_start[s + 1]]`.
+    pub slab_start: &'a [u32],
+    /// Valid water indices, by slab and, within a slab, by index.
+    pub order: &'a [u32],
+}
+
+/// Bins the valid particles of `water` by slab (stable counting sort): the first step of a
+/// grid. Errors on invalid parameters, mismatched columns or buffers too small for `water`.
+pub fn bin<'a>(
+    params: &WaterGridParams,
+    water: &WaterView,
+    slab_start: &'a mut [u32],
+    order: &'a mut [u32],
+) -> Result<(WaterBins<'a>, WaterGridStats)> {
+    params.validate()?;
+    water.check()?;
+    let n = water.len();
+    if n >= u32::MAX as usize {
+        return Err(Error::TooManyParticles { count: n, capacity: u32::MAX as usize - 1 });
+    }
+    let need = WaterGridLayout::new(n, params.max_nodes);
+    let small = |buffer, needed, got| Err(Error::BufferTooSmall { buffer, needed, got });
+    if slab_start.len() < need.slab_starts() {
+        return small("slab_start", need.slab_starts(), slab_start.len());
+    }
+    if order.len() < n {
+        return small("order", n, order.len());
+    }
+    let geometry = WaterGridGeometry::for_bounds(params, bounds_lanes(water));
+    let slabs = geometry.slabs();
+    let slab_start = &mut slab_start[..slabs + 1];
+    slab_start.fill(0);
+    let slab_of = |i: usize| {
+        let p = [water.x[i], water.y[i], water.z[i]];
+        let valid = valid_particle(p, [water.vx[i], water.vy[i], water.vz[i]]);
+        valid.then(|| geometry.slab_of(p[2]))
+    };
+    let mut invalid = 0;
+    for i in 0..n {
+        match slab_of(i) {
+            Some(s) => slab_start[s + 1] += 1,
+            None => invalid += 1,
+        }
+    }
+    for s in 0..slabs {
+        slab_start[s + 1] += slab_start[s];
+    }
+    // slab_start[s] is the next free entry of slab s until the shift below.
+    for i in 0..n {
+        if let Some(s) = slab_of(i) {
+            order[slab_start[s] as usize] = i as u32;
+            slab_start[s] += 1;
+        }
+    }
+    for s in (1..=slabs).rev() {
+        slab_start[s] = slab_start[s - 1];
+    }
+    slab_start[0] = 0;
+    let inserted = n - invalid;
+    let stats = WaterGridStats {
+        input: n,
+        inserted,
+        invalid,
+        dims: geometry.dims,
+        spacing: geometry.spacing,
+        grown: geometry.spacing > params.spacing(),
+    };
+    let bins = WaterBins { params: *params, geometry, slab_start, order: &order[..inserted] };
+    Ok((bins, stats))
+}
+
+impl WaterBins<'_> {
+    /// Adds the trilinear weights and momenta of the particles of `slabs` to `nodes`, which holds
+    /// the node planes `first_plane..` ([`NODE_FLOATS`] per node). Errors unless every slab
+    /// exists and its planes s·P..=(s+1)·P (those inside the grid) lie in `nodes`. Slabs whose
+    /// planes overlap must be scattered one after the other (see the module docs).
+    pub fn scatter(
+        &self,
+        water: &WaterView,
+        slabs: impl Iterator<Item = usize> + Clone,
+        nodes: &mut [f32],
+        first_plane: usize,
+    ) -> Result<()> {
+        let g = &self.geometry;
+        let plane = g.plane();
+        let planes = nodes.len() / (NODE_FLOATS * plane);
+        let top = g.dims[2] as usize - 2;
+        for s in slabs.clone() {
+            let last = ((s + 1) * SLAB_PLANES).min(top);
+            if s >= g.slabs() || s * SLAB_PLANES < first_plane || last >= first_plane + planes {
+                return Err(Error::InvalidParam {
+                    name: "WaterBins::scatter slab",
+                    value: s as f64,
+                    expected: "a slab of the grid whose planes lie in the given nodes",
+                });
+            }
+        }
+        if water.len() < self.order.len() {
+            return Err(Error::LengthMismatch {
+                column: "water",
+                expected: self.order.len(),
+                got: water.len(),
+            });
+        }
+        for s in slabs {
+            let range = self.slab_start[s] as usize..self.slab_start[s + 1] as usize;
+            for &i in &self.order[range] {
+                let i = i as usize;
+                let p = [water.x[i], water.y[i], water.z[i]];
+                let v = [water.vx[i], water.vy[i], water.vz[i], 1.0];
+                let (b, f) = g.scatter_base(p);
+                let w = f.map(|f| [1.0 - f as f32, f as f32]);
+                for dz in 0..2 {
+                    for dy in 0..2 {
+                        let wyz = w[1][dy] * w[2][dz];
+                        let row = g.index(b[0], b[1] + dy, b[2] + dz - first_plane);
+                        for (dx, wx) in w[0].into_iter().enumerate() {
+                            let at = NODE_FLOATS * (row + dx);
+                            add_scaled::<Half>(&mut nodes[at..at + NODE_FLOATS], &v, wx * wyz);
+                        }
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// node += v·w over the [`NODE_FLOATS`] components, `L::WIDTH` at a time.
+#[inline(always)]
+fn add_scaled<L: Lane>(node: &mut [f32], v: &[f32; NODE_FLOATS], w: f32) {
+    let w = L::splat(w);
+    let mut c = 0;
+    while c < NODE_FLOATS {
+        (L::load(&node[c..]) + L::load(&v[c..]) * w).store(&mut node[c..]);
+        c += L::WIDTH;
+    }
+}
+
+/// A_n = m_n·|ω_n| of the nodes of planes `first_plane..` into `out` (one per node; 0 for nodes
+/// without mass), ω_n = κ_g·(∇×M − ∇m × M_n/m_n) with central differences of the complete
+/// node array `nodes` of a grid of `geometry`. Errors when `nodes` is not the whole grid or
+/// `out` runs past its last plane.
+pub fn node_vorticity(
+    params: &WaterGridParams,
+    geometry: &WaterGridGeometry,
+    nodes: &[f32],
+    out: &mut [f32],
+    first_plane: usize,
+) -> Result<()> {
+    let g = geometry;
+    if nodes.len() != NODE_FLOATS * g.nodes() {
+        return Err(Error::LengthMismatch {
+            column: "nodes",
+            expected: NODE_FLOATS * g.nodes(),
+            got: nodes.len(),
+        });
+    }
+    let plane = g.plane();
+    if first_plane * plane + out.len() > g.nodes() {
+        return Err(Error::LengthMismatch {
+            column: "node vorticity",
+            expected: g.nodes() - (first_plane * plane).min(g.nodes()),
+            got: out.len(),
+        });
+    }
+    let kg = params.volume_factor(g.spacing) as f32;
+    let half = (0.5 * g.inv_spacing) as f32;
+    let nx = g.dims[0] as usize;
+    let at = |n: usize| -> [f32; 4] {
+        let s = &nodes[NODE_FLOATS * n..NODE_FLOATS * n + NODE_FLOATS];
+        [s[0], s[1], s[2], s[3]]
+    };
+    for (k, a) in out.iter_mut().enumerate() {
+        let n = first_plane * plane + k;
+        let c = at(n);
+        *a = 0.0;
+        // Nodes with mass are never on the grid's outer layers (module docs).
+        if c[3] <= 0.0 {
+            continue;
+        }
+        let d = |step: usize| {
+            let (p, m) = (at(n + step), at(n - step));
+            [0, 1, 2, 3].map(|q| (p[q] - m[q]) * half)
+        };
+        let (dx, dy, dz) = (d(1), d(nx), d(plane));
+        let u = [c[0] / c[3], c[1] / c[3], c[2] / c[3]];
+        let curl = [dy[2] - dz[1], dz[0] - dx[2], dx[1] - dy[0]];
+        let gm = [dx[3], dy[3], dz[3]];
+        let w = [
+            kg * (curl[0] - (gm[1] * u[2] - gm[2] * u[1])),
+            kg * (curl[1] - (gm[2] * u[0] - gm[0] * u[2])),
+            kg * (curl[2] - (gm[0] * u[1] - gm[1] * u[0])),
+        ];
+        *a = c[3] * libm::sqrtf(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
+    }
+    Ok(())
+}
+
+/// A complete grid: the nodes after every slab was scattered, and A_n once
+/// [`node_vorticity`] ran.
+#[derive(Clone, Copy, Debug)]
+pub struct WaterGrid<'a> {
+    /// The parameters.
+    pub params: WaterGridParams,
+    /// Where the nodes are.
+    pub geometry: WaterGridGeometry,
+    /// `[Mx, My, Mz, m]` per node.
+    pub nodes: &'a [f32],
+    /// A_n = m_n·|ω_n| per node, for η.
+    pub omega: Option<&'a [f32]>,
+}
+
+impl<'a> WaterGrid<'a> {
+    /// Builds the whole grid on this thread: [`bin`], the even slabs, the odd slabs, and A_n
+    /// when `vorticity` (needed for η). Errors as [`bin`] does.
+    pub fn build(
+        params: &WaterGridParams,
+        water: &WaterView,
+        bufs: WaterGridBuffers<'a>,
+        vorticity: bool,
+    ) -> Result<(Self, WaterGridStats)> {
+        let WaterGridBuffers { slab_start, order, nodes, omega } = bufs;
+        let (bins, stats) = bin(params, water, slab_start, order)?;
+        let g = bins.geometry;
+        if nodes.len() < NODE_FLOATS * g.nodes() {
+            return Err(Error::BufferTooSmall {
+                buffer: "water grid nodes",
+                needed: NODE_FLOATS * g.nodes(),
+                got: nodes.len(),
+            });
+        }
+        let nodes = &mut nodes[..NODE_FLOATS * g.nodes()];
+        nodes.fill(0.0);
+        let slabs = g.slabs();
+        bins.scatter(water, (0..slabs).step_by(2), nodes, 0)?;
+        bins.scatter(water, (1..slabs).step_by(2), nodes, 0)?;
+        let omega = match vorticity {
+            true => {
+                if omega.len() < g.nodes() {
+                    return Err(Error::BufferTooSmall {
+                        buffer: "water grid omega",
+                        needed: g.nodes(),
+                        got: omega.len(),
+                    });
+                }
+                let a = &mut omega[..g.nodes()];
+                node_vorticity(params, &g, nodes, a, 0)?;
+                Some(&*a)
+            }
+            false => None,
+        };
+        Ok((Self { params: *params, geometry: g, nodes, omega }, stats))
+    }
+
+    /// The water at each point (METHOD §8, §7, §9a; see the module docs) into `out`; ω when
+    /// `out.vorticity` is given, η when `out.eta` is (which needs [`Self::omega`]). Errors on
+    /// mismatched lengths, on `out.angular` (METHOD §13 needs the particle sampler) and on η
+    /// without A_n.
+    pub fn sample(&self, points: [&[f32]; 3], out: &mut SamplesMut) -> Result<SampleStats> {
+        out.check(points)?;
+        if out.angular.is_some() {
+            return Err(Error::InvalidParam {
+                name: "SamplesMut::angular",
+                value: 0.0,
+                expected: "None with the grid sampler (METHOD §13 needs the particle sampler)",
+            });
+        }
+        if out.eta.is_some() && self.omega.is_none() {
+            return Err(Error::InvalidParam {
+                name: "SamplesMut::eta",
+                value: 0.0,
+                expected: "a grid with its node vorticity (WaterGrid::build with vorticity)",
+            });
+        }
+        match (out.vorticity.is_some(), out.eta.is_some()) {
+            (false, false) => Ok(self.sample_all::<false, false>(points, out)),
+            (true, false) => Ok(self.sample_all::<true, false>(points, out)),
+            (false, true) => Ok(self.sample_all::<false, true>(points, out)),
+            (true, true) => Ok(self.sample_all::<true, true>(points, out)),
+        }
+    }
+
+    fn sample_all<const VORT: bool, const ETA: bool>(
+        &self,
+        points: [&[f32]; 3],
+        out: &mut SamplesMut,
+    ) -> SampleStats {
+        let k = Finish::new(self);
+        let mut stats = SampleStats { queries: points[0].len(), ..SampleStats::default() };
+        let [px, py, pz] = points;
+        for (i, ((&x, &y), &z)) in px.iter().zip(py).zip(pz).enumerate() {
+            let s = match self.geometry.locate([x, y, z]) {
+                Some((b, f)) => {
+                    stats.candidates += 8;
+                    let sums = self.gather::<Half, ETA>(b, f.map(|f| f as f32));
+                    k.finish::<VORT, ETA>(&sums)
+                }
+                None => WaterSample::default(),
+            };
+            if s.weight == 0.0 {
+                stats.empty += 1;
+            }
+            out.write(i, &s);
+        }
+        stats
+    }
+
+    /// The interpolated node values and their gradients at the cell `b` with fractions `f`:
+    /// `[value, ∂x, ∂y, ∂z]` of `[Mx, My, Mz, m, A]`, one corner node (four floats) at a time
+    /// in lanes of `L`.
+    #[inline(always)]
+    fn gather<L: Lane, const ETA: bool>(&self, b: [usize; 3], f: [f32; 3]) -> [[f32; 5]; 4] {
+        let g = &self.geometry;
+        let inv = g.inv_spacing as f32;
+        let w = f.map(|f| [1.0 - f, f]);
+        let dw = [-inv, inv];
+        let mut acc = [[L::splat(0.0); NODE_FLOATS]; 4];
+        let mut a = [0.0f32; 4];
+        let om = self.omega.unwrap_or(&[]);
+        for dz in 0..2 {
+            for dy in 0..2 {
+                let row = g.index(b[0], b[1] + dy, b[2] + dz);
+                let (yz, dyz, ydz) = (w[1][dy] * w[2][dz], dw[dy] * w[2][dz], w[1][dy] * dw[dz]);
+                for dx in 0..2 {
+                    // Weights of the corner's value and of its gradient along x, y and z.
+                    let k = [w[0][dx] * yz, dw[dx] * yz, w[0][dx] * dyz, w[0][dx] * ydz];
+                    let node = &self.nodes[NODE_FLOATS * (row + dx)..][..NODE_FLOATS];
+                    let mut c = 0;
+                    while c < NODE_FLOATS {
+                        let v = L::load(&node[c..]);
+                        for q in 0..4 {
+                            acc[q][c] = acc[q][c] + v * L::splat(k[q]);
+                        }
+                        c += L::WIDTH;
+                    }
+                    if ETA {
+                        let an = om[row + dx];
+                        for q in 0..4 {
+                            a[q] += k[q] * an;
+                        }
+                    }
+                }
+            }
+        }
+        let mut out = [[0.0f32; 5]; 4];
+        for q in 0..4 {
+            let mut c = 0;
+            while c < NODE_FLOATS {
+                acc[q][c].store(&mut out[q][c..]);
+                c += L::WIDTH;
+            }
+            out[q][4] = a[q];
+        }
+        out
+    }
+}
+
+/// The constants of the finishing step.
+struct Finish {
+    /// κ_g = V/g³.
+    kg: f32,
+    /// Particles within h_k per unit of interpolated mass, (4π/3)(h_k/g)³.
+    count_per_mass: f32,
+}
+
+impl Finish {
+    fn new(grid: &WaterGrid) -> Self {
+        let g = grid.geometry.spacing;
+        let h = grid.params.support as f64 / g;
+        Self {
+            kg: grid.params.volume_factor(g) as f32,
+            count_per_mass: (4.0 / 3.0 * core::f64::consts::PI * h * h * h) as f32,
+        }
+    }
+
+    /// The sample from `[value, ∂x, ∂y, ∂z]` of `[Mx, My, Mz, m, A]`.
+    #[inline(always)]
+    fn finish<const VORT: bool, const ETA: bool>(&self, s: &[[f32; 5]; 4]) -> WaterSample {
+        let [val, gx, gy, gz] = s;
+        let m = val[3];
+        if !(m > MIN_MASS) {
+            return WaterSample::default();
+        }
+        let v = [val[0] / m, val[1] / m, val[2] / m];
+        let mut out = WaterSample {
+            vel: v,
+            count: libm::roundf(m * self.count_per_mass) as u32,
+            weight: m,
+            ..WaterSample::default()
+        };
+        if VORT || ETA {
+            let gm = [gx[3], gy[3], gz[3]];
+            let curl = [gy[2] - gz[1], gz[0] - gx[2], gx[1] - gy[0]];
+            let w = [
+                self.kg * (curl[0] - (gm[1] * v[2] - gm[2] * v[1])),
+                self.kg * (curl[1] - (gm[2] * v[0] - gm[0] * v[2])),
+                self.kg * (curl[2] - (gm[0] * v[1] - gm[1] * v[0])),
+            ];
+            if VORT {
+                out.vorticity = w;
+            }
+            if ETA {
+                let wm = libm::sqrtf(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
+                out.eta = [
+                    self.kg * (gx[4] - wm * gm[0]),
+                    self.kg * (gy[4] - wm * gm[1]),
+                    self.kg * (gz[4] - wm * gm[2]),
+                ];
+            }
+        }
+        out
+    }
+}

@@ -1,0 +1,643 @@
+//! The grid sampler (`froth_core::water_grid`, METHOD §8, §7, §9a): fast path against
+//! `reference::water_grid` / `reference::sample_water_grid` in f32 under the module's tolerance
+//! contract, the scatter split into any pieces, the fallback and the errors, and its accuracy
+//! on lattice fields, measured against the exact fields and against the particle sampler.
+
+mod common;
+
+use common::{EDGE_F32, Scene, config};
+use froth_core::neighbors::{
+    GridLayout, NeighborBuffers, NeighborGrid, NeighborParams, SampleStats, SamplesMut, WaterSample,
+};
+use froth_core::reference::{self, RefGridSample};
+use froth_core::water_grid::{
+    MIN_MASS, NODE_FLOATS, SLAB_PLANES, WaterGrid, WaterGridBuffers, WaterGridGeometry,
+    WaterGridLayout, WaterGridParams, bin,
+};
+use froth_core::{Error, Params};
+use proptest::prelude::*;
+
+// ---------------------------------------------------------------------------------------------
+// Helpers
+
+fn scene(particles: &[([f32; 3], [f32; 3])]) -> Scene {
+    let mut s = Scene::default();
+    for &(p, v) in particles {
+        s.push(p, v, [0.0; 3], 0.0);
+    }
+    s
+}
+
+fn params_for(r: f32, max_nodes: usize) -> WaterGridParams {
+    WaterGridParams::from_params(&Params::for_radius(r), max_nodes)
+}
+
+/// A fast grid built on this thread, copied out.
+struct Fast {
+    geometry: WaterGridGeometry,
+    nodes: Vec<f32>,
+    omega: Vec<f32>,
+}
+
+fn with_grid<T>(
+    params: &WaterGridParams,
+    water: &Scene,
+    vorticity: bool,
+    f: impl FnOnce(&WaterGrid) -> T,
+) -> T {
+    let layout = WaterGridLayout::new(water.len(), params.max_nodes);
+    let (mut u, mut v) = (vec![7u32; layout.u32s()], vec![7.0f32; layout.f32s()]);
+    let bufs = WaterGridBuffers::carve(layout, &mut u, &mut v).expect("sized by the layout");
+    let (grid, _) = WaterGrid::build(params, &water.view(), bufs, vorticity).expect("valid build");
+    f(&grid)
+}
+
+fn fast(params: &WaterGridParams, water: &Scene) -> Fast {
+    with_grid(params, water, true, |g| Fast {
+        geometry: g.geometry,
+        nodes: g.nodes.to_vec(),
+        omega: g.omega.expect("asked for").to_vec(),
+    })
+}
+
+/// Owned outputs of the batch sampler.
+struct Samples {
+    out: Vec<WaterSample>,
+    stats: SampleStats,
+}
+
+fn columns(points: &[[f32; 3]]) -> [Vec<f32>; 3] {
+    core::array::from_fn(|a| points.iter().map(|p| p[a]).collect())
+}
+
+fn sample_with(grid: &WaterGrid, points: &[[f32; 3]], vort: bool, eta: bool) -> Samples {
+    let n = points.len();
+    let [px, py, pz] = columns(points);
+    let z = || vec![f32::NAN; n];
+    let (mut vel, mut count, mut weight) = ([z(), z(), z()], vec![u32::MAX; n], z());
+    let (mut w, mut e) = ([z(), z(), z()], [z(), z(), z()]);
+    let [vx, vy, vz] = &mut vel;
+    let [wx, wy, wz] = &mut w;
+    let [ex, ey, ez] = &mut e;
+    let mut out = SamplesMut {
+        vel: [vx, vy, vz],
+        count: &mut count,
+        weight: &mut weight,
+        vorticity: vort.then_some([wx, wy, wz]),
+        eta: eta.then_some([ex, ey, ez]),
+        angular: None,
+    };
+    let stats = grid.sample([&px, &py, &pz], &mut out).expect("matching columns");
+    let at = |c: &[Vec<f32>; 3], i: usize| [c[0][i], c[1][i], c[2][i]];
+    let out = (0..n)
+        .map(|i| WaterSample {
+            vel: at(&vel, i),
+            count: count[i],
+            weight: weight[i],
+            vorticity: if vort { at(&w, i) } else { [0.0; 3] },
+            eta: if eta { at(&e, i) } else { [0.0; 3] },
+            ..WaterSample::default()
+        })
+        .collect();
+    Samples { out, stats }
+}
+
+fn sample_fast(params: &WaterGridParams, water: &Scene, points: &[[f32; 3]]) -> Samples {
+    with_grid(params, water, true, |g| sample_with(g, points, true, true))
+}
+
+fn norm(v: [f64; 3]) -> f64 {
+    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+}
+
+fn f64s(v: [f32; 3]) -> [f64; 3] {
+    v.map(|c| c as f64)
+}
+
+/// The scales of the tolerance contract at `p`: (u, G_M, G_m, G_A) from the reference nodes.
+fn scales(g: &WaterGridGeometry, nodes: &[f32], omega: &[f32], p: [f32; 3]) -> [f64; 4] {
+    let Some((b, f)) = g.locate(p) else { return [0.0; 4] };
+    let inv = g.inv_spacing;
+    let (mut u, mut gm_, mut gm, mut ga) = (0f64, 0f64, 0f64, 0f64);
+    for dz in 0..2 {
+        for dy in 0..2 {
+            for dx in 0..2 {
+                let d = [dx, dy, dz];
+                let w = |a: usize| if d[a] == 1 { f[a] } else { 1.0 - f[a] };
+                let grad = inv * (w(1) * w(2) + w(0) * w(2) + w(0) * w(1));
+                let n = g.index(b[0] + dx, b[1] + dy, b[2] + dz);
+                let c = &nodes[NODE_FLOATS * n..NODE_FLOATS * n + NODE_FLOATS];
+                let big = c[..3].iter().fold(0f64, |m, &v| m.max(v.abs() as f64));
+                if c[3] > 0.0 {
+                    u = u.max(big / c[3] as f64);
+                }
+                gm_ += grad * big;
+                gm += grad * c[3] as f64;
+                ga += grad * omega[n].abs() as f64;
+            }
+        }
+    }
+    [u, gm_, gm, ga]
+}
+
+/// Checks one fast sample against the f32 reference under the module's contract.
+fn assert_contract(
+    params: &WaterGridParams,
+    g: &WaterGridGeometry,
+    nodes: &[f32],
+    omega: &[f32],
+    p: [f32; 3],
+    fast: &WaterSample,
+    want: &RefGridSample<f32>,
+) -> Result<(), TestCaseError> {
+    let [u, g_m3, g_m, g_a] = scales(g, nodes, omega, p);
+    let m = want.weight as f64;
+    if (m - MIN_MASS as f64).abs() <= 2f64.powi(-20) * m {
+        return Ok(()); // on the fallback threshold: either side is right
+    }
+    prop_assert_eq!(fast.weight == 0.0, want.weight == 0.0, "fallback at {:?}", p);
+    if want.weight == 0.0 {
+        prop_assert_eq!(*fast, WaterSample::default());
+        return Ok(());
+    }
+    prop_assert!((fast.weight as f64 - m).abs() <= 2f64.powi(-21) * m * 2.0, "m at {:?}", p);
+    for a in 0..3 {
+        let tol = 2f64.powi(-19) * u + 2f64.powi(-23) * (want.vel[a] as f64).abs();
+        prop_assert!((fast.vel[a] - want.vel[a]).abs() as f64 <= tol, "v at {:?}", p);
+    }
+    prop_assert!(fast.count.abs_diff(want.count) <= 1, "count at {:?}", p);
+    let kg = params.particle_volume as f64 / g.spacing.powi(3);
+    let b_w = 2f64.powi(-16) * kg * (g_m3 + g_m * u);
+    for a in 0..3 {
+        prop_assert!(
+            (fast.vorticity[a] - want.vorticity[a]).abs() as f64 <= b_w,
+            "ω at {:?}: {:?} vs {:?} (bound {:e})",
+            p,
+            fast.vorticity,
+            want.vorticity,
+            b_w
+        );
+    }
+    let wm = norm(f64s(want.vorticity));
+    let b_e = 2f64.powi(-16) * kg * (g_a + g_m * (wm + 3f64.sqrt() * b_w / kg.max(1e-300)))
+        + kg * g_m * 3f64.sqrt() * b_w;
+    for a in 0..3 {
+        prop_assert!(
+            (fast.eta[a] - want.eta[a]).abs() as f64 <= b_e,
+            "η at {:?}: {:?} vs {:?} (bound {:e})",
+            p,
+            fast.eta,
+            want.eta,
+            b_e
+        );
+    }
+    Ok(())
+}
+
+fn coord() -> impl Strategy<Value = f32> {
+    prop_oneof![
+        3 => (-16i32..=40).prop_map(|k| k as f32 / 8.0),
+        3 => -2.0f32..5.0,
+        1 => prop::sample::select(EDGE_F32),
+    ]
+}
+
+fn velocity() -> impl Strategy<Value = f32> {
+    prop_oneof![
+        6 => -3.0f32..3.0,
+        1 => prop::sample::select(&[0.0f32, -0.0, 1e-40, 1e19, -1e19, f32::NAN, f32::INFINITY][..]),
+    ]
+}
+
+fn water(max: usize) -> impl Strategy<Value = Vec<([f32; 3], [f32; 3])>> {
+    prop::collection::vec(
+        ([coord(), coord(), coord()], [velocity(), velocity(), velocity()]),
+        0..=max,
+    )
+}
+
+/// Coordinates relative to h_k = 1 scaled by `h` (edge values kept as they are).
+fn scaled(ps: &[([f32; 3], [f32; 3])], h: f32) -> Vec<([f32; 3], [f32; 3])> {
+    ps.iter().map(|&(p, v)| (p.map(|c| if c.abs() < 1e6 { c * h } else { c }), v)).collect()
+}
+
+fn query() -> impl Strategy<Value = [f32; 3]> {
+    prop_oneof![
+        4 => [-2.0f32..5.0, -2.0f32..5.0, -2.0f32..5.0],
+        1 => [coord(), coord(), coord()],
+    ]
+}
+
+// ---------------------------------------------------------------------------------------------
+// Fast path against the reference
+
+proptest! {
+    #![proptest_config(config(256, 0x7767_7231))]
+
+    /// Nodes and A_n are bit-identical to `reference::water_grid::<f32>`; the samples meet the
+    /// contract; the stats agree.
+    #[test]
+    fn fast_path_matches_the_reference(
+        r in prop_oneof![Just(0.25f32), 0.01f32..2.0],
+        ps in water(200),
+        qs in prop::collection::vec(query(), 0..64),
+        max_nodes in prop_oneof![Just(64usize), 65usize..2000, Just(1usize << 20)],
+    ) {
+        let params = params_for(r, max_nodes);
+        let h = params.support;
+        let w = scene(&scaled(&ps, h));
+        let points: Vec<[f32; 3]> = qs.iter().map(|q| q.map(|c| if c.abs() < 1e6 { c * h } else { c })).collect();
+        let f = fast(&params, &w);
+        let count = f.geometry.nodes();
+        let (mut nodes, mut omega) = (vec![0f32; 4 * count], vec![0f32; count]);
+        let (g, stats) = reference::water_grid::<f32>(&params, &w.view(), &mut nodes, Some(&mut omega)).unwrap();
+        prop_assert_eq!(g, f.geometry);
+        prop_assert!(stats.dims.iter().all(|&d| d >= 4));
+        prop_assert!(nodes.iter().zip(&f.nodes).all(|(a, b)| a.to_bits() == b.to_bits()), "nodes differ");
+        prop_assert!(omega.iter().zip(&f.omega).all(|(a, b)| a.to_bits() == b.to_bits()), "A differs");
+        prop_assert!(count <= max_nodes.max(64));
+        let s = sample_fast(&params, &w, &points);
+        prop_assert_eq!(s.stats.queries, points.len());
+        for (i, &p) in points.iter().enumerate() {
+            let want = reference::sample_water_grid(&params, &g, &nodes, Some(&omega), p);
+            assert_contract(&params, &g, &nodes, &omega, p, &s.out[i], &want)?;
+            let fs = &s.out[i];
+            let finite = fs.vel.iter().chain(&fs.vorticity).chain(&fs.eta).all(|c| c.is_finite());
+            prop_assert!(finite && fs.weight.is_finite(), "non-finite sample {:?}", fs);
+        }
+    }
+
+    /// Scattering the slabs in any grouping of pieces (the even slabs, then the odd ones, as the
+    /// pipeline's threads do) gives the nodes of the one-thread build, bit for bit.
+    #[test]
+    fn scatter_in_pieces_is_bit_identical(
+        ps in water(300),
+        per in 1usize..4,
+    ) {
+        let params = params_for(0.25, 1 << 16);
+        let w = scene(&scaled(&ps, params.support));
+        let f = fast(&params, &w);
+        let layout = WaterGridLayout::new(w.len(), params.max_nodes);
+        let (mut slab_start, mut order) = (vec![0u32; layout.slab_starts()], vec![0u32; w.len()]);
+        let (bins, _) = bin(&params, &w.view(), &mut slab_start, &mut order).unwrap();
+        let g = bins.geometry;
+        let plane = NODE_FLOATS * g.plane();
+        let mut nodes = vec![0f32; NODE_FLOATS * g.nodes()];
+        let slabs = g.slabs();
+        for odd in [0, 1] {
+            let offset = odd * SLAB_PLANES * plane;
+            // Pieces of `per` slab pairs: pair q holds planes 2qP + odd·P .. 2(q+1)P + odd·P.
+            for (k, piece) in nodes[offset..].chunks_mut(2 * per * SLAB_PLANES * plane).enumerate() {
+                let first_pair = k * per;
+                let mine = (first_pair..first_pair + per).map(|q| 2 * q + odd).filter(|&s| s < slabs);
+                let first_plane = 2 * first_pair * SLAB_PLANES + odd * SLAB_PLANES;
+                bins.scatter(&w.view(), mine, piece, first_plane).unwrap();
+            }
+        }
+        prop_assert!(nodes.iter().zip(&f.nodes).all(|(a, b)| a.to_bits() == b.to_bits()));
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Fallback, errors, growth
+
+#[test]
+fn points_without_water_get_the_fallback() {
+    let params = params_for(0.05, 1 << 16);
+    let w = lattice(0.05, 4, |_| [1.0, 2.0, 3.0]);
+    let far = [[50.0, 0.0, 0.0], [f32::NAN, 0.1, 0.1], [0.1, f32::INFINITY, 0.1], [-0.4, 0.1, 0.1]];
+    let s = sample_fast(&params, &w, &far);
+    assert_eq!(s.stats.empty, far.len());
+    assert!(s.out.iter().all(|o| *o == WaterSample::default()));
+    let none = scene(&[]);
+    let s = sample_fast(&params, &none, &[[0.0; 3], [1.0, 2.0, 3.0]]);
+    assert_eq!(s.stats.empty, 2);
+    let invalid = scene(&[([f32::NAN, 0.0, 0.0], [1.0; 3]), ([0.0; 3], [f32::INFINITY, 0.0, 0.0])]);
+    with_grid(&params, &invalid, false, |g| {
+        assert_eq!(g.nodes.iter().filter(|&&v| v != 0.0).count(), 0)
+    });
+}
+
+#[test]
+fn bad_parameters_requests_and_buffers_are_named() {
+    let w = lattice(0.05, 2, |_| [1.0, 0.0, 0.0]);
+    let named = |p: WaterGridParams, name: &str| match p.validate() {
+        Err(Error::InvalidParam { name: n, .. }) => assert_eq!(n, name),
+        other => panic!("{other:?}"),
+    };
+    let ok = params_for(0.05, 4096);
+    named(WaterGridParams { max_nodes: 63, ..ok }, "water_grid_nodes");
+    named(WaterGridParams { support: f32::NAN, ..ok }, "kernel_support·particle_radius");
+    named(WaterGridParams { particle_volume: 0.0, ..ok }, "particle_volume");
+    let layout = WaterGridLayout::new(w.len(), ok.max_nodes);
+    let (mut u, mut v) = (vec![0u32; layout.u32s() - 1], vec![0f32; layout.f32s()]);
+    assert!(matches!(
+        WaterGridBuffers::carve(layout, &mut u, &mut v),
+        Err(Error::BufferTooSmall { buffer: "water grid u32s", .. })
+    ));
+    let small = WaterGridLayout::new(w.len() - 1, ok.max_nodes);
+    let (mut u, mut v) = (vec![0u32; small.u32s()], vec![0f32; small.f32s()]);
+    let bufs = WaterGridBuffers::carve(small, &mut u, &mut v).unwrap();
+    assert!(matches!(
+        WaterGrid::build(&ok, &w.view(), bufs, false),
+        Err(Error::BufferTooSmall { buffer: "order", .. })
+    ));
+    with_grid(&ok, &w, false, |g| {
+        let p = [vec![0.05f32], vec![0.05], vec![0.05]];
+        let (mut vx, mut vy, mut vz, mut wt) = (vec![0.0], vec![0.0], vec![0.0], vec![0.0]);
+        let (mut ex, mut ey, mut ez) = (vec![0.0], vec![0.0], vec![0.0]);
+        let mut c = vec![0u32];
+        let mut out = SamplesMut {
+            vel: [&mut vx, &mut vy, &mut vz],
+            count: &mut c,
+            weight: &mut wt,
+            vorticity: None,
+            eta: Some([&mut ex, &mut ey, &mut ez]),
+            angular: None,
+        };
+        let err = g.sample([&p[0], &p[1], &p[2]], &mut out);
+        assert!(matches!(err, Err(Error::InvalidParam { name: "SamplesMut::eta", .. })), "{err:?}");
+        out.eta = None;
+        let short = vec![0.0f32; 2];
+        let err = g.sample([&p[0], &short, &p[2]], &mut out);
+        assert!(matches!(err, Err(Error::LengthMismatch { column: "points.y", .. })), "{err:?}");
+    });
+}
+
+#[test]
+fn a_box_larger_than_the_node_budget_grows_the_spacing() {
+    // Two clusters far apart: at g = h_k/2 the box needs ~10⁹ nodes; the budget of 2¹² grows g
+    // and every sample stays finite; a constant field stays exact.
+    let v = [0.5f32, -1.0, 2.0];
+    let mut ps: Vec<_> = interior_points(200, 0.0, 0.3).into_iter().map(|p| (p, v)).collect();
+    ps.push(([40.0, 40.0, 40.0], v));
+    let w = scene(&ps);
+    let params = params_for(0.05, 1 << 12);
+    let layout = WaterGridLayout::new(w.len(), params.max_nodes);
+    let (mut u, mut f) = (vec![0u32; layout.u32s()], vec![0f32; layout.f32s()]);
+    let bufs = WaterGridBuffers::carve(layout, &mut u, &mut f).unwrap();
+    let (grid, stats) = WaterGrid::build(&params, &w.view(), bufs, true).unwrap();
+    assert!(stats.grown && grid.geometry.nodes() <= 1 << 12, "{stats:?}");
+    let s = sample_with(&grid, &interior_points(100, 0.0, 0.3), true, true);
+    for o in s.out.iter().filter(|o| o.weight > 0.0) {
+        for (got, want) in o.vel.into_iter().zip(v) {
+            assert!((got - want).abs() <= 1e-5, "{o:?}");
+        }
+    }
+    assert!(s.stats.empty < 100);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Accuracy on lattice fields, and against the particle sampler
+
+/// A cubic lattice of spacing 2r with `n` particles per side from the origin, velocity `v(x)`.
+fn lattice(r: f32, n: usize, v: impl Fn([f64; 3]) -> [f64; 3]) -> Scene {
+    let mut ps = Vec::new();
+    for k in 0..n {
+        for j in 0..n {
+            for i in 0..n {
+                let p = [i, j, k].map(|c| c as f32 * 2.0 * r);
+                ps.push((p, v(f64s(p)).map(|c| c as f32)));
+            }
+        }
+    }
+    scene(&ps)
+}
+
+/// `m` deterministic points in the cube [lo, hi]³ (a fixed low-discrepancy sequence).
+fn interior_points(m: usize, lo: f32, hi: f32) -> Vec<[f32; 3]> {
+    let frac = |x: f64| x - x.floor();
+    (0..m)
+        .map(|k| {
+            let k = k as f64 + 0.5;
+            [0.618_033_988_7, 0.754_877_666_2, 0.569_840_290_9]
+                .map(|a| lo + (hi - lo) * frac(k * a) as f32)
+        })
+        .collect()
+}
+
+/// The particle sampler's samples (velocity, count, ω, η) at `points`.
+fn particle_samples(r: f32, water: &Scene, points: &[[f32; 3]]) -> Vec<WaterSample> {
+    let params = NeighborParams::for_radius(r);
+    let layout = GridLayout::new(water.len(), params.max_cells);
+    let (mut u, mut v) = (vec![0u32; layout.u32s()], vec![0f32; layout.f32s()]);
+    let bufs = NeighborBuffers::carve(layout, &mut u, &mut v).unwrap();
+    let (grid, _) = NeighborGrid::build(&params, &water.view(), bufs).unwrap();
+    let mut omega = vec![0f32; grid.len() + froth_core::neighbors::PAD];
+    let m = grid.len();
+    grid.water_vorticity(0, &mut omega[..m], None).unwrap();
+    let grid = grid.with_water_vorticity(&omega).unwrap();
+    let n = points.len();
+    let [px, py, pz] = columns(points);
+    let z = || vec![0f32; n];
+    let (mut vel, mut count, mut weight) = ([z(), z(), z()], vec![0u32; n], z());
+    let (mut w, mut e) = ([z(), z(), z()], [z(), z(), z()]);
+    let [vx, vy, vz] = &mut vel;
+    let [wx, wy, wz] = &mut w;
+    let [ex, ey, ez] = &mut e;
+    let mut out = SamplesMut {
+        vel: [vx, vy, vz],
+        count: &mut count,
+        weight: &mut weight,
+        vorticity: Some([wx, wy, wz]),
+        eta: Some([ex, ey, ez]),
+        angular: None,
+    };
+    grid.sample([&px, &py, &pz], &mut out).unwrap();
+    let at = |c: &[Vec<f32>; 3], i: usize| [c[0][i], c[1][i], c[2][i]];
+    (0..n)
+        .map(|i| WaterSample {
+            vel: at(&vel, i),
+            count: count[i],
+            weight: weight[i],
+            vorticity: at(&w, i),
+            eta: at(&e, i),
+            ..WaterSample::default()
+        })
+        .collect()
+}
+
+#[test]
+fn constant_field_is_reproduced() {
+    // Random positions: M/m = v up to rounding (2⁻²⁰·|v| stated); ω and η of a constant field
+    // vanish to rounding.
+    let v = [1.5f32, -2.0, 0.25];
+    let ps: Vec<_> = interior_points(500, 0.0, 1.0).into_iter().map(|p| (p, v)).collect();
+    let w = scene(&ps);
+    let params = params_for(0.05, 1 << 20);
+    let pts = interior_points(300, -0.4, 1.4);
+    let s = sample_fast(&params, &w, &pts);
+    let mut worst = 0f32;
+    for o in s.out.iter().filter(|o| o.weight > 0.0) {
+        for (got, want) in o.vel.into_iter().zip(v) {
+            worst = worst.max((got - want).abs());
+        }
+        assert!(norm(f64s(o.vorticity)) <= 1e-3, "{o:?}");
+    }
+    eprintln!("grid sampler, constant field: worst |Δv| = {worst:e}");
+    assert!(worst as f64 <= 2f64.powi(-20) * 2.0 * 4.0, "worst {worst:e}");
+    assert!(s.stats.empty > 0 && s.stats.empty < pts.len(), "{:?}", s.stats);
+}
+
+const OMEGA: [f64; 3] = [0.7, -1.3, 0.4];
+
+fn rigid(x: [f64; 3]) -> [f64; 3] {
+    let c = 0.65;
+    let d = x.map(|v| v - c);
+    [
+        OMEGA[1] * d[2] - OMEGA[2] * d[1] + 0.3,
+        OMEGA[2] * d[0] - OMEGA[0] * d[2],
+        OMEGA[0] * d[1] - OMEGA[1] * d[0] - 0.2,
+    ]
+}
+
+/// Interior points of a 14³ lattice (r = 0.05, h_k = 0.2, at least h_k from its boundary), the
+/// lattice, and both samplers' samples there.
+fn lattice_case(
+    v: impl Fn([f64; 3]) -> [f64; 3],
+) -> (Vec<[f32; 3]>, Vec<WaterSample>, Vec<WaterSample>) {
+    let (r, n) = (0.05f32, 14);
+    let w = lattice(r, n, v);
+    let h = 4.0 * r;
+    let pts = interior_points(400, h, (n - 1) as f32 * 2.0 * r - h);
+    let grid = sample_fast(&params_for(r, 1 << 20), &w, &pts);
+    assert_eq!(grid.stats.empty, 0);
+    let sph = particle_samples(r, &w, &pts);
+    (pts, grid.out, sph)
+}
+
+#[test]
+fn linear_field_and_rigid_rotation_inside_a_lattice() {
+    // v = a + B x: the interpolation's kernel is symmetric, so in a full neighbourhood the
+    // error is the lattice's aliasing, stated ≤ 0.02·‖B‖·h_k; the rigid rotation's ω within
+    // 5 % of 2Ω (central differences of the nodes are exact for the linear momentum, up to the
+    // lattice's mass ripple); the count within 2 % of the density's (4π/3)·h_k³/(2r)³ = 33.5,
+    // where the particle sampler's count of lattice points in the sphere swings by ±15 %.
+    let b = [[0.3, -1.2, 0.5], [2.0, 0.1, -0.7], [-0.4, 0.9, 1.1]];
+    let field = move |x: [f64; 3]| {
+        [0, 1, 2].map(|k| 0.5 * k as f64 - 1.0 + b[k][0] * x[0] + b[k][1] * x[1] + b[k][2] * x[2])
+    };
+    let bnorm = b.iter().flatten().map(|c: &f64| c * c).sum::<f64>().sqrt();
+    let h = 0.2;
+    let (pts, grid, sph) = lattice_case(field);
+    let err = |s: &WaterSample, x: [f32; 3]| {
+        let want = field(f64s(x));
+        norm([0, 1, 2].map(|a| s.vel[a] as f64 - want[a]))
+    };
+    let worst_grid = (0..pts.len()).map(|i| err(&grid[i], pts[i])).fold(0.0, f64::max);
+    let worst_sph = (0..pts.len()).map(|i| err(&sph[i], pts[i])).fold(0.0, f64::max);
+    let dense = 4.0 / 3.0 * std::f64::consts::PI * 8.0;
+    let count_err = grid.iter().map(|s| (s.count as f64 - dense).abs() / dense).fold(0.0, f64::max);
+    let sph_err = sph.iter().map(|s| (s.count as f64 - dense).abs() / dense).fold(0.0, f64::max);
+    eprintln!(
+        "linear field: worst |Δv| grid {:.4}·‖B‖·h_k, particles {:.4}·‖B‖·h_k; worst count \
+         from 33.5: grid {count_err:.3}, particles {sph_err:.3}",
+        worst_grid / (bnorm * h),
+        worst_sph / (bnorm * h)
+    );
+    assert!(worst_grid <= 0.02 * bnorm * h, "worst {worst_grid:e}");
+    assert!(count_err <= 0.02, "count {count_err}");
+
+    let (_, grid, sph) = lattice_case(rigid);
+    let rel = |s: &WaterSample| {
+        norm([0, 1, 2].map(|a| s.vorticity[a] as f64 - 2.0 * OMEGA[a])) / (2.0 * norm(OMEGA))
+    };
+    let worst_grid = grid.iter().map(rel).fold(0.0, f64::max);
+    let worst_sph = sph.iter().map(rel).fold(0.0, f64::max);
+    eprintln!("rigid rotation: worst |ω − 2Ω|/|2Ω| grid {worst_grid:.4}, particles {worst_sph:.4}");
+    assert!(worst_grid <= 0.05, "worst {worst_grid}");
+}
+
+#[test]
+fn vorticity_gradient_of_a_linear_vorticity_magnitude() {
+    // v = (0, 0, a·(y + y0)²): |ω| = 2a·(y + y0), η = (0, 2a, 0), at least 2h_k from the
+    // lattice boundary. Stated: the mean η within 5 % of (0, 2a, 0), every point within 15 %
+    // and 10°; the particle sampler's errors printed beside.
+    let (a, y0) = (1.5, 0.2);
+    let (r, n) = (0.05f32, 16);
+    let w = lattice(r, n, |x| [0.0, 0.0, a * (x[1] + y0) * (x[1] + y0)]);
+    let reach = 2.0 * 4.0 * r;
+    let pts = interior_points(300, reach, (n - 1) as f32 * 2.0 * r - reach);
+    let grid = sample_fast(&params_for(r, 1 << 20), &w, &pts).out;
+    let sph = particle_samples(r, &w, &pts);
+    let want = [0.0, 2.0 * a, 0.0];
+    let errors = |s: &[WaterSample]| {
+        let (mut worst_mag, mut worst_angle, mut mean) = (0f64, 0f64, [0f64; 3]);
+        for o in s {
+            let e = f64s(o.eta);
+            let len = norm(e);
+            worst_mag = worst_mag.max((len - want[1]).abs() / want[1]);
+            worst_angle = worst_angle.max((e[1] / len).clamp(-1.0, 1.0).acos().to_degrees());
+            for k in 0..3 {
+                mean[k] += e[k] / s.len() as f64;
+            }
+        }
+        (norm([0, 1, 2].map(|k| mean[k] - want[k])) / want[1], worst_mag, worst_angle)
+    };
+    let (g_mean, g_mag, g_angle) = errors(&grid);
+    let (s_mean, s_mag, s_angle) = errors(&sph);
+    eprintln!(
+        "linear |ω|: grid mean {g_mean:.4}, worst {g_mag:.4}, {g_angle:.2}°; particles mean \
+         {s_mean:.4}, worst {s_mag:.4}, {s_angle:.2}°"
+    );
+    assert!(g_mean <= 0.05, "mean {g_mean}");
+    assert!(g_mag <= 0.15 && g_angle <= 10.0, "|η| {g_mag}, angle {g_angle}°");
+}
+
+#[test]
+fn close_to_the_particle_sampler_at_a_free_surface() {
+    // A lattice slab (free surface on top, its particles on nodes) with a sheared, rotating
+    // flow, at points from h_k below the top layer to h_k above it:
+    // - where both samplers see water, the grid's velocity is within 3 % of the flow's speed
+    //   scale of the particle sampler's (measured: mean 0.2 %, worst 2.0 %, at the edge of
+    //   the grid's reach);
+    // - up to r above the top layer (where the emission puts foam, METHOD §6) neither calls a
+    //   point spray (count < 6), and from h_k on both do;
+    // - in between the grid's reach is shorter: a particle's mass reaches g = h_k/2 beyond it
+    //   when it sits on a node and up to 2g when it sits between nodes, against h_k for the
+    //   particle sampler, so the grid calls spray from ≈ 0.42·h_k above the top layer here
+    //   where the particle sampler does from ≈ 0.7·h_k (printed).
+    let (r, n) = (0.05f32, 14);
+    let flow = |x: [f64; 3]| [1.0 + 0.8 * x[1], 0.3 * (3.0 * x[0]).sin(), -0.5 * x[0] * x[1]];
+    let w = lattice(r, n, flow);
+    let top = (n - 1) as f32 * 2.0 * r;
+    let h = 4.0 * r;
+    let pts: Vec<[f32; 3]> = interior_points(600, h, top - h)
+        .into_iter()
+        .map(|p| [p[0], top - h + (p[1] - h) / (top - 2.0 * h) * 2.0 * h, p[2]])
+        .collect();
+    let grid = sample_fast(&params_for(r, 1 << 20), &w, &pts).out;
+    let sph = particle_samples(r, &w, &pts);
+    let scale = 2.0;
+    let (mut worst, mut mean, mut used) = (0f64, 0f64, 0usize);
+    let (mut grid_spray, mut sph_spray) = (f32::INFINITY, f32::INFINITY);
+    for ((g, s), p) in grid.iter().zip(&sph).zip(&pts) {
+        let d = p[1] - top;
+        if d <= r {
+            assert!(g.count >= 6 && s.count >= 6, "spray at {d}: {g:?} {s:?}");
+        }
+        if d >= h {
+            assert!(g.count < 6 && s.count < 6, "not spray at {d}: {g:?} {s:?}");
+        }
+        if g.count < 6 {
+            grid_spray = grid_spray.min(d / h);
+        }
+        if s.count < 6 {
+            sph_spray = sph_spray.min(d / h);
+        }
+        if g.weight == 0.0 || s.weight == 0.0 {
+            continue;
+        }
+        let e = norm([0, 1, 2].map(|a| (g.vel[a] - s.vel[a]) as f64)) / scale;
+        worst = worst.max(e);
+        mean += e;
+        used += 1;
+    }
+    mean /= used.max(1) as f64;
+    eprintln!(
+        "free surface: grid vs particles |Δv|/U mean {mean:.4}, worst {worst:.4} over {used} \
+         points; spray from {grid_spray:.2}·h_k (grid), {sph_spray:.2}·h_k (particles) above \
+         the top layer"
+    );
+    assert!(worst <= 0.03, "worst {worst}");
+}
