@@ -37,7 +37,7 @@ use froth_core::reference::RefTriangle;
 use froth_core::reference::{self, RefCurvatureMut, RefFoam, RefMaps, RefPool, RefProjected};
 use froth_core::source::SourceInput;
 use froth_core::{
-    Camera, Capacities, FoamKind, Maps, Params, Real, ScreenGrid, Stages, TILE, Timed,
+    Camera, Capacities, FoamKind, Maps, Params, Real, ScreenGrid, Stages, TILE, Timed, WaterSampler,
 };
 use std::collections::HashMap;
 use std::fmt::Write as _;
@@ -152,11 +152,13 @@ enum Knob {
     Density,
     SubSteps,
     Threads,
+    Sampler,
 }
 
 impl Knob {
     fn name(self) -> &'static str {
-        ["default", "spacing", "screen", "path", "density", "substeps", "threads"][self as usize]
+        ["default", "spacing", "screen", "path", "density", "substeps", "threads", "sampler"]
+            [self as usize]
     }
 }
 
@@ -171,6 +173,7 @@ struct Setting {
     density: Option<f32>,
     substeps: u32,
     threads: usize,
+    sampler: WaterSampler,
 }
 
 impl Setting {
@@ -189,6 +192,10 @@ impl Setting {
             Knob::Density => self.density.map_or("off".into(), |r| format!("rho_max={r}")),
             Knob::SubSteps => format!("k={}", self.substeps),
             Knob::Threads => format!("{}t", self.threads),
+            Knob::Sampler => match self.sampler {
+                WaterSampler::Particles => "particles".into(),
+                WaterSampler::Grid => "grid".into(),
+            },
         };
         v + &h
     }
@@ -372,7 +379,7 @@ fn run_fast(
 ) -> froth::Result<(Point, FastEnd)> {
     let camera = (input.camera)(s.screen.0, s.screen.1, s.spacing)?;
     let water = input.frames.iter().map(WaterFrame::len).max().unwrap_or(0);
-    let mut params = input.params;
+    let mut params = Params { water_sampler: s.sampler, ..input.params };
     let stages = match s.density {
         Some(rho) => {
             params.density_max = rho;
@@ -601,6 +608,7 @@ fn settings(plan: &Plan, threads: usize) -> Vec<Setting> {
         density: Some(Params::default().density_max),
         substeps: 1,
         threads,
+        sampler: Params::default().water_sampler,
     };
     let mut v = vec![d];
     v.extend(plan.spacings.iter().filter(|&&h| h != d.spacing).map(|&spacing| Setting {
@@ -627,6 +635,11 @@ fn settings(plan: &Plan, threads: usize) -> Vec<Setting> {
         ..d
     }));
     v.push(Setting { knob: Knob::Threads, threads: 1, ..d });
+    for sampler in [WaterSampler::Particles, WaterSampler::Grid] {
+        if sampler != d.sampler {
+            v.push(Setting { knob: Knob::Sampler, sampler, ..d });
+        }
+    }
     v
 }
 
