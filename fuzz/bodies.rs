@@ -13,7 +13,7 @@ use froth_core::reference::{self, RefTriangle};
 use froth_core::source::{CandidateMut, SourceInput, TRIANGLE_F32_COLUMNS, TrianglesMut};
 use froth_core::{
     AccelSource, Camera, Capacities, Error, Layout, Maps, Params, Pipeline, ScreenGrid, Stages,
-    TILE, WaterView, Workspace,
+    TILE, WaterSampler, WaterView, Workspace,
 };
 use glam::{Mat4, Vec3};
 
@@ -186,7 +186,11 @@ pub fn pipeline(data: &[u8]) {
         k => [1.0, 2.0, 3.0, 4.0, 0.5, 1.5, 8.0][k as usize],
     };
     let Some(camera) = camera(&mut b, width, height, spacing) else { return };
-    let mut params = Params::for_radius(0.05 * (1 + b.u8() % 8) as f32);
+    // The radius byte's top bit picks the water sampler.
+    let r = b.u8();
+    let sampler = if r & 0x80 == 0 { WaterSampler::Grid } else { WaterSampler::Particles };
+    let mut params =
+        Params { water_sampler: sampler, ..Params::for_radius(0.05 * (1 + r % 8) as f32) };
     for _ in 0..b.u8() % 6 {
         let k = b.u8() as usize;
         *param_field(&mut params, k) = b.f32();
@@ -199,7 +203,7 @@ pub fn pipeline(data: &[u8]) {
     let mut pipe = pipe.with_stages(stages(b.u16()));
     let n = (b.u8() as usize).min(b.left() / 4);
     let caps = Capacities { water: n, triangles: b.u8() as usize * 4, foam: b.u8() as usize * 4 };
-    let layout = Layout::new(camera.grid(), caps);
+    let layout = Layout::new(camera.grid(), caps).for_sampler(params.water_sampler);
     // A spacing of 1/128 px is a valid grid of 65 M nodes, and its workspace 2.3 GB: more
     // than a fuzzer's memory, not a bug.
     if layout.bytes() > 64 << 20 {
@@ -494,7 +498,8 @@ pub fn config(data: &[u8]) {
         .expect("valid params")
         .with_stages(config.stages())
         .with_domain(config.domain());
-    let layout = Layout::new(camera.grid(), config.capacities());
+    let layout =
+        Layout::new(camera.grid(), config.capacities()).for_sampler(config.params().water_sampler);
     if layout.bytes() > 8 << 20 {
         return;
     }

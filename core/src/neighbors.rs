@@ -1,4 +1,6 @@
-//! Neighbour grid over the water particles and the water velocity at a point (METHOD §8),
+//! Neighbour grid over the water particles and the water velocity at a point (METHOD §8, the
+//! particle sampler [`crate::WaterSampler::Particles`]; the default samples a node grid,
+//! [`crate::water_grid`]),
 //! with the spray-test neighbour count (§7), the vorticity (§9a) and the angular-momentum
 //! rotation rate (§13) and the vorticity gradient η = ∇|ω| of the vorticity-confinement force
 //! (§9a), all from one visit of the 27 cells around each query point.

@@ -34,16 +34,20 @@ pub enum DensityRemoval {
 }
 
 /// How the water is sampled at the foam (METHOD §8 velocity, §7 neighbour count, §9a ω and η).
+/// The workspace is carved for one of them ([`crate::Layout::for_sampler`]).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum WaterSampler {
     /// An SPH query over the water particles within h_k of each foam particle
-    /// ([`crate::neighbors`], METHOD §8 as written; default).
-    #[default]
+    /// ([`crate::neighbors`], METHOD §8 as written): ≈ 200 candidates per foam particle.
     Particles,
     /// Trilinear interpolation of a node grid of spacing h_k/2 the water is splatted onto once
-    /// per frame ([`crate::water_grid`]): 8 node reads per foam particle instead of ≈ 200
-    /// candidates, at a measured loss against `Particles`. Needs a workspace laid out with
-    /// water-grid nodes ([`crate::Layout::with_water_grid_nodes`]) and `angular_momentum` = 0.
+    /// per frame ([`crate::water_grid`]): 8 node reads per foam particle (default).
+    /// *Decision*: in the trade-off report (benches/results/tradeoff.md) the whole frame runs
+    /// 2.4–2.7× faster than with `Particles` (built-in scene 722 → 266 ms, dam break 519 → 214
+    /// ms) for a foam-picture PSNR within 0.2 dB (20.6 → 20.5, 18.8 → 18.6 dB) and a foam drift
+    /// within 0.3 cm (2.3 → 2.6, 8.0 → 8.1 cm) of it, on the Pareto front of both; METHOD §13's
+    /// angular momentum needs `Particles`.
+    #[default]
     Grid,
 }
 
@@ -109,7 +113,7 @@ pub struct Params {
     /// h_k / r: the support of the interpolation kernel, h_k = `kernel_support`·r (METHOD §8,
     /// \[I12\]). Default 4.
     pub kernel_support: f32,
-    /// How the water is sampled at the foam (METHOD §8). Default [`WaterSampler::Particles`].
+    /// How the water is sampled at the foam (METHOD §8). Default [`WaterSampler::Grid`].
     pub water_sampler: WaterSampler,
     /// V_j = m_j/ρ_j of the vorticity sum (METHOD §9a), the same for every water particle.
     /// Default (2r)³ (a lattice of spacing 2r).
@@ -206,7 +210,7 @@ impl Params {
             speed_from_percentile: false,
             classify_by_foam_speed: false,
             kernel_support: 4.0,
-            water_sampler: WaterSampler::Particles,
+            water_sampler: WaterSampler::Grid,
             particle_volume: 8.0 * r * r * r,
             angular_regularisation: 1e-4,
             spray_neighbors: 6,

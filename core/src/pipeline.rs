@@ -25,9 +25,7 @@ use crate::project::ProjectStats;
 use crate::source::SourceStats;
 use crate::splat::SplatStats;
 use crate::water::WaterView;
-use crate::water_grid::{
-    self as wg, WaterGrid, WaterGridBuffers, WaterGridLayout, WaterGridParams,
-};
+use crate::water_grid::{self as wg, WaterGrid, WaterGridBuffers, WaterGridParams};
 use crate::workspace::Workspace;
 
 /// The optional stages of a frame as a bit set (DESIGN "Stages"). Projection and splat always
@@ -429,8 +427,9 @@ impl Pipeline {
     }
 
     /// Runs one frame through `runner`. Nothing is written when the input is rejected (a grid
-    /// other than the workspace's, too many particles, bad columns, a negative or non-finite
-    /// `dt`); after that, each stage checks its own buffers.
+    /// other than the workspace's, a workspace with foam carved for another
+    /// [`WaterSampler`], too many particles, bad columns, a negative or non-finite `dt`);
+    /// after that, each stage checks its own buffers.
     pub fn step_with<R: Runner>(
         &mut self,
         runner: &mut R,
@@ -439,6 +438,9 @@ impl Pipeline {
     ) -> Result<FrameStats> {
         let (water, dt) = (&input.water, input.dt);
         ws.check(&self.camera.grid(), water.len())?;
+        if ws.layout().capacities.foam > 0 && ws.layout().sampler != self.params.water_sampler {
+            return Err(SAMPLER_MISMATCH);
+        }
         water.check()?;
         if !(dt >= 0.0 && dt.is_finite()) {
             return Err(Error::InvalidParam {
@@ -602,17 +604,14 @@ impl Pipeline {
                 .into_iter()
                 .fold(Stages::NONE, |s, b| if stages.contains(b) { s.with(b) } else { s });
         let n = ws.foam().len();
-        let grid_layout = ws.layout().grid_layout();
-        let ws_water_grid_layout = ws.layout().water_grid_layout();
-        let (Some(grid_layout), true) = (
-            grid_layout,
-            n > 0 && (stages.contains(Stages::CLASSIFY) || stages.contains(Stages::ADVECT)),
-        ) else {
+        let (grid_layout, water_grid_layout) =
+            (ws.layout().grid_layout(), ws.layout().water_grid_layout());
+        if !(n > 0 && (stages.contains(Stages::CLASSIFY) || stages.contains(Stages::ADVECT))) {
             let sort =
                 if stages.contains(Stages::SORT_FOAM) { Stages::SORT_FOAM } else { Stages::NONE };
             st.skipped = st.skipped.with(wanted).with(sort);
             return Ok(());
-        };
+        }
         // The strengths of the stages that are off are zero, so advection skips their terms.
         let mut params = self.params;
         if !stages.contains(Stages::WAVE_CORRECTION) {
@@ -630,6 +629,8 @@ impl Pipeline {
         let cap = parts.samples.len() / SAMPLE_COLUMNS;
         let (sampler, confinement) = match params.water_sampler {
             WaterSampler::Particles => {
+                // Live foam means foam capacity, and step_with checked the layout's sampler.
+                let grid_layout = grid_layout.ok_or(SAMPLER_MISMATCH)?;
                 let np = NeighborParams::from_params(&params, grid_layout.max_cells as u32);
                 let (grid_f32, omega) = parts.grid_f32.split_at_mut(grid_layout.f32s());
                 let (grid_u32, marks) = parts.grid_u32.split_at_mut(grid_layout.u32s());
@@ -676,15 +677,7 @@ impl Pipeline {
                 (Sampler::Particles(grid), confinement)
             }
             WaterSampler::Grid => {
-                let layout = ws_water_grid_layout.ok_or(Error::BufferTooSmall {
-                    buffer: "water_grid (Layout::with_water_grid_nodes)",
-                    needed: WaterGridLayout::new(
-                        grid_layout.capacity,
-                        WaterGridLayout::default_nodes(grid_layout.capacity),
-                    )
-                    .bytes(),
-                    got: 0,
-                })?;
+                let layout = water_grid_layout.ok_or(SAMPLER_MISMATCH)?;
                 let grid = water_grid(
                     runner,
                     &WaterGridParams::from_params(&params, layout.max_nodes),
@@ -863,6 +856,11 @@ impl Pipeline {
         Ok(())
     }
 }
+
+/// A workspace carved for another water sampler than the parameters ask for.
+const SAMPLER_MISMATCH: Error = Error::WorkspaceMismatch {
+    what: "water sampler (lay the workspace out with Layout::for_sampler)",
+};
 
 /// Most mean candidates per water particle ([`GridStats::mean_candidates`]) for which a frame
 /// computes the water vorticity of η (METHOD §9a): 20× the ≈ 213 of water at rest spacing.

@@ -1,13 +1,13 @@
 //! The grid sampler of the water: METHOD §8's velocity, §7's neighbour count and §9a's ω and
 //! η = ∇|ω| at the foam, from a node grid the water is splatted onto once per frame, instead of
-//! one SPH neighbourhood query per foam particle ([`crate::neighbors`]). Chosen by
-//! [`crate::WaterSampler::Grid`]; the particle sampler stays the default and the reference this
-//! one is measured against.
+//! one SPH neighbourhood query per foam particle ([`crate::neighbors`],
+//! [`crate::WaterSampler::Particles`], which this sampler is measured against).
+//! Chosen by [`crate::WaterSampler::Grid`], the default.
 //!
 //! *Decision* (METHOD §8 says SPH per foam particle): a query there visits ≈ 213 candidates for
 //! ≈ 33 neighbours, ≈ 330–500 ns per foam particle per thread, which puts 10⁶ foam particles at
 //! 0.3 s on two cores. Here the cost is 8 node writes per water particle and 8 node reads per
-//! foam particle, whatever the foam count.
+//! foam particle (≈ 50 ns with ω and η, one thread), whatever the neighbourhood.
 //!
 //! ## The grid
 //!

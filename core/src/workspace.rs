@@ -48,9 +48,11 @@ pub struct Layout {
     pub grid: ScreenGrid,
     /// The capacities.
     pub capacities: Capacities,
-    /// Nodes of the grid sampler ([`crate::WaterSampler::Grid`], [`crate::water_grid`]); 0
-    /// (the default of [`Layout::new`]) carves none, and a frame with foam that asks for the
-    /// grid sampler then fails with [`Error::BufferTooSmall`].
+    /// The water sampler the foam dynamics' buffers are carved for (METHOD §8): the neighbour
+    /// grid of [`WaterSampler::Particles`] or the node grid of [`WaterSampler::Grid`]. A
+    /// pipeline whose [`Params::water_sampler`] differs refuses the workspace.
+    pub sampler: WaterSampler,
+    /// Most nodes of the grid sampler ([`crate::water_grid`]), when it is the sampler.
     pub water_grid_nodes: usize,
 }
 
@@ -129,14 +131,15 @@ const REGIONS: [(&str, Count, usize, usize); 36] = [
 ];
 
 impl Layout {
-    /// The layout for a grid (from [`crate::Camera::grid`]) and capacities, without the grid
-    /// sampler's nodes.
+    /// The layout for a grid (from [`crate::Camera::grid`]) and capacities, for the default
+    /// water sampler ([`Layout::for_sampler`]).
     pub fn new(grid: ScreenGrid, capacities: Capacities) -> Self {
-        Self { grid, capacities, water_grid_nodes: 0 }
+        Self { grid, capacities, sampler: WaterSampler::Particles, water_grid_nodes: 0 }
+            .for_sampler(WaterSampler::default())
     }
 
-    /// This layout with room for a grid sampler of `nodes` nodes
-    /// ([`WaterGridLayout::default_nodes`] is froth's choice for a water capacity).
+    /// This layout with room for a grid sampler of `nodes` nodes (≥ 64;
+    /// [`WaterGridLayout::default_nodes`] is froth's choice for a water capacity).
     pub fn with_water_grid_nodes(self, nodes: usize) -> Self {
         Self { water_grid_nodes: nodes, ..self }
     }
@@ -161,25 +164,27 @@ impl Layout {
         })
     }
 
-    /// The neighbour grid's buffer sizes, `None` without foam capacity (no grid is carved).
+    /// The neighbour grid's buffer sizes, `None` without foam capacity or for the grid sampler
+    /// (no neighbour grid is carved).
     pub fn grid_layout(&self) -> Option<GridLayout> {
-        (self.capacities.foam > 0)
+        (self.capacities.foam > 0 && self.sampler == WaterSampler::Particles)
             .then(|| GridLayout::new(self.capacities.water, grid_cells(self.capacities.water)))
     }
 
-    /// This layout with the nodes `sampler` needs: [`WaterGridLayout::default_nodes`] of the
-    /// water capacity for [`WaterSampler::Grid`], none for [`WaterSampler::Particles`].
+    /// This layout carved for `sampler`: the neighbour grid for [`WaterSampler::Particles`],
+    /// [`WaterGridLayout::default_nodes`] of the water capacity for [`WaterSampler::Grid`].
     pub fn for_sampler(self, sampler: WaterSampler) -> Self {
         let nodes = match sampler {
             WaterSampler::Particles => 0,
             WaterSampler::Grid => WaterGridLayout::default_nodes(self.capacities.water),
         };
-        self.with_water_grid_nodes(nodes)
+        Self { sampler, ..self }.with_water_grid_nodes(nodes)
     }
 
-    /// The grid sampler's buffer sizes, `None` without foam capacity or water-grid nodes.
+    /// The grid sampler's buffer sizes, `None` without foam capacity or for the particle
+    /// sampler.
     pub fn water_grid_layout(&self) -> Option<WaterGridLayout> {
-        (self.capacities.foam > 0 && self.water_grid_nodes > 0)
+        (self.capacities.foam > 0 && self.sampler == WaterSampler::Grid)
             .then(|| WaterGridLayout::new(self.capacities.water, self.water_grid_nodes))
     }
 
@@ -196,6 +201,7 @@ impl Layout {
             self.capacities.water as u64,
             self.capacities.triangles as u64,
             self.capacities.foam as u64,
+            self.sampler as u64,
             self.water_grid_nodes as u64,
         ];
         words.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, w| (h ^ w).wrapping_mul(0x0100_0000_01b3))

@@ -11,7 +11,7 @@ use froth_core::classify::{ClassifyInput, classify, speed_percentile};
 use froth_core::lifetime::{Domain, age};
 use froth_core::{
     AccelSource, Capacities, FoamColumns, FoamKind, FoamParticle, FoamPool, Layout, Params,
-    WaterView, Workspace, reference,
+    WaterSampler, WaterView, Workspace, reference,
 };
 use proptest::prelude::*;
 
@@ -185,6 +185,8 @@ fn scene_strategy() -> impl Strategy<Value = (Vec<FoamParticle>, Fields, Params,
                 position_blend: blend,
                 surface_diffusion: ds,
                 wave_drag: drag,
+                // The angular term needs the particle sampler's ω_L (METHOD §13).
+                water_sampler: WaterSampler::Particles,
                 ..Params::for_radius(0.04)
             };
             (parts, f, params, dt)

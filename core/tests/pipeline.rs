@@ -5,7 +5,7 @@
 use froth_core::lifetime::Domain;
 use froth_core::{
     AccelSource, Camera, Capacities, DensityRemoval, Error, FoamKind, Frame, FrameStats, Layout,
-    Params, Pipeline, Runner, Serial, Stages, WaterView, Workspace,
+    Params, Pipeline, Runner, Serial, Stages, WaterSampler, WaterView, Workspace,
 };
 use glam::Vec3;
 
@@ -89,8 +89,12 @@ fn params() -> Params {
 }
 
 fn block(water: usize) -> (Layout, Vec<u64>) {
-    let layout =
-        Layout::new(camera().grid(), Capacities { water, triangles: 40_000, foam: 30_000 });
+    block_for(water, WaterSampler::default())
+}
+
+fn block_for(water: usize, sampler: WaterSampler) -> (Layout, Vec<u64>) {
+    let caps = Capacities { water, triangles: 40_000, foam: 30_000 };
+    let layout = Layout::new(camera().grid(), caps).for_sampler(sampler);
     (layout, vec![0u64; layout.bytes().div_ceil(8)])
 }
 
@@ -114,7 +118,7 @@ fn run<R: Runner>(runner: &mut R, frames: u32) -> (Vec<u64>, Vec<FrameStats>) {
 fn run_with<R: Runner>(runner: &mut R, frames: u32, params: Params) -> (Vec<u64>, Vec<FrameStats>) {
     let mut wave = Wave::new();
     wave.frame(0, 0.05);
-    let (layout, mut mem) = block(wave.pos[0].len());
+    let (layout, mut mem) = block_for(wave.pos[0].len(), params.water_sampler);
     let mut ws = Workspace::from_pod(layout, &mut mem).unwrap();
     let domain = Domain { min: [-3.0; 3], max: [3.0; 3] };
     let mut pipe = Pipeline::new(camera(), params).unwrap().with_domain(domain);
@@ -181,6 +185,7 @@ fn still_water_runs_no_source_neighbour_or_wave_stage() {
         let idle = Stages::SOURCES.with(Stages::CLASSIFY).with(Stages::ADVECT);
         assert!(s.skipped.contains(idle.with(Stages::WAVE_CORRECTION).with(Stages::LIFETIME)));
         assert!(s.sources.is_none() && s.grid.is_none() && s.samples.is_none());
+        assert!(s.water_grid.is_none());
         assert_eq!((s.emitted(), s.foam_after()), (0, 0));
     }
     assert!(ws.triangles().is_empty());
@@ -244,7 +249,7 @@ fn a_stage_turned_off_does_not_run() {
     let mut frozen = pipe.with_stages(Stages::CURVATURE);
     let s = frozen.step(&mut ws, &wave.view(), 0.01).unwrap();
     assert_eq!(ws.foam().fingerprint(), before);
-    assert!(s.grid.is_none(), "nobody reads the neighbour grid: it is not built");
+    assert!(s.water_grid.is_none(), "nobody reads the water grid: it is not built");
 }
 
 #[test]
@@ -282,29 +287,68 @@ fn rejected_input_leaves_the_workspace_untouched() {
 
 #[test]
 fn vorticity_confinement_reaches_the_wave_foam() {
-    let (with, stats) = run_with(&mut Serial, 12, params());
-    let (without, _) = run_with(&mut Serial, 12, Params { vorticity_confinement: 0.0, ..params() });
-    assert!(stats.iter().any(|s| s.ran.contains(Stages::WAVE_CORRECTION)));
-    assert!(stats.iter().all(|s| !s.vorticity_too_dense), "water at rest spacing is no pile");
-    assert!(stats.iter().any(|s| s.water_vorticity.is_some_and(|w| w.queries > 0)));
-    let first_wave =
-        stats.iter().position(|s| s.foam_by_kind[FoamKind::Wave as usize] > 0).unwrap();
-    assert_eq!(with[..first_wave], without[..first_wave], "no wave foam, no force");
-    assert_ne!(with.last(), without.last(), "f_vc = ε_vc·h_k·(N × ω) moves the wave foam");
+    for sampler in [WaterSampler::Grid, WaterSampler::Particles] {
+        let p = Params { water_sampler: sampler, ..params() };
+        let (with, stats) = run_with(&mut Serial, 12, p);
+        let (without, _) = run_with(&mut Serial, 12, Params { vorticity_confinement: 0.0, ..p });
+        assert!(stats.iter().any(|s| s.ran.contains(Stages::WAVE_CORRECTION)));
+        assert!(stats.iter().all(|s| !s.vorticity_too_dense), "water at rest spacing is no pile");
+        if sampler == WaterSampler::Particles {
+            assert!(stats.iter().any(|s| s.water_vorticity.is_some_and(|w| w.queries > 0)));
+        }
+        let first_wave =
+            stats.iter().position(|s| s.foam_by_kind[FoamKind::Wave as usize] > 0).unwrap();
+        assert_eq!(
+            with[..first_wave],
+            without[..first_wave],
+            "{sampler:?}: no wave foam, no force"
+        );
+        assert_ne!(
+            with.last(),
+            without.last(),
+            "{sampler:?}: f_vc = ε_vc·h_k·(N × ω) moves the wave foam"
+        );
+    }
 }
 
-/// The foam of a fixed 40-frame run, as one number. The fast path uses no fused multiply-add
-/// and the core takes its functions from libm, so the default (SSE2) and x86-64-v3 (AVX2)
-/// builds give the same bits. force-scalar differs within the neighbour stage's stated bound:
-/// f32x8 sums the water neighbours in eight interleaved partial sums, the scalar lane in one.
-/// CI runs all three builds. The value was recorded on x86-64; other targets run the test only
-/// when asked (`--ignored`), since their SIMD backends need not sum in the same order.
-const FOAM_AFTER_40_FRAMES: u64 =
-    if cfg!(feature = "force-scalar") { 0x2b97_a97c_fb0d_3251 } else { 0xc114_5f70_d277_e519 };
+#[test]
+fn a_workspace_for_another_sampler_is_refused() {
+    let mut wave = Wave::new();
+    wave.frame(1, 0.05);
+    let (layout, mut mem) = block_for(wave.pos[0].len(), WaterSampler::Particles);
+    let mut ws = Workspace::from_pod(layout, &mut mem).unwrap();
+    let mut pipe = Pipeline::new(camera(), params()).unwrap();
+    let err = pipe.step(&mut ws, &wave.view(), 0.01).unwrap_err();
+    assert!(matches!(err, Error::WorkspaceMismatch { .. }), "{err:?}");
+    assert_eq!(pipe.frame(), 1, "nothing ran");
+    let mut particles =
+        Pipeline::new(camera(), Params { water_sampler: WaterSampler::Particles, ..params() })
+            .unwrap();
+    assert!(particles.step(&mut ws, &wave.view(), 0.01).is_ok());
+}
+
+/// The foam of a fixed 40-frame run, as one number, with each water sampler. The fast path
+/// uses no fused multiply-add and the core takes its functions from libm, so the default (SSE2)
+/// and x86-64-v3 (AVX2) builds give the same bits. With the grid sampler (the default)
+/// force-scalar gives them too (its lanes add each node component on its own); with the
+/// particle sampler it differs within the neighbour stage's stated bound: f32x8 sums the water
+/// neighbours in eight interleaved partial sums, the scalar lane in one. CI runs all three
+/// builds. The values were
+/// recorded on x86-64; other targets run the test only when asked (`--ignored`), since their
+/// SIMD backends need not sum in the same order.
+const FOAM_AFTER_40_FRAMES: [(WaterSampler, u64); 2] = [
+    (WaterSampler::Grid, 0xc71c_47b0_e06b_7ac4),
+    (
+        WaterSampler::Particles,
+        if cfg!(feature = "force-scalar") { 0x2b97_a97c_fb0d_3251 } else { 0xc114_5f70_d277_e519 },
+    ),
+];
 
 #[test]
 #[cfg_attr(not(target_arch = "x86_64"), ignore = "golden value recorded on x86-64")]
 fn every_build_gives_the_same_foam() {
-    let (hashes, _) = run(&mut Serial, 40);
-    assert_eq!(hashes[39], FOAM_AFTER_40_FRAMES, "{:#018x}", hashes[39]);
+    for (sampler, golden) in FOAM_AFTER_40_FRAMES {
+        let (hashes, _) = run_with(&mut Serial, 40, Params { water_sampler: sampler, ..params() });
+        assert_eq!(hashes[39], golden, "{sampler:?}: {:#018x}", hashes[39]);
+    }
 }

@@ -19,7 +19,7 @@ use froth_core::invariants::check_frame;
 use froth_core::reference::RefProjected;
 use froth_core::{
     AccelSource, Camera, Capacities, Error, FrameStats, Layout, Params, Pipeline, ProjectStats,
-    ProjectedMut, WaterView, Workspace,
+    ProjectedMut, WaterSampler, WaterView, Workspace,
 };
 use glam::{Mat4, Vec3, Vec4};
 use proptest::prelude::*;
@@ -703,7 +703,7 @@ fn run_pipeline(
     frames: usize,
 ) -> froth_core::Result<Vec<FrameStats>> {
     let caps = Capacities { water: water.len(), triangles: 4096, foam: 4096 };
-    let layout = Layout::new(camera.grid(), caps);
+    let layout = Layout::new(camera.grid(), caps).for_sampler(params.water_sampler);
     let mut block = vec![0u64; layout.bytes().div_ceil(8)];
     let mut ws = Workspace::from_pod(layout, &mut block).unwrap();
     let mut pipe = Pipeline::new(*camera, params)?;
@@ -895,18 +895,27 @@ fn pile(n: usize, coincident: usize) -> Blob {
 
 fn piles_keep_the_invariants(n: usize) {
     let cam = look_at(Vec3::new(0.0, 0.0, 5.0), Vec3::ZERO, Vec3::Y, 0.8, 0.1, 20.0);
-    for (on_node, coincident) in [(n, 0), (0, n), (n / 2, n / 2)] {
-        let blob = pile(on_node, coincident);
-        let stats = run_pipeline(&cam, foam_params(), &blob.view(), 1.0 / 60.0, 2).unwrap();
-        let (p, s) = (stats[0].project, stats[0].splat);
-        assert_eq!(p.kept, n, "{on_node} on one node, {coincident} coincident: {p:?}");
-        assert!(s.node_writes <= s.node_hits && s.tiles_occupied <= 2, "{s:?}");
-        // Foam is born in the pile and samples the one neighbour cell that holds all of it.
-        let sampled = stats[1].samples.expect("foam samples the water");
-        assert!(stats[0].emitted() > 0 && stats[1].grid.is_some(), "{:?}", stats[0]);
-        assert!(sampled.candidates >= n, "{sampled:?}");
-        // |ω_j| at every particle of the pile would cost n²: the confinement is off instead.
-        assert!(stats[1].vorticity_too_dense && stats[1].water_vorticity.is_none());
+    for sampler in [WaterSampler::Grid, WaterSampler::Particles] {
+        for (on_node, coincident) in [(n, 0), (0, n), (n / 2, n / 2)] {
+            let blob = pile(on_node, coincident);
+            let params = Params { water_sampler: sampler, ..foam_params() };
+            let stats = run_pipeline(&cam, params, &blob.view(), 1.0 / 60.0, 2).unwrap();
+            let (p, s) = (stats[0].project, stats[0].splat);
+            assert_eq!(p.kept, n, "{on_node} on one node, {coincident} coincident: {p:?}");
+            assert!(s.node_writes <= s.node_hits && s.tiles_occupied <= 2, "{s:?}");
+            let sampled = stats[1].samples.expect("foam samples the water");
+            assert!(stats[0].emitted() > 0, "{:?}", stats[0]);
+            if sampler == WaterSampler::Grid {
+                // The pile's mass lands on a few nodes; every foam particle reads 8.
+                assert!(stats[1].water_grid.is_some_and(|g| g.inserted == n), "{:?}", stats[1]);
+                assert!(sampled.empty < sampled.queries, "{sampled:?}");
+                continue;
+            }
+            // Foam is born in the pile and samples the one neighbour cell that holds all of it.
+            assert!(stats[1].grid.is_some() && sampled.candidates >= n, "{sampled:?}");
+            // |ω_j| at every particle of the pile would cost n²: the confinement is off instead.
+            assert!(stats[1].vorticity_too_dense && stats[1].water_vorticity.is_none());
+        }
     }
 }
 

@@ -165,14 +165,14 @@ fn pipeline_moves_ages_and_removes_foam_and_skips_what_nobody_reads() {
     let quiet = pipe.with_stages(no_sources).step(&mut ws, &water, 0.01).unwrap();
     assert_eq!(quiet.ran, Stages::NONE, "no foam alive and none born: nothing runs");
     assert!(quiet.skipped.contains(Stages::CLASSIFY.with(Stages::ADVECT).with(Stages::LIFETIME)));
-    assert!(quiet.grid.is_none() && quiet.sources.is_none() && quiet.project.kept == n);
+    assert!(quiet.water_grid.is_none() && quiet.sources.is_none() && quiet.project.kept == n);
 
     let mut pipe = pipe.with_frame(1);
     let first = pipe.step(&mut ws, &water, 0.01).unwrap();
     let emitted = first.emitted();
     assert!(emitted > 100);
     assert!(first.ran.contains(Stages::SOURCES.with(Stages::CLASSIFY).with(Stages::ADVECT)));
-    assert_eq!(first.grid.unwrap().inserted, n);
+    assert_eq!(first.water_grid.unwrap().inserted, n);
     assert_eq!(first.samples.unwrap().queries, emitted);
     assert!(first.samples.unwrap().empty < emitted / 10, "foam sits in the water: {first:?}");
     assert_eq!(first.classify.unwrap().by_kind.iter().sum::<usize>(), emitted);
