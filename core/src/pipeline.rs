@@ -956,8 +956,8 @@ impl Sampler<'_> {
 
 /// The grid sampler's nodes (METHOD §8, [`crate::water_grid`]) through `runner`: the bins on
 /// this thread, the even slabs in parallel (each job first clearing its node planes), then
-/// the odd slabs, then A_n for η when `vorticity`, in z-plane chunks. Any split gives the same
-/// bits (the module docs of `water_grid`).
+/// the odd slabs, then C_n for the count and A_n for η when `vorticity`, in z-plane chunks.
+/// Any split gives the same bits (the module docs of `water_grid`).
 fn water_grid<'b, R: Runner>(
     runner: &mut R,
     params: &WaterGridParams,
@@ -967,7 +967,7 @@ fn water_grid<'b, R: Runner>(
     st: &mut FrameStats,
     timer: &mut Timer,
 ) -> Result<WaterGrid<'b>> {
-    let WaterGridBuffers { slab_start, order, nodes, omega } = bufs;
+    let WaterGridBuffers { slab_start, order, nodes, omega, count } = bufs;
     let (bins, stats) = wg::bin(params, water, slab_start, order)?;
     st.water_grid = Some(stats);
     let g = bins.geometry;
@@ -997,31 +997,38 @@ fn water_grid<'b, R: Runner>(
             |_, _| (),
         )?;
     }
+    let nodes = &*nodes;
+    let (omega, count) = (&mut omega[..g.nodes()], &mut count[..g.nodes()]);
+    // C_n: the box filter's first half into the A_n buffer, which A_n overwrites after.
+    by_planes(runner, &g, omega, |out, k| wg::mass_box_xy(&g, nodes, out, k))?;
+    by_planes(runner, &g, count, |out, k| wg::mass_box_z(&g, omega, out, k))?;
     timer.lap(runner, st, Timed::Neighbors);
     let omega = if vorticity {
-        let plane = g.plane();
-        let planes = g.dims[2] as usize;
-        let per = planes.div_ceil(runner.chunks().clamp(1, MAX_CHUNKS));
-        let bands = Chunks { per: per * plane, used: planes.div_ceil(per) };
-        let omega = &mut omega[..g.nodes()];
-        {
-            let mut split = bands.split(&mut *omega).into_iter();
-            let mut jobs: [Job<(usize, &mut [f32]), ()>; MAX_CHUNKS] =
-                core::array::from_fn(|k| Job::new((k * per, take(&mut split))));
-            let nodes = &*nodes;
-            run_jobs(
-                runner,
-                &mut jobs[..bands.used],
-                |(first_plane, out)| wg::node_vorticity(params, &g, nodes, out, *first_plane),
-                |_, _| (),
-            )?;
-        }
+        by_planes(runner, &g, omega, |out, k| wg::node_vorticity(params, &g, nodes, out, k))?;
         timer.lap(runner, st, Timed::Vorticity);
         Some(&*omega)
     } else {
         None
     };
-    Ok(WaterGrid { params: *params, geometry: g, nodes, omega })
+    Ok(WaterGrid { params: *params, geometry: g, nodes, omega, count })
+}
+
+/// Runs `f(planes, first_plane)` over `out` (one value per node of `g`) cut into chunks of
+/// whole z-planes, through `runner`.
+fn by_planes<R: Runner>(
+    runner: &mut R,
+    g: &wg::WaterGridGeometry,
+    out: &mut [f32],
+    f: impl Fn(&mut [f32], usize) -> Result<()> + Sync,
+) -> Result<()> {
+    let plane = g.plane();
+    let planes = g.dims[2] as usize;
+    let per = planes.div_ceil(runner.chunks().clamp(1, MAX_CHUNKS));
+    let bands = Chunks { per: per * plane, used: planes.div_ceil(per) };
+    let mut split = bands.split(out).into_iter();
+    let mut jobs: [Job<(usize, &mut [f32]), ()>; MAX_CHUNKS] =
+        core::array::from_fn(|k| Job::new((k * per, take(&mut split))));
+    run_jobs(runner, &mut jobs[..bands.used], |(first, out)| f(out, *first), |_, _| ())
 }
 
 struct SampleJob<'a> {

@@ -6,23 +6,27 @@
 //!
 //! *Decision* (METHOD §8 says SPH per foam particle): a query there visits ≈ 213 candidates for
 //! ≈ 33 neighbours, ≈ 330–500 ns per foam particle per thread, which puts 10⁶ foam particles at
-//! 0.3 s on two cores. Here the cost is 8 node writes per water particle and 8 node reads per
+//! 0.3 s on two cores. Here the cost is 27 node writes per water particle and 8 node reads per
 //! foam particle (≈ 50 ns with ω and η, one thread), whatever the neighbourhood.
 //!
 //! ## The grid
 //!
 //! Nodes x_n = origin + g·(i, j, k) with spacing g = h_k/2 ([`WaterGridParams::spacing`]), over
-//! the bounding box of the valid water particles (valid as in [`crate::neighbors`]) with one
-//! empty layer of nodes on every side: origin = lo − g, dims = ⌊extent/g⌋ + 4 per axis, numbered
-//! x fastest. Every particle writes to nodes 1..=dims−2 of each axis, so layers 0 and dims−1 stay
-//! empty, every node with mass has its six neighbours inside the grid, and a query outside
+//! the bounding box of the valid water particles (valid as in [`crate::neighbors`]) with two
+//! layers of nodes on every side: origin = lo − 2g, dims = ⌊extent/g⌋ + 6 per axis, numbered
+//! x fastest. Every particle writes to nodes 1..=dims−2 of each axis, so layers 0 and dims−1
+//! stay empty, every node with mass has its six neighbours inside the grid, and a query outside
 //! nodes 0..=dims−1 has no mass around it. **Fallback**: when the nodes would exceed
 //! [`WaterGridParams::max_nodes`], g grows until they fit and [`WaterGridStats::grown`] says so;
 //! the smoothing then widens with g.
 //!
 //! Each node stores the mass m_n = Σ_p w_np and the momentum M_n = Σ_p w_np v_p, with w_np the
-//! trilinear weight of particle p at node n (a particle's eight weights sum to 1), as
+//! quadratic B-spline weight of particle p at node n ([`spline_weights`] per axis over the 3
+//! nodes around the particle's nearest node: 27 nodes, weights summing to 1), as
 //! `[Mx, My, Mz, m]` (four f32, [`NODE_FLOATS`]). m_n/g³ is the number density at the node.
+//! *Decision*: the quadratic spline (rather than trilinear weights over 8 nodes) lets the
+//! water reach ≈ h_k beyond its outermost particles, as the particle sampler's kernel does;
+//! with trilinear weights a particle sitting on a node reached only g = h_k/2.
 //!
 //! ## The quantities at a query point x
 //!
@@ -31,10 +35,14 @@
 //! [`WaterGridParams::particle_volume`], as in the particle sampler):
 //!
 //! - **velocity** v_w(x) = M(x)/m(x): a normalised interpolation whose kernel (the particle's
-//!   tent convolved with the query's, support ±h_k per axis) plays the role of METHOD §8's W;
-//!   a constant field is reproduced to rounding;
-//! - **count** (spray test, §7): the number of particles the local density puts within h_k,
-//!   round(m(x)·(4π/3)·(h_k/g)³) (≈ 33 in water of spacing 2r, like the particle count);
+//!   spline convolved with the query's tent, support ±2.5g per axis, standard deviation 0.65g
+//!   = 0.32·h_k against 0.27·h_k for the particle sampler's cubic spline) plays the role of
+//!   METHOD §8's W; constant and linear fields are reproduced to rounding in the bulk;
+//! - **count** (spray test, §7): the particles a ball of radius h_k around x holds, estimated
+//!   from C_n = Σ m over the 3×3×3 nodes around node n (a box of side 3g = 1.5·h_k, nearly the
+//!   ball's volume; [`mass_box_xy`], [`mass_box_z`]): round(C(x)·(4π/3)·(h_k/g)³/27), C(x)
+//!   trilinear (33.5 in water of spacing 2r; at a flat free surface the count falls below 6 at
+//!   0.79·h_k above the top layer against 0.73·h_k for the particle sampler);
 //! - **weight** m(x). **Fallback**: m(x) ≤ [`MIN_MASS`], a non-finite x or x outside the grid
 //!   give the empty sample (every output 0) and count in [`SampleStats::empty`];
 //! - **vorticity** ω = κ_g·(∇×M − ∇m × v_w), the continuous form of the particle sampler's
@@ -49,7 +57,7 @@
 //! ## Threads
 //!
 //! The particles are binned by the z-plane of their base node into slabs of [`SLAB_PLANES`]
-//! planes ([`bin`], a stable counting sort). Slab s writes planes s·P..=(s+1)·P only, so the
+//! planes ([`bin`], a stable counting sort). Slab s writes planes s·P..=(s+1)·P + 1 only, so the
 //! even slabs can be scattered at once, and then the odd ones ([`WaterBins::scatter`]); every
 //! node receives its contributions in the same order (even slab, then odd slab, each in index
 //! order) whatever the thread count, so the grid is bit-identical for any split.
@@ -62,30 +70,34 @@
 //! [`crate::reference::water_grid`] and [`crate::reference::sample_water_grid`] (plain loops in
 //! R = f32 or f64):
 //!
-//! - geometry, bins, and (for R = f32) every node value are identical: the same f64 location and
-//!   the same f32 additions in the same order;
-//! - node |ω_n|·m_n for R = f32: identical (the same scalar expression);
+//! - geometry, bins, and (for R = f32) every node value, C_n and A_n are identical: the same
+//!   f64 location and the same f32 operations in the same order;
 //! - at a query point, each interpolated sum of the fast path adds the same 8 terms in another
 //!   order: |Δ| ≤ 2⁻²¹·Σ_c |w_c·value_c| (and likewise with ∇w_c); so |Δm| ≤ 2⁻²¹·m, the velocity
 //!   per component |Δv| ≤ 2⁻¹⁹·u, ω and η ≤ 2⁻¹⁶·κ_g·(G_M + G_m·u) and 2⁻¹⁶·κ_g·(G_A + G_m·|ω|),
 //!   with u the largest |M_c|/m_c, G_M, G_m, G_A the sums Σ_c |∇w_c|·|M_c|, |m_c|, |A_c|
 //!   (`core/tests/water_grid.rs` checks these bounds against `reference::<f32>`).
 //!
-//! Accuracy against the particle sampler (water on a lattice of spacing 2r, h_k = 4r, in the
-//! bulk): see `core/tests/water_grid.rs` for the bounds and the measured errors.
+//! Accuracy (water on a lattice of spacing 2r, h_k = 4r; `core/tests/water_grid.rs` states the
+//! bounds): in the bulk a linear velocity field, the curl of a rigid rotation and η of a linear
+//! |ω| come out exact to rounding (the particle sampler: 0.002·‖B‖·h_k, 3.8 %, 5.6 %), and the
+//! count within 1.5 % of 33.5 (the particle sampler's count of lattice points swings by 19 %);
+//! at a free surface the velocity is within 0.23 % (mean) and 2.1 % (worst) of the speed scale
+//! of the particle sampler's.
 
 use crate::error::{Error, Result};
 use crate::lane::{Half, Lane};
 use crate::neighbors::{SampleStats, SamplesMut, WaterSample, bounds_lanes, valid_particle};
 use crate::params::Params;
+use crate::real::Real;
 use crate::water::WaterView;
 
 /// Node planes per slab of the scatter (see the module docs).
 pub const SLAB_PLANES: usize = 4;
 /// f32 values per node: Mx, My, Mz, m.
 pub const NODE_FLOATS: usize = 4;
-/// Fewest nodes a grid can have (4 per axis: the empty layers and one cell).
-pub const MIN_NODES: usize = 64;
+/// Fewest nodes a grid can have (6 per axis: the empty layers, the spline's reach, one cell).
+pub const MIN_NODES: usize = 216;
 /// Interpolated mass at or below which a query point is empty (the smallest normal f32, so the
 /// division by m cannot overflow).
 pub const MIN_MASS: f32 = f32::MIN_POSITIVE;
@@ -129,7 +141,7 @@ impl WaterGridParams {
             return bad("particle_volume", v as f64, "> 0, V·8/h_k³ finite");
         }
         if !(MIN_NODES..u32::MAX as usize).contains(&self.max_nodes) {
-            return bad("water_grid_nodes", self.max_nodes as f64, "in [64, 2^32 - 1)");
+            return bad("water_grid_nodes", self.max_nodes as f64, "in [216, 2^32 - 1)");
         }
         Ok(())
     }
@@ -159,10 +171,10 @@ impl WaterGridGeometry {
     pub fn for_bounds(params: &WaterGridParams, bounds: Option<([f32; 3], [f32; 3])>) -> Self {
         let g0 = params.spacing();
         let Some((lo, hi)) = bounds else {
-            return Self { origin: [0.0; 3], spacing: g0, inv_spacing: 1.0 / g0, dims: [4; 3] };
+            return Self { origin: [0.0; 3], spacing: g0, inv_spacing: 1.0 / g0, dims: [6; 3] };
         };
         let extent = [0, 1, 2].map(|a| hi[a] as f64 - lo[a] as f64);
-        let count = |g: f64| extent.iter().map(|e| libm::floor(e / g) + 4.0).product::<f64>();
+        let count = |g: f64| extent.iter().map(|e| libm::floor(e / g) + 6.0).product::<f64>();
         let max = params.max_nodes as f64;
         let mut g = g0;
         let mut tries = 0;
@@ -174,8 +186,9 @@ impl WaterGridGeometry {
                 g = extent.iter().fold(g0, |m, &e| m.max(2.0 * e));
             }
         }
-        let dims = extent.map(|e| (libm::floor(e / g) + 4.0) as u32);
-        Self { origin: [0, 1, 2].map(|a| lo[a] as f64 - g), spacing: g, inv_spacing: 1.0 / g, dims }
+        let dims = extent.map(|e| (libm::floor(e / g) + 6.0) as u32);
+        let origin = [0, 1, 2].map(|a| lo[a] as f64 - 2.0 * g);
+        Self { origin, spacing: g, inv_spacing: 1.0 / g, dims }
     }
 
     /// Number of nodes.
@@ -193,9 +206,9 @@ impl WaterGridGeometry {
         (self.dims[2] as usize).div_ceil(SLAB_PLANES)
     }
 
-    /// The base node (clamped to 1..=dims−3 per axis) and the fractions in [0, 1] (f64; the
-    /// fast path rounds them to f32) of a valid particle position: the particle writes nodes
-    /// base..=base+1.
+    /// The base node (clamped to 1..=dims−4 per axis) and the offsets δ ∈ [−½, ½] from the
+    /// nearest node base + 1 (f64; the fast path rounds them to f32) of a valid particle
+    /// position: the particle writes nodes base..=base+2 with [`spline_weights`].
     #[inline]
     pub fn scatter_base(&self, p: [f32; 3]) -> ([usize; 3], [f64; 3]) {
         let (i, fi) = self.scatter_axis(0, p[0]);
@@ -204,15 +217,16 @@ impl WaterGridGeometry {
         ([i, j, k], [fi, fj, fk])
     }
 
-    /// The base node coordinate and fraction of [`Self::scatter_base`] along `axis`.
+    /// The base node coordinate and offset of [`Self::scatter_base`] along `axis`.
     #[inline(always)]
     fn scatter_axis(&self, axis: usize, v: f32) -> (usize, f64) {
-        let t = (v as f64 - self.origin[axis]) * self.inv_spacing;
-        // ⌊t⌋ without a libm call: the saturating cast truncates, then negatives step down.
+        let t = (v as f64 - self.origin[axis]) * self.inv_spacing + 0.5;
+        // The nearest node ⌊t + ½⌋ without a libm call: the saturating cast truncates, then
+        // negatives step down.
         let i = t as i64;
         let i = if (i as f64) > t { i - 1 } else { i };
-        let i = i.clamp(1, self.dims[axis] as i64 - 3);
-        (i as usize, (t - i as f64).clamp(0.0, 1.0))
+        let i = i.clamp(2, self.dims[axis] as i64 - 3);
+        (i as usize - 1, (t - 0.5 - i as f64).clamp(-0.5, 0.5))
     }
 
     /// The slab of a valid particle at height `z` (its base node's plane / [`SLAB_PLANES`]).
@@ -247,6 +261,16 @@ impl WaterGridGeometry {
     }
 }
 
+/// The quadratic B-spline weights of the nodes at offsets −1, 0, +1 from the nearest node of a
+/// particle δ ∈ [−½, ½] spacings from it: ½(½ − δ)², ¾ − δ², ½(½ + δ)² (they sum to 1 and
+/// reproduce a linear function).
+#[inline(always)]
+pub fn spline_weights<R: Real>(d: R) -> [R; 3] {
+    let half = R::from_f32(0.5);
+    let (a, b) = (half - d, half + d);
+    [half * a * a, R::from_f32(0.75) - d * d, half * b * b]
+}
+
 /// How many elements the grid sampler's buffers need.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct WaterGridLayout {
@@ -279,9 +303,9 @@ impl WaterGridLayout {
         self.slab_starts() + self.capacity
     }
 
-    /// `f32` elements: the nodes ([`NODE_FLOATS`] each) and A_n (one each).
+    /// `f32` elements: the nodes ([`NODE_FLOATS`] each), A_n and C_n (one each).
     pub fn f32s(&self) -> usize {
-        (NODE_FLOATS + 1) * self.max_nodes
+        (NODE_FLOATS + 2) * self.max_nodes
     }
 
     /// Total bytes.
@@ -299,8 +323,10 @@ pub struct WaterGridBuffers<'a> {
     pub order: &'a mut [u32],
     /// `[Mx, My, Mz, m]` per node.
     pub nodes: &'a mut [f32],
-    /// A_n = m_n·|ω_n| per node (η).
+    /// A_n = m_n·|ω_n| per node (η); the box filter's first half before that.
     pub omega: &'a mut [f32],
+    /// C_n, the mass of the 3×3×3 nodes around each node (the count).
+    pub count: &'a mut [f32],
 }
 
 impl<'a> WaterGridBuffers<'a> {
@@ -320,8 +346,9 @@ impl<'a> WaterGridBuffers<'a> {
         let (slab_start, r) = u32s.split_at_mut(layout.slab_starts());
         let order = &mut r[..layout.capacity];
         let (nodes, r) = f32s.split_at_mut(NODE_FLOATS * layout.max_nodes);
-        let omega = &mut r[..layout.max_nodes];
-        Ok(Self { slab_start, order, nodes, omega })
+        let (omega, r) = r.split_at_mut(layout.max_nodes);
+        let count = &mut r[..layout.max_nodes];
+        Ok(Self { slab_start, order, nodes, omega, count })
     }
 }
 
@@ -421,9 +448,9 @@ pub fn bin<'a>(
 }
 
 impl WaterBins<'_> {
-    /// Adds the trilinear weights and momenta of the particles of `slabs` to `nodes`, which holds
+    /// Adds the spline weights and momenta of the particles of `slabs` to `nodes`, which holds
     /// the node planes `first_plane..` ([`NODE_FLOATS`] per node). Errors unless every slab
-    /// exists and its planes s·P..=(s+1)·P (those inside the grid) lie in `nodes`. Slabs whose
+    /// exists and its planes s·P..=(s+1)·P + 1 (those inside the grid) lie in `nodes`. Slabs whose
     /// planes overlap must be scattered one after the other (see the module docs).
     pub fn scatter(
         &self,
@@ -437,7 +464,7 @@ impl WaterBins<'_> {
         let planes = nodes.len() / (NODE_FLOATS * plane);
         let top = g.dims[2] as usize - 2;
         for s in slabs.clone() {
-            let last = ((s + 1) * SLAB_PLANES).min(top);
+            let last = ((s + 1) * SLAB_PLANES + 1).min(top);
             if s >= g.slabs() || s * SLAB_PLANES < first_plane || last >= first_plane + planes {
                 return Err(Error::InvalidParam {
                     name: "WaterBins::scatter slab",
@@ -459,10 +486,10 @@ impl WaterBins<'_> {
                 let i = i as usize;
                 let p = [water.x[i], water.y[i], water.z[i]];
                 let v = [water.vx[i], water.vy[i], water.vz[i], 1.0];
-                let (b, f) = g.scatter_base(p);
-                let w = f.map(|f| [1.0 - f as f32, f as f32]);
-                for dz in 0..2 {
-                    for dy in 0..2 {
+                let (b, d) = g.scatter_base(p);
+                let w = d.map(|d| spline_weights(d as f32));
+                for dz in 0..3 {
+                    for dy in 0..3 {
                         let wyz = w[1][dy] * w[2][dz];
                         let row = g.index(b[0], b[1] + dy, b[2] + dz - first_plane);
                         for (dx, wx) in w[0].into_iter().enumerate() {
@@ -548,6 +575,85 @@ pub fn node_vorticity(
     Ok(())
 }
 
+/// The first half of C_n (the count's box filter): Σ m over the 3×3 nodes around each node in
+/// its z-plane (nodes off the grid count 0), for the node planes `first_plane..` into `out`
+/// (one per node). Errors when `nodes` is not the whole grid or `out` runs past its last plane.
+pub fn mass_box_xy(
+    geometry: &WaterGridGeometry,
+    nodes: &[f32],
+    out: &mut [f32],
+    first_plane: usize,
+) -> Result<()> {
+    let g = geometry;
+    check_planes(g, nodes.len() / NODE_FLOATS, nodes.len() % NODE_FLOATS, out.len(), first_plane)?;
+    let [nx, ny] = [g.dims[0] as usize, g.dims[1] as usize];
+    let m = |n: usize| nodes[NODE_FLOATS * n + 3];
+    for (k, plane) in out.chunks_mut(nx * ny).enumerate() {
+        let base = (first_plane + k) * nx * ny;
+        for j in 0..ny {
+            let rows = j.saturating_sub(1)..(j + 2).min(ny);
+            for i in 0..nx {
+                let mut sum = 0.0;
+                for jj in rows.clone() {
+                    for ii in i.saturating_sub(1)..(i + 2).min(nx) {
+                        sum += m(base + jj * nx + ii);
+                    }
+                }
+                plane[j * nx + i] = sum;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The second half of C_n: xy_{k−1} + xy_k + xy_{k+1} of the [`mass_box_xy`] sums `xy` (the
+/// whole grid) along z, for the node planes `first_plane..` into `out`. In the bulk of water
+/// of spacing g, C = 27; the count at a point is C interpolated times (4π/3)(h_k/g)³/27.
+pub fn mass_box_z(
+    geometry: &WaterGridGeometry,
+    xy: &[f32],
+    out: &mut [f32],
+    first_plane: usize,
+) -> Result<()> {
+    let g = geometry;
+    check_planes(g, xy.len(), 0, out.len(), first_plane)?;
+    let plane = g.plane();
+    let nz = g.dims[2] as usize;
+    for (k, o) in out.chunks_mut(plane).enumerate() {
+        let k = first_plane + k;
+        o.copy_from_slice(&xy[k * plane..(k + 1) * plane]);
+        for kk in [k.wrapping_sub(1), k + 1].into_iter().filter(|&kk| kk < nz) {
+            for (o, &v) in o.iter_mut().zip(&xy[kk * plane..(kk + 1) * plane]) {
+                *o += v;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Errors unless `whole` values (with `rest` left over) are one per node of the grid and
+/// `out` holds whole planes from `first_plane` within it.
+fn check_planes(
+    g: &WaterGridGeometry,
+    whole: usize,
+    rest: usize,
+    out: usize,
+    first_plane: usize,
+) -> Result<()> {
+    if whole != g.nodes() || rest != 0 {
+        return Err(Error::LengthMismatch { column: "nodes", expected: g.nodes(), got: whole });
+    }
+    let room = g.nodes().saturating_sub(first_plane * g.plane());
+    if out > room || !out.is_multiple_of(g.plane()) {
+        return Err(Error::LengthMismatch {
+            column: "box filter planes",
+            expected: room,
+            got: out,
+        });
+    }
+    Ok(())
+}
+
 /// A complete grid: the nodes after every slab was scattered, and A_n once
 /// [`node_vorticity`] ran.
 #[derive(Clone, Copy, Debug)]
@@ -560,18 +666,21 @@ pub struct WaterGrid<'a> {
     pub nodes: &'a [f32],
     /// A_n = m_n·|ω_n| per node, for η.
     pub omega: Option<&'a [f32]>,
+    /// C_n = Σ m over the 3×3×3 nodes around node n, for the count.
+    pub count: &'a [f32],
 }
 
 impl<'a> WaterGrid<'a> {
-    /// Builds the whole grid on this thread: [`bin`], the even slabs, the odd slabs, and A_n
-    /// when `vorticity` (needed for η). Errors as [`bin`] does.
+    /// Builds the whole grid on this thread: [`bin`], the even slabs, the odd slabs, C_n
+    /// ([`mass_box_xy`] into the A_n buffer, then [`mass_box_z`]) and A_n when `vorticity`
+    /// (needed for η). Errors as [`bin`] does.
     pub fn build(
         params: &WaterGridParams,
         water: &WaterView,
         bufs: WaterGridBuffers<'a>,
         vorticity: bool,
     ) -> Result<(Self, WaterGridStats)> {
-        let WaterGridBuffers { slab_start, order, nodes, omega } = bufs;
+        let WaterGridBuffers { slab_start, order, nodes, omega, count } = bufs;
         let (bins, stats) = bin(params, water, slab_start, order)?;
         let g = bins.geometry;
         if nodes.len() < NODE_FLOATS * g.nodes() {
@@ -586,22 +695,22 @@ impl<'a> WaterGrid<'a> {
         let slabs = g.slabs();
         bins.scatter(water, (0..slabs).step_by(2), nodes, 0)?;
         bins.scatter(water, (1..slabs).step_by(2), nodes, 0)?;
+        let short = omega.len().min(count.len());
+        if short < g.nodes() {
+            let buffer = "water grid omega and count";
+            return Err(Error::BufferTooSmall { buffer, needed: g.nodes(), got: short });
+        }
+        let (a, c) = (&mut omega[..g.nodes()], &mut count[..g.nodes()]);
+        mass_box_xy(&g, nodes, a, 0)?;
+        mass_box_z(&g, a, c, 0)?;
         let omega = match vorticity {
             true => {
-                if omega.len() < g.nodes() {
-                    return Err(Error::BufferTooSmall {
-                        buffer: "water grid omega",
-                        needed: g.nodes(),
-                        got: omega.len(),
-                    });
-                }
-                let a = &mut omega[..g.nodes()];
                 node_vorticity(params, &g, nodes, a, 0)?;
                 Some(&*a)
             }
             false => None,
         };
-        Ok((Self { params: *params, geometry: g, nodes, omega }, stats))
+        Ok((Self { params: *params, geometry: g, nodes, omega, count: c }, stats))
     }
 
     /// The water at each point (METHOD §8, §7, §9a; see the module docs) into `out`; ω when
@@ -644,8 +753,8 @@ impl<'a> WaterGrid<'a> {
             let s = match self.geometry.locate([x, y, z]) {
                 Some((b, f)) => {
                     stats.candidates += 8;
-                    let sums = self.gather::<Half, ETA>(b, f.map(|f| f as f32));
-                    k.finish::<VORT, ETA>(&sums)
+                    let (sums, count) = self.gather::<Half, ETA>(b, f.map(|f| f as f32));
+                    k.finish::<VORT, ETA>(&sums, count)
                 }
                 None => WaterSample::default(),
             };
@@ -659,15 +768,16 @@ impl<'a> WaterGrid<'a> {
 
     /// The interpolated node values and their gradients at the cell `b` with fractions `f`:
     /// `[value, ∂x, ∂y, ∂z]` of `[Mx, My, Mz, m, A]`, one corner node (four floats) at a time
-    /// in lanes of `L`.
+    /// in lanes of `L`, and the interpolated C.
     #[inline(always)]
-    fn gather<L: Lane, const ETA: bool>(&self, b: [usize; 3], f: [f32; 3]) -> [[f32; 5]; 4] {
+    fn gather<L: Lane, const ETA: bool>(&self, b: [usize; 3], f: [f32; 3]) -> ([[f32; 5]; 4], f32) {
         let g = &self.geometry;
         let inv = g.inv_spacing as f32;
         let w = f.map(|f| [1.0 - f, f]);
         let dw = [-inv, inv];
         let mut acc = [[L::splat(0.0); NODE_FLOATS]; 4];
         let mut a = [0.0f32; 4];
+        let mut count = 0.0f32;
         let om = self.omega.unwrap_or(&[]);
         for dz in 0..2 {
             for dy in 0..2 {
@@ -685,6 +795,7 @@ impl<'a> WaterGrid<'a> {
                         }
                         c += L::WIDTH;
                     }
+                    count += k[0] * self.count[row + dx];
                     if ETA {
                         let an = om[row + dx];
                         for q in 0..4 {
@@ -703,7 +814,7 @@ impl<'a> WaterGrid<'a> {
             }
             out[q][4] = a[q];
         }
-        out
+        (out, count)
     }
 }
 
@@ -711,8 +822,8 @@ impl<'a> WaterGrid<'a> {
 struct Finish {
     /// κ_g = V/g³.
     kg: f32,
-    /// Particles within h_k per unit of interpolated mass, (4π/3)(h_k/g)³.
-    count_per_mass: f32,
+    /// Particles within h_k per unit of interpolated C, (4π/3)(h_k/g)³/27.
+    count_per_box: f32,
 }
 
 impl Finish {
@@ -721,13 +832,17 @@ impl Finish {
         let h = grid.params.support as f64 / g;
         Self {
             kg: grid.params.volume_factor(g) as f32,
-            count_per_mass: (4.0 / 3.0 * core::f64::consts::PI * h * h * h) as f32,
+            count_per_box: (4.0 / 3.0 * core::f64::consts::PI * h * h * h / 27.0) as f32,
         }
     }
 
-    /// The sample from `[value, ∂x, ∂y, ∂z]` of `[Mx, My, Mz, m, A]`.
+    /// The sample from `[value, ∂x, ∂y, ∂z]` of `[Mx, My, Mz, m, A]` and the interpolated C.
     #[inline(always)]
-    fn finish<const VORT: bool, const ETA: bool>(&self, s: &[[f32; 5]; 4]) -> WaterSample {
+    fn finish<const VORT: bool, const ETA: bool>(
+        &self,
+        s: &[[f32; 5]; 4],
+        count: f32,
+    ) -> WaterSample {
         let [val, gx, gy, gz] = s;
         let m = val[3];
         if !(m > MIN_MASS) {
@@ -736,7 +851,7 @@ impl Finish {
         let v = [val[0] / m, val[1] / m, val[2] / m];
         let mut out = WaterSample {
             vel: v,
-            count: libm::roundf(m * self.count_per_mass) as u32,
+            count: libm::roundf(count * self.count_per_box) as u32,
             weight: m,
             ..WaterSample::default()
         };

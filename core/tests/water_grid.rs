@@ -37,6 +37,7 @@ struct Fast {
     geometry: WaterGridGeometry,
     nodes: Vec<f32>,
     omega: Vec<f32>,
+    count: Vec<f32>,
 }
 
 fn with_grid<T>(
@@ -57,6 +58,7 @@ fn fast(params: &WaterGridParams, water: &Scene) -> Fast {
         geometry: g.geometry,
         nodes: g.nodes.to_vec(),
         omega: g.omega.expect("asked for").to_vec(),
+        count: g.count.to_vec(),
     })
 }
 
@@ -241,7 +243,7 @@ proptest! {
         r in prop_oneof![Just(0.25f32), 0.01f32..2.0],
         ps in water(200),
         qs in prop::collection::vec(query(), 0..64),
-        max_nodes in prop_oneof![Just(64usize), 65usize..2000, Just(1usize << 20)],
+        max_nodes in prop_oneof![Just(216usize), 217usize..2000, Just(1usize << 20)],
     ) {
         let params = params_for(r, max_nodes);
         let h = params.support;
@@ -249,17 +251,18 @@ proptest! {
         let points: Vec<[f32; 3]> = qs.iter().map(|q| q.map(|c| if c.abs() < 1e6 { c * h } else { c })).collect();
         let f = fast(&params, &w);
         let count = f.geometry.nodes();
-        let (mut nodes, mut omega) = (vec![0f32; 4 * count], vec![0f32; count]);
-        let (g, stats) = reference::water_grid::<f32>(&params, &w.view(), &mut nodes, Some(&mut omega)).unwrap();
+        let (mut nodes, mut omega, mut boxed) = (vec![0f32; 4 * count], vec![0f32; count], vec![0f32; count]);
+        let (g, stats) = reference::water_grid::<f32>(&params, &w.view(), &mut nodes, &mut boxed, Some(&mut omega)).unwrap();
         prop_assert_eq!(g, f.geometry);
-        prop_assert!(stats.dims.iter().all(|&d| d >= 4));
+        prop_assert!(stats.dims.iter().all(|&d| d >= 6));
         prop_assert!(nodes.iter().zip(&f.nodes).all(|(a, b)| a.to_bits() == b.to_bits()), "nodes differ");
         prop_assert!(omega.iter().zip(&f.omega).all(|(a, b)| a.to_bits() == b.to_bits()), "A differs");
-        prop_assert!(count <= max_nodes.max(64));
+        prop_assert!(boxed.iter().zip(&f.count).all(|(a, b)| a.to_bits() == b.to_bits()), "C differs");
+        prop_assert!(count <= max_nodes);
         let s = sample_fast(&params, &w, &points);
         prop_assert_eq!(s.stats.queries, points.len());
         for (i, &p) in points.iter().enumerate() {
-            let want = reference::sample_water_grid(&params, &g, &nodes, Some(&omega), p);
+            let want = reference::sample_water_grid(&params, &g, &nodes, &boxed, Some(&omega), p);
             assert_contract(&params, &g, &nodes, &omega, p, &s.out[i], &want)?;
             let fs = &s.out[i];
             let finite = fs.vel.iter().chain(&fs.vorticity).chain(&fs.eta).all(|c| c.is_finite());
@@ -326,7 +329,7 @@ fn bad_parameters_requests_and_buffers_are_named() {
         other => panic!("{other:?}"),
     };
     let ok = params_for(0.05, 4096);
-    named(WaterGridParams { max_nodes: 63, ..ok }, "water_grid_nodes");
+    named(WaterGridParams { max_nodes: 215, ..ok }, "water_grid_nodes");
     named(WaterGridParams { support: f32::NAN, ..ok }, "kernel_support·particle_radius");
     named(WaterGridParams { particle_volume: 0.0, ..ok }, "particle_volume");
     let layout = WaterGridLayout::new(w.len(), ok.max_nodes);
@@ -593,10 +596,10 @@ fn close_to_the_particle_sampler_at_a_free_surface() {
     //   the grid's reach);
     // - up to r above the top layer (where the emission puts foam, METHOD §6) neither calls a
     //   point spray (count < 6), and from h_k on both do;
-    // - in between the grid's reach is shorter: a particle's mass reaches g = h_k/2 beyond it
-    //   when it sits on a node and up to 2g when it sits between nodes, against h_k for the
-    //   particle sampler, so the grid calls spray from ≈ 0.42·h_k above the top layer here
-    //   where the particle sampler does from ≈ 0.7·h_k (printed).
+    // - in between, the spray boundary (count < 6) of the grid (C_n, the 3×3×3 box sum of
+    //   the node masses, standing in for the particle sampler's ball of radius h_k) lies
+    //   within 0.1·h_k of the particle sampler's (measured: 0.79·h_k and 0.73·h_k above the top
+    //   layer).
     let (r, n) = (0.05f32, 14);
     let flow = |x: [f64; 3]| [1.0 + 0.8 * x[1], 0.3 * (3.0 * x[0]).sin(), -0.5 * x[0] * x[1]];
     let w = lattice(r, n, flow);
@@ -640,4 +643,5 @@ fn close_to_the_particle_sampler_at_a_free_surface() {
          the top layer"
     );
     assert!(worst <= 0.03, "worst {worst}");
+    assert!((grid_spray - sph_spray).abs() <= 0.1, "spray from {grid_spray} vs {sph_spray}");
 }

@@ -5,7 +5,7 @@
 //!
 //! `cargo run --release -p froth-benches --bin frame -- --particles 100000,1000000 --threads 1,2`
 //! (add `RUSTFLAGS="-C target-cpu=x86-64-v3"` for AVX2; the table names the build; `--sampler
-//! grid` for the grid sampler of the water).
+//! particles` for the particle sampler of the water instead of the default grid).
 
 use clap::Parser;
 use froth::scene::{Scene, SceneConfig};
@@ -37,8 +37,9 @@ struct Args {
     /// Stages to turn off, comma-separated names of `Stages::NAMED` (e.g. `sort_foam`).
     #[arg(long, value_delimiter = ',')]
     without: Vec<String>,
-    /// The water sampler: `particles` (SPH per foam particle) or `grid`.
-    #[arg(long, default_value = "particles", value_parser = ["particles", "grid"])]
+    /// The water sampler: `grid` (the default of `Params`) or `particles` (SPH per foam
+    /// particle).
+    #[arg(long, default_value = "grid", value_parser = ["grid", "particles"])]
     sampler: String,
 }
 
@@ -69,8 +70,8 @@ fn main() -> froth::Result<()> {
         stages = stages.without(bit);
     }
     let sampler = match args.sampler.as_str() {
-        "grid" => WaterSampler::Grid,
-        _ => WaterSampler::Particles,
+        "particles" => WaterSampler::Particles,
+        _ => WaterSampler::Grid,
     };
     println!("build: {}; water sampler: {}", froth_benches::build_name(), args.sampler);
     if !args.without.is_empty() {

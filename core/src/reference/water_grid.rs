@@ -8,16 +8,20 @@ use crate::real::Real;
 use crate::water::WaterView;
 use crate::water_grid::{
     MIN_MASS, NODE_FLOATS, SLAB_PLANES, WaterGridGeometry, WaterGridParams, WaterGridStats,
+    spline_weights,
 };
 
 /// The reference grid: the shared [`WaterGridGeometry`] of the valid particles' box, and
 /// `[Mx, My, Mz, m]` per node in `nodes` (≥ 4·nodes entries), scattered in the fast path's
-/// order (even slabs, then odd slabs, each in index order); then A_n = m_n·|ω_n| into `omega`
-/// when given (≥ nodes entries).
+/// order (even slabs, then odd slabs, each in index order); C_n, the sum of m over the 3×3×3
+/// nodes around each node (in the fast path's order: the 3×3 in-plane sum by rows, then the
+/// three planes) into `count` (≥ nodes entries); then A_n = m_n·|ω_n| into `omega` when given
+/// (≥ nodes entries).
 pub fn water_grid<R: Real>(
     params: &WaterGridParams,
     water: &WaterView,
     nodes: &mut [R],
+    count: &mut [R],
     omega: Option<&mut [R]>,
 ) -> Result<(WaterGridGeometry, WaterGridStats)> {
     params.validate()?;
@@ -35,29 +39,28 @@ pub fn water_grid<R: Real>(
         }
     }
     let g = WaterGridGeometry::for_bounds(params, bounds);
-    let count = g.nodes();
-    if nodes.len() < NODE_FLOATS * count {
+    let total = g.nodes();
+    if nodes.len() < NODE_FLOATS * total {
         return Err(Error::BufferTooSmall {
             buffer: "reference nodes",
-            needed: NODE_FLOATS * count,
+            needed: NODE_FLOATS * total,
             got: nodes.len(),
         });
     }
-    let nodes = &mut nodes[..NODE_FLOATS * count];
+    let nodes = &mut nodes[..NODE_FLOATS * total];
     nodes.fill(R::ZERO);
     let slabs = g.slabs();
     for s in (0..slabs).step_by(2).chain((1..slabs).step_by(2)) {
         for i in (0..n).filter(|&i| valid(i)) {
-            let (b, f) = g.scatter_base(pos(i));
+            let (b, d) = g.scatter_base(pos(i));
             if b[2] / SLAB_PLANES != s {
                 continue;
             }
-            let f = f.map(R::from_f64);
-            let w = f.map(|f| [R::ONE - f, f]);
+            let w = d.map(|d| spline_weights(R::from_f64(d)));
             let v = [water.vx[i], water.vy[i], water.vz[i], 1.0].map(R::from_f32);
-            for dz in 0..2 {
-                for dy in 0..2 {
-                    for dx in 0..2 {
+            for dz in 0..3 {
+                for dy in 0..3 {
+                    for dx in 0..3 {
                         let wt = w[0][dx] * (w[1][dy] * w[2][dz]);
                         let at = NODE_FLOATS * g.index(b[0] + dx, b[1] + dy, b[2] + dz);
                         for c in 0..NODE_FLOATS {
@@ -68,6 +71,7 @@ pub fn water_grid<R: Real>(
             }
         }
     }
+    box_sum(&g, nodes, count)?;
     if let Some(omega) = omega {
         node_vorticity(params, &g, nodes, omega)?;
     }
@@ -81,6 +85,40 @@ pub fn water_grid<R: Real>(
         grown: g.spacing > params.spacing(),
     };
     Ok((g, stats))
+}
+
+/// C_n = Σ_{planes k−1..=k+1} (Σ_{rows j−1..=j+1} Σ_{i−1..=i+1} m), nodes off the grid 0.
+fn box_sum<R: Real>(g: &WaterGridGeometry, nodes: &[R], count: &mut [R]) -> Result<()> {
+    if count.len() < g.nodes() {
+        return Err(Error::BufferTooSmall {
+            buffer: "reference count",
+            needed: g.nodes(),
+            got: count.len(),
+        });
+    }
+    let [nx, ny, nz] = g.dims.map(|d| d as usize);
+    let near = |c: usize, n: usize| c.saturating_sub(1)..(c + 2).min(n);
+    let xy = |i: usize, j: usize, k: usize| {
+        let mut sum = R::ZERO;
+        for jj in near(j, ny) {
+            for ii in near(i, nx) {
+                sum = sum + nodes[NODE_FLOATS * g.index(ii, jj, k) + 3];
+            }
+        }
+        sum
+    };
+    for k in 0..nz {
+        for j in 0..ny {
+            for i in 0..nx {
+                let mut c = xy(i, j, k);
+                for kk in [k.wrapping_sub(1), k + 1].into_iter().filter(|&kk| kk < nz) {
+                    c = c + xy(i, j, kk);
+                }
+                count[g.index(i, j, k)] = c;
+            }
+        }
+    }
+    Ok(())
 }
 
 /// A_n = m_n·|ω_n| with ω_n = κ_g·(∇×M − ∇m × M_n/m_n) by central differences, 0 without mass.
@@ -138,7 +176,7 @@ fn vorticity<R: Real>(kg: R, d: impl Fn(usize, usize) -> R, u: [R; 3]) -> [R; 3]
 pub struct RefGridSample<R> {
     /// v_w(x) = M(x)/m(x) (0 on fallback).
     pub vel: [R; 3],
-    /// round(m(x)·(4π/3)(h_k/g)³).
+    /// round(C(x)·(4π/3)(h_k/g)³/27), C(x) the trilinear interpolation of C_n.
     pub count: u32,
     /// m(x) (0: fallback).
     pub weight: R,
@@ -148,12 +186,14 @@ pub struct RefGridSample<R> {
     pub eta: [R; 3],
 }
 
-/// The grid sampler at `p` over the reference `nodes` (and A_n `omega`, for η) of geometry
-/// `g`: the 8 corners' trilinear weights and weight gradients, summed in corner order.
+/// The grid sampler at `p` over the reference `nodes`, C_n `count` (and A_n `omega`, for η)
+/// of geometry `g`: the 8 corners' trilinear weights and weight gradients, summed in corner
+/// order.
 pub fn sample_water_grid<R: Real>(
     params: &WaterGridParams,
     g: &WaterGridGeometry,
     nodes: &[R],
+    count: &[R],
     omega: Option<&[R]>,
     p: [f32; 3],
 ) -> RefGridSample<R> {
@@ -171,6 +211,7 @@ pub fn sample_water_grid<R: Real>(
     let inv = R::from_f64(g.inv_spacing);
     // sum[a][c]: a = 0 the value, 1..=3 the gradient along x, y, z; c = Mx My Mz m A.
     let mut sum = [[R::ZERO; 5]; 4];
+    let mut c = R::ZERO;
     for dz in 0..2 {
         for dy in 0..2 {
             for dx in 0..2 {
@@ -189,6 +230,7 @@ pub fn sample_water_grid<R: Real>(
                     vals[c] = nodes[NODE_FLOATS * n + c];
                 }
                 vals[4] = omega.map_or(R::ZERO, |o| o[n]);
+                c = c + weights[0] * count[n];
                 for a in 0..4 {
                     for c in 0..5 {
                         sum[a][c] = sum[a][c] + weights[a] * vals[c];
@@ -204,8 +246,8 @@ pub fn sample_water_grid<R: Real>(
     let vel = [sum[0][0] / m, sum[0][1] / m, sum[0][2] / m];
     let gs = g.spacing;
     let h = params.support as f64 / gs;
-    let count_per_mass = R::from_f64(4.0 / 3.0 * core::f64::consts::PI * h * h * h);
-    let count = (m * count_per_mass + R::from_f64(0.5)).floor().to_i64().max(0) as u32;
+    let count_per_box = R::from_f64(4.0 / 3.0 * core::f64::consts::PI * h * h * h / 27.0);
+    let count = (c * count_per_box + R::from_f64(0.5)).floor().to_i64().max(0) as u32;
     let kg = R::from_f64(params.particle_volume as f64 / (gs * gs * gs));
     let vorticity = vorticity(kg, |a, c| sum[a + 1][c], vel);
     let wm =
