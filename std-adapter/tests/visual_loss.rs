@@ -1,9 +1,10 @@
 //! The visual cost of the density removal (METHOD §10 step 6): the built-in scene over 100
 //! frames with removal on and off, foam-only pictures every 25 frames compared by PSNR.
 //!
-//! Measured (10,000 water particles, 320×180, h = 2, every other parameter at its default):
-//! removal keeps 82.5 % fewer particles alive over frames 51–100, and the pictures differ by
-//! 20.7 dB at frame 25 falling to 12.2 dB at frame 100. The target of 35 dB is not met.
+//! Measured (10,000 water particles, 320×180, h = 2, every other parameter at its default, the
+//! grid sampler of the water): removal keeps 82.4 % fewer particles alive over frames 51–100,
+//! and the pictures differ by 20.5 dB at frame 25 falling to 12.6 dB at frame 100 (with the
+//! particle sampler: 82.5 %, 20.7 → 12.2 dB). The target of 35 dB is not met.
 //! Inside the saturated foam the pictures agree; the difference is at the edges of the foam
 //! (fewer overlapping splats there) and in the sparse foam that later drifts away from the
 //! dense regions removal thinned. The bounds asserted below are these measurements, so a change
