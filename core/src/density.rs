@@ -788,11 +788,5 @@ pub fn compact<R: Real>(k: &DensityConsts<R>, state: &[u32], pool: &mut FoamPool
         return 0;
     }
     debug_assert_eq!(state.len(), pool.len());
-    // `retain` visits the live particles once each, in order.
-    let mut f = 0;
-    pool.retain(|_| {
-        let st = state[f];
-        f += 1;
-        !(is_counted(st) && st & STATE_REMOVE != 0)
-    })
+    pool.retain(|_, i| !(is_counted(state[i]) && state[i] & STATE_REMOVE != 0))
 }

@@ -236,16 +236,23 @@ impl<'a> FoamPool<'a> {
         }
         let pool = Self { cols, len, next_id };
         let v = pool.view();
-        for i in 0..len {
-            if FoamKind::from_u8(v.kind[i]).is_none() || !v.get(i).is_finite() {
-                return Err(Error::InvalidParam {
-                    name: "foam pool entry",
-                    value: i as f64,
-                    expected: "finite, with kind 0, 1 or 2",
-                });
-            }
+        // Column by column first (this runs every time a kept block is carved again); the
+        // particle scan only names the first bad entry.
+        let finite = [v.x, v.y, v.z, v.vx, v.vy, v.vz, v.life, v.age]
+            .iter()
+            .all(|c| c.iter().fold(true, |ok, x| ok & x.is_finite()));
+        let kinds = v.kind.iter().fold(true, |ok, &k| ok & (k < FoamKind::COUNT as u8));
+        if finite && kinds {
+            return Ok(pool);
         }
-        Ok(pool)
+        let bad = (0..len)
+            .find(|&i| FoamKind::from_u8(v.kind[i]).is_none() || !v.get(i).is_finite())
+            .unwrap_or(0);
+        Err(Error::InvalidParam {
+            name: "foam pool entry",
+            value: bad as f64,
+            expected: "finite, with kind 0, 1 or 2",
+        })
     }
 
     /// Most particles the pool holds.
@@ -374,14 +381,15 @@ impl<'a> FoamPool<'a> {
         c.id[i] = p.id;
     }
 
-    /// Keeps the particles for which `keep` is true, in order (a stable compaction); returns
-    /// how many were removed. Ids are kept.
-    pub fn retain(&mut self, mut keep: impl FnMut(&FoamParticle) -> bool) -> usize {
+    /// Keeps the particles i for which `keep(columns, i)` is true (the columns as they were
+    /// before the call: entries from i on have not moved yet), in order (a stable compaction);
+    /// returns how many were removed. Ids are kept.
+    pub fn retain(&mut self, mut keep: impl FnMut(&FoamColumns, usize) -> bool) -> usize {
         // Kept particles move in runs (one memmove per column between two removed ones), so
         // the rare deaths of a frame cost a few block copies, not a rewrite of the pool.
         let (mut w, mut run) = (0, 0);
         for r in 0..self.len {
-            if !keep(&self.view().get(r)) {
+            if !keep(&self.cols, r) {
                 self.move_run(run..r, w);
                 w += r - run;
                 run = r + 1;
@@ -500,7 +508,7 @@ mod tests {
         assert_eq!(pool.push(p(3.0, FoamKind::Wave)), Some(2));
         assert_eq!(pool.push(p(4.0, FoamKind::Wave)), None);
         assert_eq!(pool.view().count_by_kind(), [1, 2, 0]);
-        assert_eq!(pool.retain(|q| q.pos[0] != 2.0), 1);
+        assert_eq!(pool.retain(|c, i| c.x[i] != 2.0), 1);
         let v = pool.view();
         assert_eq!((v.len(), v.x, v.id), (2, &[1.0, 3.0][..], &[0, 2][..]));
         assert_eq!(pool.push(p(5.0, FoamKind::Spray)).map(|i| (i, pool.len())), Some((3, 3)));

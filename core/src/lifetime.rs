@@ -115,11 +115,11 @@ fn age_lanes<L: Lane>(
 /// Deletes dead and out-of-domain particles by stable compaction and counts them.
 pub(crate) fn remove(domain: &Domain, pool: &mut FoamPool) -> LifetimeStats {
     let mut stats = LifetimeStats::default();
-    pool.retain(|p| {
-        if !(p.life > 0.0) {
-            stats.died[p.kind as usize] += 1;
+    pool.retain(|c, i| {
+        if !(c.life[i] > 0.0) {
+            stats.died[(c.kind[i] as usize).min(FoamKind::COUNT - 1)] += 1;
             false
-        } else if !domain.contains(p.pos) {
+        } else if !domain.contains([c.x[i], c.y[i], c.z[i]]) {
             stats.left_domain += 1;
             false
         } else {
