@@ -292,17 +292,35 @@ pub struct Lookups<R> {
 impl<R: Real> AdvectConsts<R> {
     /// The look-ups of a particle at world position `x` of kind `kind`.
     pub fn lookups(&self, input: &AdvectInput, x: [R; 3], kind: u8, id: u32) -> Lookups<R> {
-        let mut l =
-            Lookups { submerged: R::ZERO, curvature_force: [R::ZERO; 3], noise: [R::ZERO; 3] };
-        let needs_node = kind == FoamKind::Surface as u8
-            || (kind == FoamKind::Wave as u8
-                && self.curvature_force > R::ZERO
-                && input.shape.is_some());
-        let node = if needs_node {
+        let node = if self.needs_node(input, kind) {
             self.project(x).and_then(|s| self.node(s[0], s[1]).map(|n| (n, s)))
         } else {
             None
         };
+        self.lookups_at(input, node, kind, id)
+    }
+
+    /// Whether the look-ups of a particle of kind `kind` read the screen maps at its node.
+    #[inline]
+    pub fn needs_node(&self, input: &AdvectInput, kind: u8) -> bool {
+        kind == FoamKind::Surface as u8
+            || (kind == FoamKind::Wave as u8
+                && self.curvature_force > R::ZERO
+                && input.shape.is_some())
+    }
+
+    /// [`Self::lookups`] given the particle's node and screen point (`None` when it has none
+    /// or [`Self::needs_node`] is false).
+    #[inline]
+    pub fn lookups_at(
+        &self,
+        input: &AdvectInput,
+        node: Option<(usize, [R; 3])>,
+        kind: u8,
+        id: u32,
+    ) -> Lookups<R> {
+        let mut l =
+            Lookups { submerged: R::ZERO, curvature_force: [R::ZERO; 3], noise: [R::ZERO; 3] };
         if kind == FoamKind::Surface as u8 {
             if let Some((n, s)) = node {
                 let z = R::from_f32(input.maps.depth[n]);
@@ -439,13 +457,18 @@ fn lanes<L: Lane>(
     let vw = load3::<L>(input.water_vel, i);
     let [is_surface, is_wave, is_spray] = kind_masks::<L>(foam.kind, i);
 
-    // Look-ups per lane (map gathers and the hash), then lanes again.
+    // The screen points and nodes in lanes, the look-ups per lane (map gathers and the
+    // hash), then lanes again.
+    let (sp, front) = project_lanes(k, x);
+    let node = nodes_lanes(k, sp, front);
     let mut sub = [0.0f32; 8];
     let mut fk = [[0.0f32; 8]; 3];
     let mut noise = [[0.0f32; 8]; 3];
     for lane in 0..L::WIDTH {
-        let p = [foam.x[i + lane], foam.y[i + lane], foam.z[i + lane]];
-        let l = k.lookups(input, p, foam.kind[i + lane], foam.id[i + lane]);
+        let kind = foam.kind[i + lane];
+        let at = (k.needs_node(input, kind) && node[lane] != usize::MAX)
+            .then(|| (node[lane], [sp[0].lane(lane), sp[1].lane(lane), sp[2].lane(lane)]));
+        let l = k.lookups_at(input, at, kind, foam.id[i + lane]);
         sub[lane] = l.submerged;
         for a in 0..3 {
             fk[a][lane] = l.curvature_force[a];
@@ -492,21 +515,10 @@ fn lanes<L: Lane>(
     }
     let mut xw: [L; 3] = core::array::from_fn(|a| x[a] + dt * vd[a]);
     let mut corrected = 0;
-    if k.blend > 0.0 {
-        let mut out = [[0.0f32; 8]; 3];
-        for lane in 0..L::WIDTH {
-            let p = [xw[0].lane(lane), xw[1].lane(lane), xw[2].lane(lane)];
-            let (q, moved) = if foam.kind[i + lane] == FoamKind::Wave as u8 {
-                correct(k, input, p)
-            } else {
-                (p, false)
-            };
-            corrected += moved as usize;
-            for (col, v) in out.iter_mut().zip(q) {
-                col[lane] = v;
-            }
-        }
-        xw = core::array::from_fn(|a| L::load(&out[a]));
+    if k.blend > 0.0 && L::bits(is_wave) != 0 {
+        let moved;
+        (xw, moved) = correct_lanes(k, input, xw, is_wave);
+        corrected = L::bits(moved).count_ones() as usize;
     }
 
     // Spray: ballistic.
@@ -547,6 +559,78 @@ fn lanes<L: Lane>(
 
 fn lane_bits<L: Lane>() -> u32 {
     if L::WIDTH == 32 { u32::MAX } else { (1 << L::WIDTH) - 1 }
+}
+
+/// Eq. 1–2 in lanes, the same operations as [`AdvectConsts::project`]: (xp, yp, zp) and the
+/// lanes in front of the camera (w > 0; the others hold garbage).
+#[inline(always)]
+fn project_lanes<L: Lane>(k: &AdvectConsts<f32>, x: [L; 3]) -> ([L; 3], L::Mask) {
+    let s = L::splat;
+    let row = |r: [f32; 4]| s(r[0]) * x[0] + s(r[1]) * x[1] + s(r[2]) * x[2] + s(r[3]);
+    let (xc, yc, zc, w) = (row(k.p[0]), row(k.p[1]), row(k.p[2]), row(k.p[3]));
+    let two_w = s(2.0) * w;
+    let sp = [s(k.screen[0]) * (s(0.5) + xc / two_w), s(k.screen[1]) * (s(0.5) + yc / two_w), zc];
+    (sp, w.gt(s(0.0)))
+}
+
+/// [`AdvectConsts::node`] of each lane's screen point, `usize::MAX` off the grid or for lanes
+/// outside `front`.
+#[inline(always)]
+fn nodes_lanes<L: Lane>(k: &AdvectConsts<f32>, sp: [L; 3], front: L::Mask) -> [usize; 8] {
+    let (h, half) = (L::splat(k.screen[2]), L::splat(0.5));
+    let (ti, tj) = (sp[0] / h + half, sp[1] / h + half);
+    let (nx, ny) = (k.nodes.0 as i64, k.nodes.1 as i64);
+    let bits = L::bits(front);
+    let mut out = [usize::MAX; 8];
+    for (lane, o) in out.iter_mut().enumerate().take(L::WIDTH) {
+        let (i, j) = (ti.lane(lane).floor_i64(), tj.lane(lane).floor_i64());
+        if bits & (1 << lane) != 0 && i >= 0 && j >= 0 && i < nx && j < ny {
+            *o = (j * nx + i) as usize;
+        }
+    }
+    out
+}
+
+/// [`correct`] for the lanes of `wave`, in lanes: the positions (unmoved lanes keep theirs)
+/// and the lanes that moved.
+#[inline(always)]
+fn correct_lanes<L: Lane>(
+    k: &AdvectConsts<f32>,
+    input: &AdvectInput,
+    p: [L; 3],
+    wave: L::Mask,
+) -> ([L; 3], L::Mask) {
+    let s = L::splat;
+    let (sp, front) = project_lanes(k, p);
+    let node = nodes_lanes(k, sp, front);
+    let mut depth = [f32::NAN; 8];
+    for (d, &n) in depth.iter_mut().zip(&node).take(L::WIDTH) {
+        if n != usize::MAX {
+            *d = input.maps.depth[n];
+        }
+    }
+    let z = L::load(&depth);
+    let gap = z - sp[2];
+    let far = gap.gt(s(k.tolerance)) | gap.lt(s(0.0 - k.tolerance));
+    // No node: z = NaN, not finite.
+    let ok = wave & z.finite() & far;
+    let q = unproject_lanes(k, [sp[0], sp[1], sp[2] + s(k.blend) * gap]);
+    let moved = ok & q[0].finite() & q[1].finite() & q[2].finite();
+    (core::array::from_fn(|a| L::select(moved, q[a], p[a])), moved)
+}
+
+/// Eq. 7–8 in lanes, the same operations as [`AdvectConsts::unproject`].
+#[inline(always)]
+fn unproject_lanes<L: Lane>(k: &AdvectConsts<f32>, sp: [L; 3]) -> [L; 3] {
+    let s = L::splat;
+    let two = s(2.0);
+    let nx = s(0.0 - 1.0) + two * sp[0] / s(k.screen[0]);
+    let ny = s(0.0 - 1.0) + two * sp[1] / s(k.screen[1]);
+    let q = &k.q;
+    let den = s(q[3][0]) * nx + s(q[3][1]) * ny + s(q[3][3]);
+    let w = (s(1.0) - s(q[3][2]) * sp[2]) / den;
+    let (a, b) = (nx * w, ny * w);
+    core::array::from_fn(|c| s(q[c][0]) * a + s(q[c][1]) * b + s(q[c][2]) * sp[2] + s(q[c][3]) * w)
 }
 
 /// §9d for one wave-foam position: blend its depth toward the visible surface and

@@ -999,8 +999,10 @@ fn water_grid<'b, R: Runner>(
     }
     let nodes = &*nodes;
     let (omega, count) = (&mut omega[..g.nodes()], &mut count[..g.nodes()]);
-    // C_n: the box filter's first half into the A_n buffer, which A_n overwrites after.
-    by_planes(runner, &g, omega, |out, k| wg::mass_box_xy(&g, nodes, out, k))?;
+    // C_n: the box filter's passes along x, y, z, the middle one in the A_n buffer, which
+    // A_n overwrites after.
+    by_planes(runner, &g, count, |out, k| wg::mass_box_x(&g, nodes, out, k))?;
+    by_planes(runner, &g, omega, |out, k| wg::mass_box_y(&g, count, out, k))?;
     by_planes(runner, &g, count, |out, k| wg::mass_box_z(&g, omega, out, k))?;
     timer.lap(runner, st, Timed::Neighbors);
     let omega = if vorticity {

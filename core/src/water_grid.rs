@@ -40,7 +40,8 @@
 //!   METHOD §8's W; constant and linear fields are reproduced to rounding in the bulk;
 //! - **count** (spray test, §7): the particles a ball of radius h_k around x holds, estimated
 //!   from C_n = Σ m over the 3×3×3 nodes around node n (a box of side 3g = 1.5·h_k, nearly the
-//!   ball's volume; [`mass_box_xy`], [`mass_box_z`]): round(C(x)·(4π/3)·(h_k/g)³/27), C(x)
+//!   ball's volume; [`mass_box_x`], [`mass_box_y`], [`mass_box_z`]):
+//!   round(C(x)·(4π/3)·(h_k/g)³/27), C(x)
 //!   trilinear (33.5 in water of spacing 2r; at a flat free surface the count falls below 6 at
 //!   0.79·h_k above the top layer against 0.73·h_k for the particle sampler);
 //! - **weight** m(x). **Fallback**: m(x) ≤ [`MIN_MASS`], a non-finite x or x outside the grid
@@ -323,7 +324,7 @@ pub struct WaterGridBuffers<'a> {
     pub order: &'a mut [u32],
     /// `[Mx, My, Mz, m]` per node.
     pub nodes: &'a mut [f32],
-    /// A_n = m_n·|ω_n| per node (η); the box filter's first half before that.
+    /// A_n = m_n·|ω_n| per node (η); the box filter's second pass before that.
     pub omega: &'a mut [f32],
     /// C_n, the mass of the 3×3×3 nodes around each node (the count).
     pub count: &'a mut [f32],
@@ -491,10 +492,11 @@ impl WaterBins<'_> {
                 for dz in 0..3 {
                     for dy in 0..3 {
                         let wyz = w[1][dy] * w[2][dz];
-                        let row = g.index(b[0], b[1] + dy, b[2] + dz - first_plane);
-                        for (dx, wx) in w[0].into_iter().enumerate() {
-                            let at = NODE_FLOATS * (row + dx);
-                            add_scaled::<Half>(&mut nodes[at..at + NODE_FLOATS], &v, wx * wyz);
+                        let at = NODE_FLOATS * g.index(b[0], b[1] + dy, b[2] + dz - first_plane);
+                        // The row's three nodes are 12 consecutive floats: one bounds check.
+                        let row = &mut nodes[at..at + 3 * NODE_FLOATS];
+                        for (node, wx) in row.chunks_exact_mut(NODE_FLOATS).zip(w[0]) {
+                            add_scaled::<Half>(node, &v, wx * wyz);
                         }
                     }
                 }
@@ -575,10 +577,10 @@ pub fn node_vorticity(
     Ok(())
 }
 
-/// The first half of C_n (the count's box filter): Σ m over the 3×3 nodes around each node in
-/// its z-plane (nodes off the grid count 0), for the node planes `first_plane..` into `out`
-/// (one per node). Errors when `nodes` is not the whole grid or `out` runs past its last plane.
-pub fn mass_box_xy(
+/// The first pass of C_n (the count's box filter): Σ m over the 3 nodes around each node
+/// along x (nodes off the grid count 0), for the node planes `first_plane..` into `out` (one
+/// per node). Errors when `nodes` is not the whole grid or `out` runs past its last plane.
+pub fn mass_box_x(
     geometry: &WaterGridGeometry,
     nodes: &[f32],
     out: &mut [f32],
@@ -586,27 +588,47 @@ pub fn mass_box_xy(
 ) -> Result<()> {
     let g = geometry;
     check_planes(g, nodes.len() / NODE_FLOATS, nodes.len() % NODE_FLOATS, out.len(), first_plane)?;
+    let nx = g.dims[0] as usize;
+    let m = &nodes[NODE_FLOATS * first_plane * g.plane()..];
+    for (r, row) in out.chunks_mut(nx).enumerate() {
+        let at = |i: usize| m[NODE_FLOATS * (r * nx + i) + 3];
+        // Rows have at least 6 nodes; the ends lack one neighbour.
+        row[0] = at(0) + at(1);
+        for (i, o) in row.iter_mut().enumerate().take(nx - 1).skip(1) {
+            *o = at(i - 1) + at(i) + at(i + 1);
+        }
+        row[nx - 1] = at(nx - 2) + at(nx - 1);
+    }
+    Ok(())
+}
+
+/// The second pass of C_n: Σ over the 3 nodes around each node along y of the
+/// [`mass_box_x`] sums `x_sums` (the whole grid), for the node planes `first_plane..` into
+/// `out`.
+pub fn mass_box_y(
+    geometry: &WaterGridGeometry,
+    x_sums: &[f32],
+    out: &mut [f32],
+    first_plane: usize,
+) -> Result<()> {
+    let g = geometry;
+    check_planes(g, x_sums.len(), 0, out.len(), first_plane)?;
     let [nx, ny] = [g.dims[0] as usize, g.dims[1] as usize];
-    let m = |n: usize| nodes[NODE_FLOATS * n + 3];
     for (k, plane) in out.chunks_mut(nx * ny).enumerate() {
-        let base = (first_plane + k) * nx * ny;
-        for j in 0..ny {
-            let rows = j.saturating_sub(1)..(j + 2).min(ny);
-            for i in 0..nx {
-                let mut sum = 0.0;
-                for jj in rows.clone() {
-                    for ii in i.saturating_sub(1)..(i + 2).min(nx) {
-                        sum += m(base + jj * nx + ii);
-                    }
+        let src = &x_sums[(first_plane + k) * nx * ny..][..nx * ny];
+        for (j, row) in plane.chunks_mut(nx).enumerate() {
+            row.fill(0.0);
+            for jj in j.saturating_sub(1)..(j + 2).min(ny) {
+                for (o, &v) in row.iter_mut().zip(&src[jj * nx..(jj + 1) * nx]) {
+                    *o += v;
                 }
-                plane[j * nx + i] = sum;
             }
         }
     }
     Ok(())
 }
 
-/// The second half of C_n: xy_{k−1} + xy_k + xy_{k+1} of the [`mass_box_xy`] sums `xy` (the
+/// The last pass of C_n: xy_k + xy_{k−1} + xy_{k+1} of the [`mass_box_y`] sums `xy` (the
 /// whole grid) along z, for the node planes `first_plane..` into `out`. In the bulk of water
 /// of spacing g, C = 27; the count at a point is C interpolated times (4π/3)(h_k/g)³/27.
 pub fn mass_box_z(
@@ -672,8 +694,8 @@ pub struct WaterGrid<'a> {
 
 impl<'a> WaterGrid<'a> {
     /// Builds the whole grid on this thread: [`bin`], the even slabs, the odd slabs, C_n
-    /// ([`mass_box_xy`] into the A_n buffer, then [`mass_box_z`]) and A_n when `vorticity`
-    /// (needed for η). Errors as [`bin`] does.
+    /// ([`mass_box_x`] into the C_n buffer, [`mass_box_y`] into the A_n buffer, then
+    /// [`mass_box_z`]) and A_n when `vorticity` (needed for η). Errors as [`bin`] does.
     pub fn build(
         params: &WaterGridParams,
         water: &WaterView,
@@ -701,7 +723,8 @@ impl<'a> WaterGrid<'a> {
             return Err(Error::BufferTooSmall { buffer, needed: g.nodes(), got: short });
         }
         let (a, c) = (&mut omega[..g.nodes()], &mut count[..g.nodes()]);
-        mass_box_xy(&g, nodes, a, 0)?;
+        mass_box_x(&g, nodes, c, 0)?;
+        mass_box_y(&g, c, a, 0)?;
         mass_box_z(&g, a, c, 0)?;
         let omega = match vorticity {
             true => {

@@ -14,7 +14,7 @@ use crate::water_grid::{
 /// The reference grid: the shared [`WaterGridGeometry`] of the valid particles' box, and
 /// `[Mx, My, Mz, m]` per node in `nodes` (≥ 4·nodes entries), scattered in the fast path's
 /// order (even slabs, then odd slabs, each in index order); C_n, the sum of m over the 3×3×3
-/// nodes around each node (in the fast path's order: the 3×3 in-plane sum by rows, then the
+/// nodes around each node (in the fast path's order: along x, then y, then the
 /// three planes) into `count` (≥ nodes entries); then A_n = m_n·|ω_n| into `omega` when given
 /// (≥ nodes entries).
 pub fn water_grid<R: Real>(
@@ -87,7 +87,8 @@ pub fn water_grid<R: Real>(
     Ok((g, stats))
 }
 
-/// C_n = Σ_{planes k−1..=k+1} (Σ_{rows j−1..=j+1} Σ_{i−1..=i+1} m), nodes off the grid 0.
+/// C_n = Σ_{planes k, k−1, k+1} Σ_{rows j−1..=j+1} (Σ_{i−1..=i+1} m), nodes off the grid 0,
+/// summed in that order (the fast path's three passes).
 fn box_sum<R: Real>(g: &WaterGridGeometry, nodes: &[R], count: &mut [R]) -> Result<()> {
     if count.len() < g.nodes() {
         return Err(Error::BufferTooSmall {
@@ -98,12 +99,17 @@ fn box_sum<R: Real>(g: &WaterGridGeometry, nodes: &[R], count: &mut [R]) -> Resu
     }
     let [nx, ny, nz] = g.dims.map(|d| d as usize);
     let near = |c: usize, n: usize| c.saturating_sub(1)..(c + 2).min(n);
+    let x = |i: usize, j: usize, k: usize| {
+        let mut sum = R::ZERO;
+        for ii in near(i, nx) {
+            sum = sum + nodes[NODE_FLOATS * g.index(ii, j, k) + 3];
+        }
+        sum
+    };
     let xy = |i: usize, j: usize, k: usize| {
         let mut sum = R::ZERO;
         for jj in near(j, ny) {
-            for ii in near(i, nx) {
-                sum = sum + nodes[NODE_FLOATS * g.index(ii, jj, k) + 3];
-            }
+            sum = sum + x(i, jj, k);
         }
         sum
     };
