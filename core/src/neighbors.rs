@@ -342,18 +342,7 @@ impl GridGeometry {
             return Self { origin: [0.0; 3], cell: s0, inv_cell: 1.0 / s0, dims: [1; 3] };
         };
         let extent = [0, 1, 2].map(|a| hi[a] as f64 - lo[a] as f64);
-        let count = |s: f64| extent.iter().map(|e| libm::floor(e / s) + 1.0).product::<f64>();
-        let max = params.max_cells as f64;
-        let mut s = s0;
-        let mut tries = 0;
-        while count(s) > max {
-            tries += 1;
-            s *= libm::cbrt(count(s) / max).max(CELL_MARGIN);
-            if tries > 64 {
-                // Cannot happen for finite extents; one cell holds everything.
-                s = extent.iter().fold(s0, |m, &e| m.max(2.0 * e));
-            }
-        }
+        let s = fit_spacing(extent, s0, 1.0, params.max_cells as f64);
         let dims = extent.map(|e| (libm::floor(e / s) + 1.0) as u32);
         Self { origin: lo.map(|v| v as f64), cell: s, inv_cell: 1.0 / s, dims }
     }
@@ -377,6 +366,23 @@ impl GridGeometry {
         let c = |a: usize| self.coord::<R>(a, p[a]).clamp(0, self.dims[a] as i64 - 1) as u32;
         (c(2) * self.dims[1] + c(1)) * self.dims[0] + c(0)
     }
+}
+
+/// The smallest spacing from `s0` up at which a box of `extent` needs at most `max` cells
+/// (`max` ≥ (1 + `extra`)³), counting ⌊e/s⌋ + `extra` per axis: the grids' growth fallback.
+pub(crate) fn fit_spacing(extent: [f64; 3], s0: f64, extra: f64, max: f64) -> f64 {
+    let count = |s: f64| extent.iter().map(|e| libm::floor(e / s) + extra).product::<f64>();
+    let mut s = s0;
+    let mut tries = 0;
+    while count(s) > max {
+        tries += 1;
+        s *= libm::cbrt(count(s) / max).max(CELL_MARGIN);
+        if tries > 64 {
+            // Cannot happen for finite extents; one cell holds everything.
+            s = extent.iter().fold(s0, |m, &e| m.max(2.0 * e));
+        }
+    }
+    s
 }
 
 /// Whether a water particle takes part (see the module docs).

@@ -88,7 +88,9 @@
 
 use crate::error::{Error, Result};
 use crate::lane::{Half, Lane};
-use crate::neighbors::{SampleStats, SamplesMut, WaterSample, bounds_lanes, valid_particle};
+use crate::neighbors::{
+    SampleStats, SamplesMut, WaterSample, bounds_lanes, fit_spacing, valid_particle,
+};
 use crate::params::Params;
 use crate::real::Real;
 use crate::water::WaterView;
@@ -175,18 +177,7 @@ impl WaterGridGeometry {
             return Self { origin: [0.0; 3], spacing: g0, inv_spacing: 1.0 / g0, dims: [6; 3] };
         };
         let extent = [0, 1, 2].map(|a| hi[a] as f64 - lo[a] as f64);
-        let count = |g: f64| extent.iter().map(|e| libm::floor(e / g) + 6.0).product::<f64>();
-        let max = params.max_nodes as f64;
-        let mut g = g0;
-        let mut tries = 0;
-        while count(g) > max {
-            tries += 1;
-            g *= libm::cbrt(count(g) / max).max(1.0 + 1.0 / 1024.0);
-            if tries > 64 {
-                // Cannot happen for finite extents; one cell holds everything.
-                g = extent.iter().fold(g0, |m, &e| m.max(2.0 * e));
-            }
-        }
+        let g = fit_spacing(extent, g0, 6.0, params.max_nodes as f64);
         let dims = extent.map(|e| (libm::floor(e / g) + 6.0) as u32);
         let origin = [0, 1, 2].map(|a| lo[a] as f64 - 2.0 * g);
         Self { origin, spacing: g, inv_spacing: 1.0 / g, dims }

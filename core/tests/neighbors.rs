@@ -6,7 +6,7 @@
 
 mod common;
 
-use common::{EDGE_F32, Scene, config};
+use common::{EDGE_F32, Scene, columns, config, interior_points, lattice, scene};
 use froth_core::neighbors::{
     AngularMut, CELL_MARGIN, GridLayout, GridStats, NeighborBuffers, NeighborGrid, NeighborParams,
     PAD, SampleStats, SamplesMut, WaterSample, valid_particle,
@@ -17,14 +17,6 @@ use proptest::prelude::*;
 
 // ---------------------------------------------------------------------------------------------
 // Helpers
-
-fn scene(particles: &[([f32; 3], [f32; 3])]) -> Scene {
-    let mut s = Scene::default();
-    for &(p, v) in particles {
-        s.push(p, v, [0.0; 3], 0.0);
-    }
-    s
-}
 
 /// Grid buffers copied out after a fast build.
 #[derive(Debug)]
@@ -85,11 +77,6 @@ impl Samples {
             centre_offset: at(&self.offset),
         }
     }
-}
-
-/// The x, y, z columns of `points`.
-fn columns(points: &[[f32; 3]]) -> [Vec<f32>; 3] {
-    core::array::from_fn(|a| points.iter().map(|p| p[a]).collect())
 }
 
 /// The parameters, water and resolved query points of a proptest case on a grid of at most
@@ -555,32 +542,6 @@ proptest! {
 
 // ---------------------------------------------------------------------------------------------
 // Fields in a lattice
-
-/// A cubic lattice of spacing 2r with `n` particles per side from the origin, velocity `v(x)`.
-fn lattice(r: f32, n: usize, v: impl Fn([f64; 3]) -> [f64; 3]) -> Scene {
-    let mut ps = Vec::new();
-    for k in 0..n {
-        for j in 0..n {
-            for i in 0..n {
-                let p = [i, j, k].map(|c| c as f32 * 2.0 * r);
-                ps.push((p, v(f64s(p)).map(|c| c as f32)));
-            }
-        }
-    }
-    scene(&ps)
-}
-
-/// `m` deterministic points in the cube [lo, hi]³ (a fixed low-discrepancy sequence).
-fn interior_points(m: usize, lo: f32, hi: f32) -> Vec<[f32; 3]> {
-    let frac = |x: f64| x - x.floor();
-    (0..m)
-        .map(|k| {
-            let k = k as f64 + 0.5;
-            [0.618_033_988_7, 0.754_877_666_2, 0.569_840_290_9]
-                .map(|a| lo + (hi - lo) * frac(k * a) as f32)
-        })
-        .collect()
-}
 
 /// Grids of 41³ and 171³ cells need two and three radix passes (11 bits each); the order is
 /// still the stable sort by cell.

@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{EDGE_F32, Scene, config};
+use common::{EDGE_F32, Scene, columns, config, interior_points, lattice, scene};
 use froth_core::neighbors::{
     GridLayout, NeighborBuffers, NeighborGrid, NeighborParams, SampleStats, SamplesMut, WaterSample,
 };
@@ -19,14 +19,6 @@ use proptest::prelude::*;
 
 // ---------------------------------------------------------------------------------------------
 // Helpers
-
-fn scene(particles: &[([f32; 3], [f32; 3])]) -> Scene {
-    let mut s = Scene::default();
-    for &(p, v) in particles {
-        s.push(p, v, [0.0; 3], 0.0);
-    }
-    s
-}
 
 fn params_for(r: f32, max_nodes: usize) -> WaterGridParams {
     WaterGridParams::from_params(&Params::for_radius(r), max_nodes)
@@ -68,11 +60,18 @@ struct Samples {
     stats: SampleStats,
 }
 
-fn columns(points: &[[f32; 3]]) -> [Vec<f32>; 3] {
-    core::array::from_fn(|a| points.iter().map(|p| p[a]).collect())
+fn sample_with(grid: &WaterGrid, points: &[[f32; 3]], vort: bool, eta: bool) -> Samples {
+    collect(points, vort, eta, |p, out| grid.sample(p, out).expect("matching columns"))
 }
 
-fn sample_with(grid: &WaterGrid, points: &[[f32; 3]], vort: bool, eta: bool) -> Samples {
+/// Runs a sampler over `points` into fresh columns (ω and η only when asked; unwritten
+/// entries start as NaN) and collects the samples.
+fn collect(
+    points: &[[f32; 3]],
+    vort: bool,
+    eta: bool,
+    sample: impl FnOnce([&[f32]; 3], &mut SamplesMut) -> SampleStats,
+) -> Samples {
     let n = points.len();
     let [px, py, pz] = columns(points);
     let z = || vec![f32::NAN; n];
@@ -89,7 +88,7 @@ fn sample_with(grid: &WaterGrid, points: &[[f32; 3]], vort: bool, eta: bool) -> 
         eta: eta.then_some([ex, ey, ez]),
         angular: None,
     };
-    let stats = grid.sample([&px, &py, &pz], &mut out).expect("matching columns");
+    let stats = sample([&px, &py, &pz], &mut out);
     let at = |c: &[Vec<f32>; 3], i: usize| [c[0][i], c[1][i], c[2][i]];
     let out = (0..n)
         .map(|i| WaterSample {
@@ -393,32 +392,6 @@ fn a_box_larger_than_the_node_budget_grows_the_spacing() {
 // ---------------------------------------------------------------------------------------------
 // Accuracy on lattice fields, and against the particle sampler
 
-/// A cubic lattice of spacing 2r with `n` particles per side from the origin, velocity `v(x)`.
-fn lattice(r: f32, n: usize, v: impl Fn([f64; 3]) -> [f64; 3]) -> Scene {
-    let mut ps = Vec::new();
-    for k in 0..n {
-        for j in 0..n {
-            for i in 0..n {
-                let p = [i, j, k].map(|c| c as f32 * 2.0 * r);
-                ps.push((p, v(f64s(p)).map(|c| c as f32)));
-            }
-        }
-    }
-    scene(&ps)
-}
-
-/// `m` deterministic points in the cube [lo, hi]³ (a fixed low-discrepancy sequence).
-fn interior_points(m: usize, lo: f32, hi: f32) -> Vec<[f32; 3]> {
-    let frac = |x: f64| x - x.floor();
-    (0..m)
-        .map(|k| {
-            let k = k as f64 + 0.5;
-            [0.618_033_988_7, 0.754_877_666_2, 0.569_840_290_9]
-                .map(|a| lo + (hi - lo) * frac(k * a) as f32)
-        })
-        .collect()
-}
-
 /// The particle sampler's samples (velocity, count, ω, η) at `points`.
 fn particle_samples(r: f32, water: &Scene, points: &[[f32; 3]]) -> Vec<WaterSample> {
     let params = NeighborParams::for_radius(r);
@@ -430,34 +403,7 @@ fn particle_samples(r: f32, water: &Scene, points: &[[f32; 3]]) -> Vec<WaterSamp
     let m = grid.len();
     grid.water_vorticity(0, &mut omega[..m], None).unwrap();
     let grid = grid.with_water_vorticity(&omega).unwrap();
-    let n = points.len();
-    let [px, py, pz] = columns(points);
-    let z = || vec![0f32; n];
-    let (mut vel, mut count, mut weight) = ([z(), z(), z()], vec![0u32; n], z());
-    let (mut w, mut e) = ([z(), z(), z()], [z(), z(), z()]);
-    let [vx, vy, vz] = &mut vel;
-    let [wx, wy, wz] = &mut w;
-    let [ex, ey, ez] = &mut e;
-    let mut out = SamplesMut {
-        vel: [vx, vy, vz],
-        count: &mut count,
-        weight: &mut weight,
-        vorticity: Some([wx, wy, wz]),
-        eta: Some([ex, ey, ez]),
-        angular: None,
-    };
-    grid.sample([&px, &py, &pz], &mut out).unwrap();
-    let at = |c: &[Vec<f32>; 3], i: usize| [c[0][i], c[1][i], c[2][i]];
-    (0..n)
-        .map(|i| WaterSample {
-            vel: at(&vel, i),
-            count: count[i],
-            weight: weight[i],
-            vorticity: at(&w, i),
-            eta: at(&e, i),
-            ..WaterSample::default()
-        })
-        .collect()
+    collect(points, true, true, |p, out| grid.sample(p, out).unwrap()).out
 }
 
 #[test]

@@ -27,16 +27,7 @@ pub fn neighbor_grid<R: Real>(
     let n = water.len();
     let pos = |i: usize| [water.x[i], water.y[i], water.z[i]];
     let valid = |i: usize| valid_particle(pos(i), [water.vx[i], water.vy[i], water.vz[i]]);
-    let mut bounds: Option<([f32; 3], [f32; 3])> = None;
-    for i in (0..n).filter(|&i| valid(i)) {
-        let p = pos(i);
-        let (lo, hi) = bounds.get_or_insert((p, p));
-        for a in 0..3 {
-            lo[a] = lo[a].min(p[a]);
-            hi[a] = hi[a].max(p[a]);
-        }
-    }
-    let g = GridGeometry::for_bounds(params, bounds);
+    let g = GridGeometry::for_bounds(params, valid_bounds(water));
     let cells = g.cells();
     cell_start[..=cells].fill(0);
     let mut invalid = 0;
@@ -72,6 +63,23 @@ pub fn neighbor_grid<R: Real>(
         sum_sq_per_cell,
     };
     Ok((g, stats))
+}
+
+/// The box of the valid particles of `water` (`None` without one), by a plain scan.
+pub(crate) fn valid_bounds(water: &WaterView) -> Option<([f32; 3], [f32; 3])> {
+    let mut bounds: Option<([f32; 3], [f32; 3])> = None;
+    for i in 0..water.len() {
+        let p = [water.x[i], water.y[i], water.z[i]];
+        if !valid_particle(p, [water.vx[i], water.vy[i], water.vz[i]]) {
+            continue;
+        }
+        let (lo, hi) = bounds.get_or_insert((p, p));
+        for a in 0..3 {
+            lo[a] = lo[a].min(p[a]);
+            hi[a] = hi[a].max(p[a]);
+        }
+    }
+    bounds
 }
 
 /// What [`sample_water`] computes at one point, in precision `R` (see [`crate::neighbors::WaterSample`]).

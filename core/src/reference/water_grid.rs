@@ -5,6 +5,7 @@
 use crate::error::{Error, Result};
 use crate::neighbors::valid_particle;
 use crate::real::Real;
+use crate::reference::neighbors::valid_bounds;
 use crate::water::WaterView;
 use crate::water_grid::{
     MIN_MASS, NODE_FLOATS, SLAB_PLANES, WaterGridGeometry, WaterGridParams, WaterGridStats,
@@ -29,16 +30,7 @@ pub fn water_grid<R: Real>(
     let n = water.len();
     let pos = |i: usize| [water.x[i], water.y[i], water.z[i]];
     let valid = |i: usize| valid_particle(pos(i), [water.vx[i], water.vy[i], water.vz[i]]);
-    let mut bounds: Option<([f32; 3], [f32; 3])> = None;
-    for i in (0..n).filter(|&i| valid(i)) {
-        let p = pos(i);
-        let (lo, hi) = bounds.get_or_insert((p, p));
-        for a in 0..3 {
-            lo[a] = lo[a].min(p[a]);
-            hi[a] = hi[a].max(p[a]);
-        }
-    }
-    let g = WaterGridGeometry::for_bounds(params, bounds);
+    let g = WaterGridGeometry::for_bounds(params, valid_bounds(water));
     let total = g.nodes();
     if nodes.len() < NODE_FLOATS * total {
         return Err(Error::BufferTooSmall {

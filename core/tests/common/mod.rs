@@ -876,3 +876,46 @@ pub fn dambreak_camera(width: u32, height: u32, spacing: f32) -> froth_core::Cam
     )
     .expect("the dam-break camera is valid")
 }
+
+// ---------------------------------------------------------------------------------------------
+// Water on a lattice, query points (the samplers' tests).
+
+/// A scene of particles at rest acceleration (velocity `v`, previous velocity 0).
+pub fn scene(particles: &[([f32; 3], [f32; 3])]) -> Scene {
+    let mut s = Scene::default();
+    for &(p, v) in particles {
+        s.push(p, v, [0.0; 3], 0.0);
+    }
+    s
+}
+
+/// The x, y, z columns of `points`.
+pub fn columns(points: &[[f32; 3]]) -> [Vec<f32>; 3] {
+    core::array::from_fn(|a| points.iter().map(|p| p[a]).collect())
+}
+
+/// A cubic lattice of spacing 2r with `n` particles per side from the origin, velocity `v(x)`.
+pub fn lattice(r: f32, n: usize, v: impl Fn([f64; 3]) -> [f64; 3]) -> Scene {
+    let mut ps = Vec::new();
+    for k in 0..n {
+        for j in 0..n {
+            for i in 0..n {
+                let p = [i, j, k].map(|c| c as f32 * 2.0 * r);
+                ps.push((p, v(p.map(f64::from)).map(|c| c as f32)));
+            }
+        }
+    }
+    scene(&ps)
+}
+
+/// `m` deterministic points in the cube [lo, hi]³ (a fixed low-discrepancy sequence).
+pub fn interior_points(m: usize, lo: f32, hi: f32) -> Vec<[f32; 3]> {
+    let frac = |x: f64| x - x.floor();
+    (0..m)
+        .map(|k| {
+            let k = k as f64 + 0.5;
+            [0.618_033_988_7, 0.754_877_666_2, 0.569_840_290_9]
+                .map(|a| lo + (hi - lo) * frac(k * a) as f32)
+        })
+        .collect()
+}
