@@ -485,7 +485,7 @@ pub fn density(
     let k = DensityConsts::<f32>::new(camera, params, frame, dt)?;
     let mut cols = bufs.cols.prefix(n);
     let mut stats = project_range(&k, maps, &pool.view(), &mut cols);
-    splat_rows(&k, &cols.view(), 0, bufs.rho);
+    splat_rows(&k, &cols.view(), 0, bufs.rho, 0..n);
     if let DensityRemoval::KeepLongest { per_node } = k.removal {
         let v = pool.view();
         keep_longest(per_node, v.life, v.id, cols.state, bufs.cell_start, bufs.order);
@@ -568,10 +568,18 @@ pub(crate) fn count_state(st: u32, stats: &mut DensityStats) {
 }
 
 /// Phase 2: ρ over node rows `row0 .. row0 + rho.len()/nx` (`rho` holds exactly those rows),
-/// from every counted particle of `cols` in index order. Per particle, the rows of its
-/// footprint that the kernel reaches, each in lanes of consecutive nodes (2.3× fewer
-/// instructions than a scalar loop over the footprint at r_s = 2h).
-pub fn splat_rows(k: &DensityConsts<f32>, cols: &DensityColumns, row0: usize, rho: &mut [f32]) {
+/// from the counted particles of `cols` among `particles` (indices in increasing order; every
+/// counted particle whose kernel reaches these rows must be among them, e.g. `0..n`, or the
+/// lists of [`bin_bands`]). Per particle, the rows of its footprint that the kernel reaches,
+/// each in lanes of consecutive nodes (2.3× fewer instructions than a scalar loop over the
+/// footprint at r_s = 2h).
+pub fn splat_rows(
+    k: &DensityConsts<f32>,
+    cols: &DensityColumns,
+    row0: usize,
+    rho: &mut [f32],
+    particles: impl Iterator<Item = usize>,
+) {
     let nx = k.geom.nodes.0;
     let rows = rho.len() / nx;
     rho.fill(0.0);
@@ -579,8 +587,8 @@ pub fn splat_rows(k: &DensityConsts<f32>, cols: &DensityColumns, row0: usize, rh
         return;
     }
     let h = k.span.spacing;
-    for (f, &st) in cols.state.iter().enumerate() {
-        if !is_counted(st) {
+    for f in particles {
+        if !is_counted(cols.state[f]) {
             continue;
         }
         let (xp, yp) = (cols.xp[f], cols.yp[f]);
@@ -608,6 +616,90 @@ pub fn splat_rows(k: &DensityConsts<f32>, cols: &DensityColumns, row0: usize, rh
             }
         }
     }
+}
+
+/// The fewest node rows a band of [`bin_bands`] may have: more than any kernel footprint
+/// spans ([`crate::SplatConsts::node_span`] of r_s, ≤ 2r_s/h + 5 rows) from the row
+/// [`bin_bands`] files it under (up to 3 rows early), so a particle reaches at most the band
+/// after its own.
+pub fn band_rows_min(k: &DensityConsts<f32>) -> usize {
+    libm::ceilf(2.0 * k.radius / k.span.spacing) as usize + 8
+}
+
+/// Phase 2's binning for banded splats: the counted particles of `cols` by the band
+/// (`band_rows` ≥ [`band_rows_min`] node rows each) of the first row their kernel can reach,
+/// taken one or two rows early (⌊(yp − r_s)/h⌋ − 2 by a multiply, which cannot land after
+/// [`crate::SplatConsts::node_span`]'s first row), in index order (a stable counting sort
+/// into `order`, ≥ the particle count); band b's are
+/// `order[band_start[b]..band_start[b + 1]]`. A band's splat reads its own list and the
+/// previous band's ([`splat_rows`]), instead of every particle. Returns the number of bands,
+/// ⌈rows/band_rows⌉; errors when `band_start` has fewer than that plus one entries or `order`
+/// fewer than the particles.
+pub fn bin_bands(
+    k: &DensityConsts<f32>,
+    cols: &DensityColumns,
+    band_rows: usize,
+    band_start: &mut [u32],
+    order: &mut [u32],
+) -> Result<usize> {
+    let ny = k.geom.nodes.1;
+    let bands = ny.div_ceil(band_rows.max(1));
+    let small = |buffer, needed, got| Err(Error::BufferTooSmall { buffer, needed, got });
+    if band_start.len() <= bands {
+        return small("band_start", bands + 1, band_start.len());
+    }
+    if order.len() < cols.state.len() {
+        return small("order", cols.state.len(), order.len());
+    }
+    let band_start = &mut band_start[..bands + 1];
+    band_start.fill(0);
+    let inv_h = 1.0 / k.span.spacing;
+    let band_of = |f: usize| {
+        // Saturating casts: NaN → 0, ±∞ → the ends.
+        let j0 = (((cols.yp[f] - k.radius) * inv_h) as i64 - 3).clamp(0, ny as i64 - 1);
+        (j0 as usize / band_rows).min(bands - 1)
+    };
+    let counted = |f: usize| is_counted(cols.state[f]);
+    for f in (0..cols.state.len()).filter(|&f| counted(f)) {
+        band_start[band_of(f) + 1] += 1;
+    }
+    for b in 0..bands {
+        band_start[b + 1] += band_start[b];
+    }
+    // band_start[b] is the next free entry of band b until the shift below.
+    for f in (0..cols.state.len()).filter(|&f| counted(f)) {
+        let b = band_of(f);
+        order[band_start[b] as usize] = f as u32;
+        band_start[b] += 1;
+    }
+    for b in (1..=bands).rev() {
+        band_start[b] = band_start[b - 1];
+    }
+    band_start[0] = 0;
+    Ok(bands)
+}
+
+/// The union of two increasing index lists, in increasing order.
+pub fn merged<'a>(a: &'a [u32], b: &'a [u32]) -> impl Iterator<Item = usize> + 'a {
+    let (mut i, mut j) = (0, 0);
+    core::iter::from_fn(move || {
+        let next = match (a.get(i), b.get(j)) {
+            (Some(&x), Some(&y)) if x <= y => {
+                i += 1;
+                x
+            }
+            (_, Some(&y)) => {
+                j += 1;
+                y
+            }
+            (Some(&x), None) => {
+                i += 1;
+                x
+            }
+            (None, None) => return None,
+        };
+        Some(next as usize)
+    })
 }
 
 /// Adds K of the nodes `i .. i + WIDTH` of one row to `line`: [`DensityConsts::kernel`] in

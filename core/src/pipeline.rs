@@ -540,26 +540,27 @@ impl Pipeline {
             )?
         };
         {
+            // Bands of whole node rows, each splatting the particles binned to it and to the
+            // band before (`order` is free until KeepLongest below).
             let nx = maps.grid.nx;
             let rows = maps.grid.ny;
-            let bands = runner.chunks().clamp(1, MAX_CHUNKS).min(rows);
-            let per = rows.div_ceil(bands);
-            let band_chunks = Chunks { per: per * nx, used: rows.div_ceil(per) };
-            let mut rho = band_chunks.split(&mut *bufs.rho).into_iter();
+            let want = runner.chunks().clamp(1, MAX_CHUNKS);
+            let per = rows.div_ceil(want).max(d::band_rows_min(&k));
             let view = cols.view();
-            let mut row0 = 0;
-            let mut jobs: [Job<(usize, &mut [f32]), ()>; MAX_CHUNKS] = core::array::from_fn(|_| {
-                let band = take(&mut rho);
-                let r = row0;
-                row0 += per;
-                Job::new((r, band))
-            });
-            let k = &k;
+            let mut band_start = [0u32; MAX_CHUNKS + 1];
+            let bands = d::bin_bands(&k, &view, per, &mut band_start, bufs.order)?;
+            let band_chunks = Chunks { per: per * nx, used: bands };
+            let mut rho = band_chunks.split(&mut *bufs.rho).into_iter();
+            let mut jobs: [Job<(usize, &mut [f32]), ()>; MAX_CHUNKS] =
+                core::array::from_fn(|b| Job::new((b, take(&mut rho))));
+            let (k, order, band_start) = (&k, &*bufs.order, &band_start);
+            let list = |b: usize| &order[band_start[b] as usize..band_start[b + 1] as usize];
             run_jobs(
                 runner,
-                &mut jobs[..band_chunks.used],
-                |(r, band)| {
-                    d::splat_rows(k, &view, *r, band);
+                &mut jobs[..bands],
+                |(b, band)| {
+                    let previous = if *b > 0 { list(*b - 1) } else { &[] };
+                    d::splat_rows(k, &view, *b * per, band, d::merged(previous, list(*b)));
                     Ok(())
                 },
                 |_, _| (),

@@ -8,7 +8,7 @@ mod common;
 use common::*;
 use froth_core::density::{
     DENSITY_F32_COLUMNS, DENSITY_U32_COLUMNS, DensityBuffers, DensityConsts, DensityStats,
-    STATE_HIDDEN, density, is_counted, project_range, splat_rows,
+    STATE_HIDDEN, band_rows_min, bin_bands, density, is_counted, merged, project_range, splat_rows,
 };
 use froth_core::{
     Camera, DensityRemoval, Error, FoamColumns, FoamKind, FoamParticle, FoamPool, Maps, Params,
@@ -304,16 +304,29 @@ proptest! {
         prop_assert_eq!(s0.merge(s1).visible + s0.hidden + s1.hidden + s0.outside + s1.outside, f.len);
         let cols = bufs.cols.view();
         let mut whole = vec![f32::NAN; g.nodes()];
-        splat_rows(&k, &cols, 0, &mut whole);
+        splat_rows(&k, &cols, 0, &mut whole, 0..cols.state.len());
         let mut rows: Vec<usize> = cuts.iter().map(|c| c % (g.ny + 1)).collect();
         rows.push(0);
         rows.push(g.ny);
         rows.sort_unstable();
         let mut banded = vec![f32::NAN; g.nodes()];
         for w in rows.windows(2) {
-            splat_rows(&k, &cols, w[0], &mut banded[w[0] * g.nx..w[1] * g.nx]);
+            splat_rows(&k, &cols, w[0], &mut banded[w[0] * g.nx..w[1] * g.nx], 0..cols.state.len());
         }
         prop_assert_eq!(bits(&whole), bits(&banded));
+        // Bands of at least band_rows_min rows fed their own and the previous band's bins.
+        let per = band_rows_min(&k) + cuts.len() % 3;
+        let (mut band_start, mut order) = (vec![0u32; g.ny + 1], vec![0u32; cols.state.len()]);
+        let bands = bin_bands(&k, &cols, per, &mut band_start, &mut order).unwrap();
+        prop_assert!(bin_bands(&k, &cols, per, &mut band_start[..bands], &mut order).is_err());
+        let mut binned = vec![f32::NAN; g.nodes()];
+        for b in 0..bands {
+            let list = |b: usize| &order[band_start[b] as usize..band_start[b + 1] as usize];
+            let prev = if b > 0 { list(b - 1) } else { &[] };
+            let hi = ((b + 1) * per).min(g.ny);
+            splat_rows(&k, &cols, b * per, &mut binned[b * per * g.nx..hi * g.nx], merged(prev, list(b)));
+        }
+        prop_assert_eq!(bits(&whole), bits(&binned));
         // A counted particle well inside r_s of its nearest node puts density there.
         let r_s = params.density_radius as f64 * g.spacing as f64;
         for (f, &st) in cols.state.iter().enumerate().filter(|(_, s)| is_counted(**s)) {
