@@ -144,8 +144,11 @@ pub struct AdvectConsts<R> {
     pub blend: R,
     /// ε_z.
     pub tolerance: R,
-    /// Rows of the linear part of the view matrix's transpose: view-space normal → world.
-    pub normal_to_world: [[R; 3]; 3],
+    /// Columns j of the linear part of the view matrix's transpose (view-space normal →
+    /// world), entry k the world component k; entry 3 is 0, so vectorised code that reads
+    /// four lanes never meets a stray bit pattern (a denormal there cost a microcode assist
+    /// per frame's particle under x86-64-v3).
+    pub normal_to_world: [[R; 4]; 3],
     /// [`rng::frame_key`] of the diffusion numbers (seed, [`DOMAIN_DIFFUSE`], frame).
     pub diffusion_key: u64,
     /// Whether dt was clamped.
@@ -181,10 +184,10 @@ impl<R: Real> AdvectConsts<R> {
             r
         };
         let view = camera.view();
-        let mut normal_to_world = [[R::ZERO; 3]; 3];
-        for (k, row) in normal_to_world.iter_mut().enumerate() {
-            for (l, v) in row.iter_mut().enumerate() {
-                *v = f(view.col(k)[l]);
+        let mut normal_to_world = [[R::ZERO; 4]; 3];
+        for (j, col) in normal_to_world.iter_mut().enumerate() {
+            for (k, v) in col.iter_mut().take(3).enumerate() {
+                *v = f(view.col(k)[j]);
             }
         }
         let g = camera.grid();
@@ -257,8 +260,9 @@ impl<R: Real> AdvectConsts<R> {
     /// A view-space normal in world space, unit length (zero stays zero).
     #[inline]
     pub fn normal_to_world(&self, n: [R; 3]) -> [R; 3] {
-        let m = &self.normal_to_world;
-        let w: [R; 3] = core::array::from_fn(|k| m[k][0] * n[0] + m[k][1] * n[1] + m[k][2] * n[2]);
+        let c = &self.normal_to_world;
+        let w4: [R; 4] = core::array::from_fn(|k| c[0][k] * n[0] + c[1][k] * n[1] + c[2][k] * n[2]);
+        let w = [w4[0], w4[1], w4[2]];
         let len = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt();
         if len > R::ZERO { w.map(|c| c / len) } else { [R::ZERO; 3] }
     }
