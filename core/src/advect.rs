@@ -595,7 +595,7 @@ fn nodes_lanes<L: Lane>(k: &AdvectConsts<f32>, sp: [L; 3], front: L::Mask) -> [u
     out
 }
 
-/// [`correct`] for the lanes of `wave`, in lanes: the positions (unmoved lanes keep theirs)
+/// §9d (the reference's `correct`) for the lanes of `wave`, in lanes: the positions (unmoved lanes keep theirs)
 /// and the lanes that moved.
 #[inline(always)]
 fn correct_lanes<L: Lane>(
@@ -635,24 +635,4 @@ fn unproject_lanes<L: Lane>(k: &AdvectConsts<f32>, sp: [L; 3]) -> [L; 3] {
     let w = (s(1.0) - s(q[3][2]) * sp[2]) / den;
     let (a, b) = (nx * w, ny * w);
     core::array::from_fn(|c| s(q[c][0]) * a + s(q[c][1]) * b + s(q[c][2]) * sp[2] + s(q[c][3]) * w)
-}
-
-/// §9d for one wave-foam position: blend its depth toward the visible surface and
-/// back-project. Returns the position and whether it moved.
-#[inline]
-pub(crate) fn correct<R: Real>(
-    k: &AdvectConsts<R>,
-    input: &AdvectInput,
-    p: [R; 3],
-) -> ([R; 3], bool) {
-    let Some(sp) = k.project(p) else { return (p, false) };
-    let Some(n) = k.node(sp[0], sp[1]) else { return (p, false) };
-    let z = R::from_f32(input.maps.depth[n]);
-    let gap = z - sp[2];
-    let far = gap > k.tolerance || gap < R::ZERO - k.tolerance;
-    if !(z.is_finite() && far) {
-        return (p, false);
-    }
-    let q = k.unproject([sp[0], sp[1], sp[2] + k.blend * gap]);
-    if q.iter().all(|c| c.is_finite()) { (q, true) } else { (p, false) }
 }

@@ -679,15 +679,15 @@ impl Pipeline {
             }
             WaterSampler::Grid => {
                 let layout = water_grid_layout.ok_or(SAMPLER_MISMATCH)?;
-                let grid = water_grid(
+                let (grid, stats) = build_water_grid(
                     runner,
                     &WaterGridParams::from_params(&params, layout.max_nodes),
                     water,
                     WaterGridBuffers::carve(layout, parts.water_grid_u32, parts.water_grid_f32)?,
                     confinement,
-                    st,
-                    timer,
+                    |r, stage| timer.lap(r, st, stage),
                 )?;
+                st.water_grid = Some(stats);
                 if stages.contains(Stages::SORT_FOAM) {
                     // Measured: no gain for eight node reads per foam particle over a pool in
                     // emission order, ≈ 20 ms cost at 10⁶ foam (benches/RESULTS.md).
@@ -957,21 +957,28 @@ impl Sampler<'_> {
 
 /// The grid sampler's nodes (METHOD §8, [`crate::water_grid`]) through `runner`: the bins on
 /// this thread, the even slabs in parallel (each job first clearing its node planes), then
-/// the odd slabs, then C_n for the count and A_n for η when `vorticity`, in z-plane chunks.
-/// Any split gives the same bits (the module docs of `water_grid`).
-fn water_grid<'b, R: Runner>(
+/// the odd slabs, then C_n for the count and A_n for η when `vorticity`, in z-plane chunks;
+/// `lap(runner, stage)` after the count ([`Timed::Neighbors`]) and after A_n
+/// ([`Timed::Vorticity`]). Any split gives the same bits (the module docs of `water_grid`).
+/// [`WaterGrid::build_with`] is this without the laps.
+pub(crate) fn build_water_grid<'b, R: Runner>(
     runner: &mut R,
     params: &WaterGridParams,
     water: &WaterView,
     bufs: WaterGridBuffers<'b>,
     vorticity: bool,
-    st: &mut FrameStats,
-    timer: &mut Timer,
-) -> Result<WaterGrid<'b>> {
+    mut lap: impl FnMut(&R, Timed),
+) -> Result<(WaterGrid<'b>, wg::WaterGridStats)> {
     let WaterGridBuffers { slab_start, order, nodes, omega, count } = bufs;
     let (bins, stats) = wg::bin(params, water, slab_start, order)?;
-    st.water_grid = Some(stats);
     let g = bins.geometry;
+    let small = |buffer, needed, got| Err(Error::BufferTooSmall { buffer, needed, got });
+    if nodes.len() < wg::NODE_FLOATS * g.nodes() {
+        return small("water grid nodes", wg::NODE_FLOATS * g.nodes(), nodes.len());
+    }
+    if omega.len().min(count.len()) < g.nodes() {
+        return small("water grid omega and count", g.nodes(), omega.len().min(count.len()));
+    }
     let nodes = &mut nodes[..wg::NODE_FLOATS * g.nodes()];
     let slabs = g.slabs();
     let pairs = slabs.div_ceil(2);
@@ -1005,15 +1012,15 @@ fn water_grid<'b, R: Runner>(
     by_planes(runner, &g, count, |out, k| wg::mass_box_x(&g, nodes, out, k))?;
     by_planes(runner, &g, omega, |out, k| wg::mass_box_y(&g, count, out, k))?;
     by_planes(runner, &g, count, |out, k| wg::mass_box_z(&g, omega, out, k))?;
-    timer.lap(runner, st, Timed::Neighbors);
+    lap(runner, Timed::Neighbors);
     let omega = if vorticity {
         by_planes(runner, &g, omega, |out, k| wg::node_vorticity(params, &g, nodes, out, k))?;
-        timer.lap(runner, st, Timed::Vorticity);
+        lap(runner, Timed::Vorticity);
         Some(&*omega)
     } else {
         None
     };
-    Ok(WaterGrid { params: *params, geometry: g, nodes, omega, count })
+    Ok((WaterGrid { params: *params, geometry: g, nodes, omega, count }, stats))
 }
 
 /// Runs `f(planes, first_plane)` over `out` (one value per node of `g`) cut into chunks of

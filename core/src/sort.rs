@@ -2,52 +2,6 @@
 //! ([`crate::neighbors::NeighborGrid::cell_order`]) and the id check of
 //! [`crate::invariants`]: stable, no comparison, no allocation, ⌈bits/11⌉ passes.
 
-use crate::error::{Error, Result};
-
-/// The stable order of the points by `key` (every key < 2^`bits`): checks the buffers (`keys`
-/// and `order` ≥ n, `tmp` ≥ 2n entries, the three point columns of one length n), writes
-/// `key(p)` of every point into `keys` and returns `Ok(false)` when they are already
-/// non-decreasing; otherwise sorts them with `order` = the point indices alongside and returns
-/// `Ok(true)`.
-pub(crate) fn order_points(
-    points: [&[f32]; 3],
-    bits: u32,
-    key: impl Fn([f32; 3]) -> u32,
-    keys: &mut [u32],
-    order: &mut [u32],
-    tmp: &mut [u32],
-) -> Result<bool> {
-    let n = points[0].len();
-    let check = |column, got: usize, expected| match got >= expected {
-        true => Ok(()),
-        false => Err(Error::BufferTooSmall { buffer: column, needed: expected, got }),
-    };
-    if points[1].len() != n || points[2].len() != n {
-        let got = points[1].len().min(points[2].len());
-        return Err(Error::LengthMismatch { column: "points", expected: n, got });
-    }
-    check("cell_order keys", keys.len(), n)?;
-    check("cell_order order", order.len(), n)?;
-    check("cell_order tmp", tmp.len(), 2 * n)?;
-    let mut sorted = true;
-    let mut last = 0;
-    for (i, k) in keys[..n].iter_mut().enumerate() {
-        *k = key([points[0][i], points[1][i], points[2][i]]);
-        sorted &= *k >= last;
-        last = *k;
-    }
-    if sorted {
-        return Ok(false);
-    }
-    let order = &mut order[..n];
-    for (i, o) in order.iter_mut().enumerate() {
-        *o = i as u32;
-    }
-    let (tmp_keys, tmp_order) = tmp[..2 * n].split_at_mut(n);
-    sort_pairs(bits, &mut keys[..n], order, tmp_keys, tmp_order);
-    Ok(true)
-}
-
 /// Digit width: 2¹¹ counters (8 KiB) stay in L1.
 const RADIX_BITS: u32 = 11;
 

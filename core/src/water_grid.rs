@@ -92,6 +92,7 @@ use crate::neighbors::{
     SampleStats, SamplesMut, WaterSample, bounds_lanes, fit_spacing, valid_particle,
 };
 use crate::params::Params;
+use crate::pipeline::{Runner, Serial};
 use crate::real::Real;
 use crate::water::WaterView;
 
@@ -158,13 +159,13 @@ impl WaterGridParams {
 /// Where the nodes are: shared by the fast path and the reference.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct WaterGridGeometry {
-    /// Position of node (0, 0, 0): the water's minimum corner less one spacing.
+    /// Position of node (0, 0, 0): the water's minimum corner less two spacings.
     pub origin: [f64; 3],
     /// Node spacing g ≥ h_k/2.
     pub spacing: f64,
     /// 1/g.
     pub inv_spacing: f64,
-    /// Nodes per axis (≥ 4).
+    /// Nodes per axis (≥ 6).
     pub dims: [u32; 3],
 }
 
@@ -263,6 +264,20 @@ pub fn spline_weights<R: Real>(d: R) -> [R; 3] {
     [half * a * a, R::from_f32(0.75) - d * d, half * b * b]
 }
 
+/// ω = κ_g·(∇×M − ∇m × u) from `d(a, c)`, the derivative along axis a of node component c
+/// (3 = m): the vorticity of the module docs, at a node (central differences) and at a query
+/// point (weight gradients), in the fast path and the reference alike.
+#[inline(always)]
+pub(crate) fn grid_vorticity<R: Real>(kg: R, d: impl Fn(usize, usize) -> R, u: [R; 3]) -> [R; 3] {
+    let curl = [d(1, 2) - d(2, 1), d(2, 0) - d(0, 2), d(0, 1) - d(1, 0)];
+    let gm = [d(0, 3), d(1, 3), d(2, 3)];
+    [
+        kg * (curl[0] - (gm[1] * u[2] - gm[2] * u[1])),
+        kg * (curl[1] - (gm[2] * u[0] - gm[0] * u[2])),
+        kg * (curl[2] - (gm[0] * u[1] - gm[1] * u[0])),
+    ]
+}
+
 /// How many elements the grid sampler's buffers need.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct WaterGridLayout {
@@ -285,7 +300,8 @@ impl WaterGridLayout {
         capacity.saturating_mul(4).clamp(1 << 12, 1 << 24)
     }
 
-    /// `slab_start` entries: enough for any grid of `max_nodes` (≥ 16 nodes per plane).
+    /// `slab_start` entries: enough for any grid of `max_nodes` (planes hold at least 36
+    /// nodes; the bound counts 16).
     pub fn slab_starts(&self) -> usize {
         self.max_nodes / (16 * SLAB_PLANES) + 2
     }
@@ -554,15 +570,9 @@ pub fn node_vorticity(
             let (p, m) = (at(n + step), at(n - step));
             [0, 1, 2, 3].map(|q| (p[q] - m[q]) * half)
         };
-        let (dx, dy, dz) = (d(1), d(nx), d(plane));
+        let grad = [d(1), d(nx), d(plane)];
         let u = [c[0] / c[3], c[1] / c[3], c[2] / c[3]];
-        let curl = [dy[2] - dz[1], dz[0] - dx[2], dx[1] - dy[0]];
-        let gm = [dx[3], dy[3], dz[3]];
-        let w = [
-            kg * (curl[0] - (gm[1] * u[2] - gm[2] * u[1])),
-            kg * (curl[1] - (gm[2] * u[0] - gm[0] * u[2])),
-            kg * (curl[2] - (gm[0] * u[1] - gm[1] * u[0])),
-        ];
+        let w = grid_vorticity(kg, |a, q| grad[a][q], u);
         *a = c[3] * libm::sqrtf(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
     }
     Ok(())
@@ -667,7 +677,7 @@ fn check_planes(
     Ok(())
 }
 
-/// A complete grid: the nodes after every slab was scattered, and A_n once
+/// A complete grid: the nodes after every slab was scattered, C_n, and A_n once
 /// [`node_vorticity`] ran.
 #[derive(Clone, Copy, Debug)]
 pub struct WaterGrid<'a> {
@@ -684,47 +694,29 @@ pub struct WaterGrid<'a> {
 }
 
 impl<'a> WaterGrid<'a> {
-    /// Builds the whole grid on this thread: [`bin`], the even slabs, the odd slabs, C_n
-    /// ([`mass_box_x`] into the C_n buffer, [`mass_box_y`] into the A_n buffer, then
-    /// [`mass_box_z`]) and A_n when `vorticity` (needed for η). Errors as [`bin`] does.
+    /// Builds the whole grid on this thread ([`Self::build_with`] and [`crate::Serial`]).
     pub fn build(
         params: &WaterGridParams,
         water: &WaterView,
         bufs: WaterGridBuffers<'a>,
         vorticity: bool,
     ) -> Result<(Self, WaterGridStats)> {
-        let WaterGridBuffers { slab_start, order, nodes, omega, count } = bufs;
-        let (bins, stats) = bin(params, water, slab_start, order)?;
-        let g = bins.geometry;
-        if nodes.len() < NODE_FLOATS * g.nodes() {
-            return Err(Error::BufferTooSmall {
-                buffer: "water grid nodes",
-                needed: NODE_FLOATS * g.nodes(),
-                got: nodes.len(),
-            });
-        }
-        let nodes = &mut nodes[..NODE_FLOATS * g.nodes()];
-        nodes.fill(0.0);
-        let slabs = g.slabs();
-        bins.scatter(water, (0..slabs).step_by(2), nodes, 0)?;
-        bins.scatter(water, (1..slabs).step_by(2), nodes, 0)?;
-        let short = omega.len().min(count.len());
-        if short < g.nodes() {
-            let buffer = "water grid omega and count";
-            return Err(Error::BufferTooSmall { buffer, needed: g.nodes(), got: short });
-        }
-        let (a, c) = (&mut omega[..g.nodes()], &mut count[..g.nodes()]);
-        mass_box_x(&g, nodes, c, 0)?;
-        mass_box_y(&g, c, a, 0)?;
-        mass_box_z(&g, a, c, 0)?;
-        let omega = match vorticity {
-            true => {
-                node_vorticity(params, &g, nodes, a, 0)?;
-                Some(&*a)
-            }
-            false => None,
-        };
-        Ok((Self { params: *params, geometry: g, nodes, omega, count: c }, stats))
+        Self::build_with(&mut Serial, params, water, bufs, vorticity)
+    }
+
+    /// Builds the whole grid through `runner`, as the pipeline does: [`bin`] on this thread,
+    /// the even slabs, then the odd slabs ([`WaterBins::scatter`]), C_n ([`mass_box_x`] into
+    /// the C_n buffer, [`mass_box_y`] into the A_n buffer, then [`mass_box_z`]) and A_n when
+    /// `vorticity` (needed for η), each in z-plane chunks. The grid is the same bits for any
+    /// runner. Errors as [`bin`] does, and when the node buffers are short for the grid.
+    pub fn build_with<R: Runner>(
+        runner: &mut R,
+        params: &WaterGridParams,
+        water: &WaterView,
+        bufs: WaterGridBuffers<'a>,
+        vorticity: bool,
+    ) -> Result<(Self, WaterGridStats)> {
+        crate::pipeline::build_water_grid(runner, params, water, bufs, vorticity, |_, _| {})
     }
 
     /// The water at each point (METHOD §8, §7, §9a; see the module docs) into `out`; ω when
@@ -870,13 +862,9 @@ impl Finish {
             ..WaterSample::default()
         };
         if VORT || ETA {
+            let grad = [gx, gy, gz];
             let gm = [gx[3], gy[3], gz[3]];
-            let curl = [gy[2] - gz[1], gz[0] - gx[2], gx[1] - gy[0]];
-            let w = [
-                self.kg * (curl[0] - (gm[1] * v[2] - gm[2] * v[1])),
-                self.kg * (curl[1] - (gm[2] * v[0] - gm[0] * v[2])),
-                self.kg * (curl[2] - (gm[0] * v[1] - gm[1] * v[0])),
-            ];
+            let w = grid_vorticity(self.kg, |a, q| grad[a][q], v);
             if VORT {
                 out.vorticity = w;
             }

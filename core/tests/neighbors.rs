@@ -6,7 +6,10 @@
 
 mod common;
 
-use common::{EDGE_F32, Scene, columns, config, interior_points, lattice, scene};
+use common::{
+    OMEGA, Scene, columns, config, interior_points, lattice, linear_field, linear_norm, rigid,
+    sampler_water, scene,
+};
 use froth_core::neighbors::{
     AngularMut, CELL_MARGIN, GridLayout, GridStats, NeighborBuffers, NeighborGrid, NeighborParams,
     PAD, SampleStats, SamplesMut, WaterSample, valid_particle,
@@ -269,30 +272,6 @@ fn radius() -> impl Strategy<Value = f32> {
     prop_oneof![prop::sample::select(&[0.25f32, 0.125, 1.0][..]), 0.01f32..2.0]
 }
 
-/// One coordinate, relative to h_k = 1 (scaled by the test): dyadic eighths (cell borders
-/// and exact h_k distances), uniform, or an edge value.
-fn coord() -> impl Strategy<Value = f32> {
-    prop_oneof![
-        3 => (-16i32..=40).prop_map(|k| k as f32 / 8.0),
-        3 => -2.0f32..5.0,
-        1 => prop::sample::select(EDGE_F32),
-    ]
-}
-
-fn velocity() -> impl Strategy<Value = f32> {
-    prop_oneof![
-        6 => -3.0f32..3.0,
-        1 => prop::sample::select(&[0.0f32, -0.0, 1e-40, 1e19, -1e19, 1e30, f32::NAN, f32::INFINITY][..]),
-    ]
-}
-
-fn water(max: usize) -> impl Strategy<Value = Vec<([f32; 3], [f32; 3])>> {
-    prop::collection::vec(
-        ([coord(), coord(), coord()], [velocity(), velocity(), velocity()]),
-        0..=max,
-    )
-}
-
 /// A query: uniform, a particle's position plus h_k along an axis (exactly h_k away when
 /// dyadic), a particle's position, far away, or non-finite.
 #[derive(Clone, Debug)]
@@ -379,7 +358,7 @@ proptest! {
     #[test]
     fn rows_around_holds_every_neighbour(
         r in radius(),
-        ps in water(40),
+        ps in sampler_water(40),
         qs in queries(40),
         max_cells in prop_oneof![Just(1u32), 2u32..64, Just(1u32 << 21)],
         snap in 0usize..4,
@@ -409,7 +388,7 @@ proptest! {
     #[test]
     fn cell_order_is_the_stable_sort_by_cell(
         r in radius(),
-        ps in water(40),
+        ps in sampler_water(40),
         qs in queries(200),
         max_cells in prop_oneof![Just(1u32), 2u32..64, Just(1u32 << 21)],
     ) {
@@ -441,7 +420,7 @@ proptest! {
     #[test]
     fn grid_matches_references(
         r in radius(),
-        ps in water(40),
+        ps in sampler_water(40),
         max_cells in prop_oneof![Just(1u32), 2u32..64, Just(1u32 << 21)],
         snap in 0usize..4,
     ) {
@@ -512,7 +491,7 @@ proptest! {
     #[test]
     fn sampling_matches_references(
         r in radius(),
-        ps in water(60),
+        ps in sampler_water(60),
         qs in prop_oneof![queries(17), queries(48)],
         max_cells in prop_oneof![3 => Just(1u32 << 21), 1 => 1u32..16],
         snap in 0usize..4,
@@ -625,11 +604,7 @@ fn lattice_error(
 fn linear_field_inside_a_lattice() {
     // v = a + B x: the normalised interpolation gives a + B x̄_w, off by B (x̄_w − x); in a
     // full lattice neighbourhood |x̄_w − x| ≤ 0.06·h_k, so |Δv| ≤ 0.06·‖B‖·h_k (stated).
-    let b = [[0.3, -1.2, 0.5], [2.0, 0.1, -0.7], [-0.4, 0.9, 1.1]];
-    let field = move |x: [f64; 3]| {
-        [0, 1, 2].map(|k| 0.5 * k as f64 - 1.0 + b[k][0] * x[0] + b[k][1] * x[1] + b[k][2] * x[2])
-    };
-    let bnorm = b.iter().flatten().map(|c: &f64| c * c).sum::<f64>().sqrt();
+    let (field, bnorm) = (linear_field, linear_norm());
     let h = 0.2;
     let worst = lattice_error(field, |s, x| {
         let want = field(x);
@@ -637,19 +612,6 @@ fn linear_field_inside_a_lattice() {
     });
     eprintln!("linear field: worst |Δv| = {:.4}·‖B‖·h_k", worst / (bnorm * h));
     assert!(worst <= 0.06 * bnorm * h, "worst {worst:e}");
-}
-
-const OMEGA: [f64; 3] = [0.7, -1.3, 0.4];
-
-fn rigid(x: [f64; 3]) -> [f64; 3] {
-    // Ω × (x − c) about the lattice centre, plus a drift.
-    let c = 0.65;
-    let d = x.map(|v| v - c);
-    [
-        OMEGA[1] * d[2] - OMEGA[2] * d[1] + 0.3,
-        OMEGA[2] * d[0] - OMEGA[0] * d[2],
-        OMEGA[0] * d[1] - OMEGA[1] * d[0] - 0.2,
-    ]
 }
 
 #[test]
@@ -882,7 +844,7 @@ proptest! {
     #[test]
     fn vorticity_gradient_matches_references(
         r in radius(),
-        ps in water(32),
+        ps in sampler_water(32),
         qs in queries(10),
         snap in 0usize..4,
     ) {
@@ -955,7 +917,7 @@ proptest! {
     #[test]
     fn vorticity_near_the_points_gives_the_same_eta(
         r in radius(),
-        ps in water(40),
+        ps in sampler_water(40),
         qs in queries(12),
         max_cells in prop_oneof![Just(1u32), 2u32..64, Just(1u32 << 21)],
         snap in 0usize..4,

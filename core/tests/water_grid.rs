@@ -5,7 +5,10 @@
 
 mod common;
 
-use common::{EDGE_F32, Scene, columns, config, interior_points, lattice, scene};
+use common::{
+    OMEGA, Scene, columns, config, interior_points, lattice, linear_field, linear_norm, rigid,
+    sampler_coord, sampler_water, scene,
+};
 use froth_core::neighbors::{
     GridLayout, NeighborBuffers, NeighborGrid, NeighborParams, SampleStats, SamplesMut, WaterSample,
 };
@@ -14,7 +17,7 @@ use froth_core::water_grid::{
     MIN_MASS, NODE_FLOATS, SLAB_PLANES, WaterGrid, WaterGridBuffers, WaterGridGeometry,
     WaterGridLayout, WaterGridParams, bin,
 };
-use froth_core::{Error, Params};
+use froth_core::{Error, Params, Runner};
 use proptest::prelude::*;
 
 // ---------------------------------------------------------------------------------------------
@@ -195,28 +198,6 @@ fn assert_contract(
     Ok(())
 }
 
-fn coord() -> impl Strategy<Value = f32> {
-    prop_oneof![
-        3 => (-16i32..=40).prop_map(|k| k as f32 / 8.0),
-        3 => -2.0f32..5.0,
-        1 => prop::sample::select(EDGE_F32),
-    ]
-}
-
-fn velocity() -> impl Strategy<Value = f32> {
-    prop_oneof![
-        6 => -3.0f32..3.0,
-        1 => prop::sample::select(&[0.0f32, -0.0, 1e-40, 1e19, -1e19, f32::NAN, f32::INFINITY][..]),
-    ]
-}
-
-fn water(max: usize) -> impl Strategy<Value = Vec<([f32; 3], [f32; 3])>> {
-    prop::collection::vec(
-        ([coord(), coord(), coord()], [velocity(), velocity(), velocity()]),
-        0..=max,
-    )
-}
-
 /// Coordinates relative to h_k = 1 scaled by `h` (edge values kept as they are).
 fn scaled(ps: &[([f32; 3], [f32; 3])], h: f32) -> Vec<([f32; 3], [f32; 3])> {
     ps.iter().map(|&(p, v)| (p.map(|c| if c.abs() < 1e6 { c * h } else { c }), v)).collect()
@@ -225,7 +206,7 @@ fn scaled(ps: &[([f32; 3], [f32; 3])], h: f32) -> Vec<([f32; 3], [f32; 3])> {
 fn query() -> impl Strategy<Value = [f32; 3]> {
     prop_oneof![
         4 => [-2.0f32..5.0, -2.0f32..5.0, -2.0f32..5.0],
-        1 => [coord(), coord(), coord()],
+        1 => [sampler_coord(), sampler_coord(), sampler_coord()],
     ]
 }
 
@@ -240,7 +221,7 @@ proptest! {
     #[test]
     fn fast_path_matches_the_reference(
         r in prop_oneof![Just(0.25f32), 0.01f32..2.0],
-        ps in water(200),
+        ps in sampler_water(200),
         qs in prop::collection::vec(query(), 0..64),
         max_nodes in prop_oneof![Just(216usize), 217usize..2000, Just(1usize << 20)],
     ) {
@@ -273,7 +254,7 @@ proptest! {
     /// pipeline's threads do) gives the nodes of the one-thread build, bit for bit.
     #[test]
     fn scatter_in_pieces_is_bit_identical(
-        ps in water(300),
+        ps in sampler_water(300),
         per in 1usize..4,
     ) {
         let params = params_for(0.25, 1 << 16);
@@ -297,6 +278,28 @@ proptest! {
             }
         }
         prop_assert!(nodes.iter().zip(&f.nodes).all(|(a, b)| a.to_bits() == b.to_bits()));
+        // The pipeline's driver, cut into 3·per chunks run last to first: the same nodes,
+        // C_n and A_n.
+        let (mut u, mut v) = (vec![7u32; layout.u32s()], vec![7.0f32; layout.f32s()]);
+        let bufs = WaterGridBuffers::carve(layout, &mut u, &mut v).unwrap();
+        let mut runner = Reversed(3 * per);
+        let (grid, _) = WaterGrid::build_with(&mut runner, &params, &w.view(), bufs, true).unwrap();
+        let same = |a: &[f32], b: &[f32]| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
+        prop_assert!(same(grid.nodes, &f.nodes) && same(grid.count, &f.count));
+        prop_assert!(same(grid.omega.unwrap(), &f.omega));
+    }
+}
+
+/// Cuts work into `.0` chunks and runs them last to first.
+struct Reversed(usize);
+
+impl Runner for Reversed {
+    fn chunks(&self) -> usize {
+        self.0
+    }
+
+    fn for_each<T: Send, F: Fn(&mut T) + Sync>(&mut self, items: &mut [T], task: F) {
+        items.iter_mut().rev().for_each(task);
     }
 }
 
@@ -428,18 +431,6 @@ fn constant_field_is_reproduced() {
     assert!(s.stats.empty > 0 && s.stats.empty < pts.len(), "{:?}", s.stats);
 }
 
-const OMEGA: [f64; 3] = [0.7, -1.3, 0.4];
-
-fn rigid(x: [f64; 3]) -> [f64; 3] {
-    let c = 0.65;
-    let d = x.map(|v| v - c);
-    [
-        OMEGA[1] * d[2] - OMEGA[2] * d[1] + 0.3,
-        OMEGA[2] * d[0] - OMEGA[0] * d[2],
-        OMEGA[0] * d[1] - OMEGA[1] * d[0] - 0.2,
-    ]
-}
-
 /// Interior points of a 14³ lattice (r = 0.05, h_k = 0.2, at least h_k from its boundary), the
 /// lattice, and both samplers' samples there.
 fn lattice_case(
@@ -462,11 +453,7 @@ fn linear_field_and_rigid_rotation_inside_a_lattice() {
     // 5 % of 2Ω (central differences of the nodes are exact for the linear momentum, up to the
     // lattice's mass ripple); the count within 2 % of the density's (4π/3)·h_k³/(2r)³ = 33.5,
     // where the particle sampler's count of lattice points in the sphere swings by ±15 %.
-    let b = [[0.3, -1.2, 0.5], [2.0, 0.1, -0.7], [-0.4, 0.9, 1.1]];
-    let field = move |x: [f64; 3]| {
-        [0, 1, 2].map(|k| 0.5 * k as f64 - 1.0 + b[k][0] * x[0] + b[k][1] * x[1] + b[k][2] * x[2])
-    };
-    let bnorm = b.iter().flatten().map(|c: &f64| c * c).sum::<f64>().sqrt();
+    let (field, bnorm) = (linear_field, linear_norm());
     let h = 0.2;
     let (pts, grid, sph) = lattice_case(field);
     let err = |s: &WaterSample, x: [f32; 3]| {

@@ -1,4 +1,4 @@
-use crate::advect::{AdvectConsts, AdvectInput, AdvectStats, check, correct};
+use crate::advect::{AdvectConsts, AdvectInput, AdvectStats, check};
 use crate::camera::Camera;
 use crate::error::Result;
 use crate::foam::{FoamColumns, FoamKind};
@@ -100,4 +100,20 @@ pub fn advect<R: Real>(
 
 fn cross<R: Real>(a: [R; 3], b: [R; 3]) -> [R; 3] {
     [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}
+
+/// §9d for one wave-foam position: blend its depth toward the visible surface and
+/// back-project. Returns the position and whether it moved.
+#[inline]
+fn correct<R: Real>(k: &AdvectConsts<R>, input: &AdvectInput, p: [R; 3]) -> ([R; 3], bool) {
+    let Some(sp) = k.project(p) else { return (p, false) };
+    let Some(n) = k.node(sp[0], sp[1]) else { return (p, false) };
+    let z = R::from_f32(input.maps.depth[n]);
+    let gap = z - sp[2];
+    let far = gap > k.tolerance || gap < R::ZERO - k.tolerance;
+    if !(z.is_finite() && far) {
+        return (p, false);
+    }
+    let q = k.unproject([sp[0], sp[1], sp[2] + k.blend * gap]);
+    if q.iter().all(|c| c.is_finite()) { (q, true) } else { (p, false) }
 }

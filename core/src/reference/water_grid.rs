@@ -9,7 +9,7 @@ use crate::reference::neighbors::valid_bounds;
 use crate::water::WaterView;
 use crate::water_grid::{
     MIN_MASS, NODE_FLOATS, SLAB_PLANES, WaterGridGeometry, WaterGridParams, WaterGridStats,
-    spline_weights,
+    grid_vorticity, spline_weights,
 };
 
 /// The reference grid: the shared [`WaterGridGeometry`] of the valid particles' box, and
@@ -150,23 +150,12 @@ fn node_vorticity<R: Real>(
                 let step = [1, nx, nx * ny];
                 let d = |a: usize, c: usize| (val(n + step[a], c) - val(n - step[a], c)) * half;
                 let u = [val(n, 0) / m, val(n, 1) / m, val(n, 2) / m];
-                let w = vorticity(kg, d, u);
+                let w = grid_vorticity(kg, d, u);
                 omega[n] = m * (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt();
             }
         }
     }
     Ok(())
-}
-
-/// κ_g·(∇×M − ∇m × u) from `d(a, c)` = ∂_a of node component c (3 = m).
-fn vorticity<R: Real>(kg: R, d: impl Fn(usize, usize) -> R, u: [R; 3]) -> [R; 3] {
-    let curl = [d(1, 2) - d(2, 1), d(2, 0) - d(0, 2), d(0, 1) - d(1, 0)];
-    let gm = [d(0, 3), d(1, 3), d(2, 3)];
-    [
-        kg * (curl[0] - (gm[1] * u[2] - gm[2] * u[1])),
-        kg * (curl[1] - (gm[2] * u[0] - gm[0] * u[2])),
-        kg * (curl[2] - (gm[0] * u[1] - gm[1] * u[0])),
-    ]
 }
 
 /// What [`sample_water_grid`] computes at one point, in precision `R`.
@@ -247,7 +236,7 @@ pub fn sample_water_grid<R: Real>(
     let count_per_box = R::from_f64(4.0 / 3.0 * core::f64::consts::PI * h * h * h / 27.0);
     let count = (c * count_per_box + R::from_f64(0.5)).floor().to_i64().max(0) as u32;
     let kg = R::from_f64(params.particle_volume as f64 / (gs * gs * gs));
-    let vorticity = vorticity(kg, |a, c| sum[a + 1][c], vel);
+    let vorticity = grid_vorticity(kg, |a, c| sum[a + 1][c], vel);
     let wm =
         (vorticity[0] * vorticity[0] + vorticity[1] * vorticity[1] + vorticity[2] * vorticity[2])
             .sqrt();

@@ -919,3 +919,61 @@ pub fn interior_points(m: usize, lo: f32, hi: f32) -> Vec<[f32; 3]> {
         })
         .collect()
 }
+
+/// B of the linear test field [`linear_field`].
+pub const LINEAR_B: [[f64; 3]; 3] = [[0.3, -1.2, 0.5], [2.0, 0.1, -0.7], [-0.4, 0.9, 1.1]];
+
+/// v = a + B x with a = (−1, −½, 0) and B = [`LINEAR_B`].
+pub fn linear_field(x: [f64; 3]) -> [f64; 3] {
+    let b = LINEAR_B;
+    [0, 1, 2].map(|k| 0.5 * k as f64 - 1.0 + b[k][0] * x[0] + b[k][1] * x[1] + b[k][2] * x[2])
+}
+
+/// ‖B‖ (Frobenius) of [`LINEAR_B`].
+pub fn linear_norm() -> f64 {
+    LINEAR_B.iter().flatten().map(|c| c * c).sum::<f64>().sqrt()
+}
+
+/// Ω of the rigid test rotation [`rigid`].
+pub const OMEGA: [f64; 3] = [0.7, -1.3, 0.4];
+
+/// Ω × (x − c) about the lattice centre c = (0.65, 0.65, 0.65), plus a drift.
+pub fn rigid(x: [f64; 3]) -> [f64; 3] {
+    let c = 0.65;
+    let d = x.map(|v| v - c);
+    [
+        OMEGA[1] * d[2] - OMEGA[2] * d[1] + 0.3,
+        OMEGA[2] * d[0] - OMEGA[0] * d[2],
+        OMEGA[0] * d[1] - OMEGA[1] * d[0] - 0.2,
+    ]
+}
+
+/// One coordinate of the samplers' tests, relative to h_k = 1 (scaled by the test): dyadic eighths (cell borders
+/// and exact h_k distances), uniform, or an edge value.
+pub fn sampler_coord() -> impl Strategy<Value = f32> {
+    prop_oneof![
+        3 => (-16i32..=40).prop_map(|k| k as f32 / 8.0),
+        3 => -2.0f32..5.0,
+        1 => prop::sample::select(EDGE_F32),
+    ]
+}
+
+/// A velocity component: uniform, or an edge value (invalid ones included).
+pub fn sampler_velocity() -> impl Strategy<Value = f32> {
+    prop_oneof![
+        6 => -3.0f32..3.0,
+        1 => prop::sample::select(&[0.0f32, -0.0, 1e-40, 1e19, -1e19, 1e30, f32::NAN, f32::INFINITY][..]),
+    ]
+}
+
+/// Up to `max` water particles of [`sampler_coord`] positions and [`sampler_velocity`]
+/// velocities.
+pub fn sampler_water(max: usize) -> impl Strategy<Value = Vec<([f32; 3], [f32; 3])>> {
+    prop::collection::vec(
+        (
+            [sampler_coord(), sampler_coord(), sampler_coord()],
+            [sampler_velocity(), sampler_velocity(), sampler_velocity()],
+        ),
+        0..=max,
+    )
+}
