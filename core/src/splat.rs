@@ -1,5 +1,6 @@
 //! Splat stage (METHOD §1 eq. 4–5): every projected particle writes the nodes (i, j) with
-//! (ih − xp)² + (jh − yp)² ≤ rp² a hemisphere depth z* = zp − rz·√(1 − q²/rp²); where z* is
+//! (ih − xp)² + (jh − yp)² ≤ rp² a hemisphere depth z* = zp − rz·√(1 − q²/rp²), evaluated as
+//! zp − (rz/rp)·√(rp² − q²) (one divide per particle, not per node); where z* is
 //! in front of the stored depth, the node takes z*, the particle's d (map D) and its water
 //! velocity. Particles are visited in index order and only a strictly nearer z* wins, so ties
 //! go to the lower particle index whatever the thread count.
@@ -488,8 +489,8 @@ fn splat_particle<L: Lane, S: Sink>(
     let nx = k.grid.nx;
     let Footprint { xp, yp, zp, rp, cols: (i_lo, i_hi), rows: (j_lo, j_hi) } = *f;
     let (h, rp2) = (k.spacing, rp * rp);
-    let (lx, lzp, lrz) = (L::splat(xp), L::splat(zp), L::splat(k.radius_z));
-    let (lh, lrp2, one, lhi) = (L::splat(h), L::splat(rp2), L::splat(1.0), L::splat(i_hi as f32));
+    let (lx, lzp, lslope) = (L::splat(xp), L::splat(zp), L::splat(k.radius_z / rp));
+    let (lh, lrp2, lhi) = (L::splat(h), L::splat(rp2), L::splat(i_hi as f32));
     let (mut hits, mut writes) = (0usize, 0usize);
     // Union of the hit columns over the rows of the current tile row.
     let (mut lo, mut hi) = (usize::MAX, 0usize);
@@ -515,7 +516,7 @@ fn splat_particle<L: Lane, S: Sink>(
             let inside = q2.le(lrp2) & idx.ge(L::splat(i as f32)) & idx.le(lhi);
             let inside_bits = L::bits(inside);
             if inside_bits != 0 {
-                let z_new = lzp - lrz * (one - q2 / lrp2).sqrt();
+                let z_new = lzp - lslope * (lrp2 - q2).sqrt();
                 let at = row + s;
                 let z_old = L::load(&maps.depth[at..]);
                 let win = inside & z_new.lt(z_old);

@@ -337,10 +337,10 @@ fn a_workspace_for_another_sampler_is_refused() {
 /// recorded on x86-64; other targets run the test only when asked (`--ignored`), since their
 /// SIMD backends need not sum in the same order.
 const FOAM_AFTER_40_FRAMES: [(WaterSampler, u64); 2] = [
-    (WaterSampler::Grid, 0x2c3c_2bdb_9367_b3f0),
+    (WaterSampler::Grid, 0x5ecf_875a_0374_4874),
     (
         WaterSampler::Particles,
-        if cfg!(feature = "force-scalar") { 0x2b97_a97c_fb0d_3251 } else { 0xc114_5f70_d277_e519 },
+        if cfg!(feature = "force-scalar") { 0xbdae_0b94_e8e0_56f3 } else { 0x4d19_fbcf_bf3d_3421 },
     ),
 ];
 

@@ -48,6 +48,7 @@ pub fn splat<R: Real>(
             continue;
         };
         let rp2 = p.rp * p.rp;
+        let slope = k.radius_z / p.rp;
         let src = p.src as usize;
         for j in j0..=j1 {
             for i in i0..=i1 {
@@ -58,9 +59,9 @@ pub fn splat<R: Real>(
                     continue;
                 }
                 s.node_hits += 1;
-                // Eq. 4: hemisphere profile; eq. 5: keep the front-most.
-                let hij = (R::ONE - q2 / rp2).sqrt();
-                let z = p.zp - k.radius_z * hij;
+                // Eq. 4 as rz·√(1 − q²/rp²) = (rz/rp)·√(rp² − q²): one divide per particle
+                // instead of one per node; eq. 5: keep the front-most.
+                let z = p.zp - slope * (rp2 - q2).sqrt();
                 let n = j * nx + i;
                 if z < maps.depth[n] {
                     s.node_writes += 1;
