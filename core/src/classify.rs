@@ -161,11 +161,11 @@ pub fn speed_percentile(v: [&[f32]; 3], p: f32) -> f32 {
     for (b, &c) in bins.iter().enumerate() {
         if (below + c as u64) as f64 >= rank && c > 0 {
             let frac = ((rank - below as f64) / c as f64).clamp(0.0, 1.0) as f32;
-            return libm::sqrtf((b as f32 + frac) / scale);
+            return crate::real::sqrt_f32((b as f32 + frac) / scale);
         }
         below += c as u64;
     }
-    libm::sqrtf(max)
+    crate::real::sqrt_f32(max)
 }
 
 /// Re-classifies every particle (`kind`, updated in place) with the fast path. `kind` must

@@ -83,7 +83,7 @@ impl Lane for f32 {
     }
     #[inline(always)]
     fn sqrt(self) -> Self {
-        libm::sqrtf(self)
+        crate::real::sqrt_f32(self)
     }
     #[inline(always)]
     fn lt(self, o: Self) -> bool {

@@ -1024,7 +1024,7 @@ pub struct WaterSample {
 #[inline]
 fn magnitude(w: [f32; 3]) -> f64 {
     let w = w.map(|c| c as f64);
-    libm::sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    crate::real::sqrt_f64(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
 }
 
 /// ŵ(q) of the module docs for 0 ≤ q < 1, in any precision (the reference uses it too).
@@ -1265,8 +1265,9 @@ impl Finish {
             }
             if ETA {
                 // η = Σ V (|ω_j| − |ω|) ∇ₓW = −κ (Σ g d |ω_j| − |ω|·Σ g d).
-                let mag =
-                    libm::sqrt(omega[0] * omega[0] + omega[1] * omega[1] + omega[2] * omega[2]);
+                let mag = crate::real::sqrt_f64(
+                    omega[0] * omega[0] + omega[1] * omega[1] + omega[2] * omega[2],
+                );
                 let e = get(E);
                 out.eta = [0, 1, 2].map(|k| (-self.kappa * (e[k] - mag * g[k])) as f32);
             }

@@ -113,12 +113,52 @@ macro_rules! impl_real {
     };
 }
 
-impl_real!(f32, libm::sqrtf, libm::floorf, libm::ceilf);
-impl_real!(f64, libm::sqrt, libm::floor, libm::ceil);
+impl_real!(f32, sqrt_f32, libm::floorf, libm::ceilf);
+impl_real!(f64, sqrt_f64, libm::floor, libm::ceil);
+
+/// Correctly rounded √x (IEEE 754, like `libm::sqrtf`), through a one-lane `wide` vector so
+/// that under AVX it is a VEX-encoded `vsqrtps`. `libm::sqrtf` is an inline-asm legacy-SSE
+/// `sqrtss`, and a legacy-SSE instruction after 256-bit code (whose upper halves the compiler
+/// cannot clean up around inline asm) pays the SSE/AVX transition penalty: in the x86-64-v3
+/// build it made the grid sampler 3.5× slower.
+#[inline(always)]
+pub(crate) fn sqrt_f32(x: f32) -> f32 {
+    wide::f32x4::splat(x).sqrt().as_array()[0]
+}
+
+/// Correctly rounded √x; see [`sqrt_f32`].
+#[inline(always)]
+pub(crate) fn sqrt_f64(x: f64) -> f64 {
+    wide::f64x2::splat(x).sqrt().as_array()[0]
+}
 
 #[cfg(test)]
 mod tests {
-    use super::Real;
+    use super::{Real, sqrt_f32, sqrt_f64};
+
+    /// The vector square roots are libm's, bit for bit: edge values and every 2¹²-th f32 bit
+    /// pattern (both correctly rounded, so any difference is a bug in the lane route).
+    #[test]
+    fn vector_square_roots_equal_libm() {
+        let same32 = |x: f32| {
+            let (a, b) = (sqrt_f32(x), libm::sqrtf(x));
+            assert!(a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()), "√{x:e}");
+        };
+        let same64 = |x: f64| {
+            let (a, b) = (sqrt_f64(x), libm::sqrt(x));
+            assert!(a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()), "√{x:e}");
+        };
+        for x in [0.0f32, -0.0, 1e-45, 1e-40, 1.0, 2.0, 3.0, f32::MAX, f32::INFINITY, -1.0] {
+            same32(x);
+            same64(x as f64);
+            same64(x as f64 * 1e200);
+        }
+        same32(f32::NAN);
+        for bits in (0..=u32::MAX).step_by(1 << 12) {
+            same32(f32::from_bits(bits));
+            same64(f32::from_bits(bits) as f64 * 1.000_000_1);
+        }
+    }
 
     #[test]
     fn fast_floor_and_ceil_match_libm_on_edge_values() {

@@ -93,7 +93,7 @@ use crate::neighbors::{
 };
 use crate::params::Params;
 use crate::pipeline::{Runner, Serial};
-use crate::real::Real;
+use crate::real::{Real, sqrt_f32};
 use crate::water::WaterView;
 
 /// Node planes per slab of the scatter (see the module docs).
@@ -573,7 +573,7 @@ pub fn node_vorticity(
         let grad = [d(1), d(nx), d(plane)];
         let u = [c[0] / c[3], c[1] / c[3], c[2] / c[3]];
         let w = grid_vorticity(kg, |a, q| grad[a][q], u);
-        *a = c[3] * libm::sqrtf(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
+        *a = c[3] * sqrt_f32(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
     }
     Ok(())
 }
@@ -869,7 +869,7 @@ impl Finish {
                 out.vorticity = w;
             }
             if ETA {
-                let wm = libm::sqrtf(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
+                let wm = sqrt_f32(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
                 out.eta = [
                     self.kg * (gx[4] - wm * gm[0]),
                     self.kg * (gy[4] - wm * gm[1]),

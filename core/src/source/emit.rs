@@ -232,7 +232,7 @@ fn count(k: &SourceConsts<f32>, key: u64, t: &Triangles, i: usize) -> u32 {
             let cx = e1[1] * e2[2] - e1[2] * e2[1];
             let cy = e1[2] * e2[0] - e1[0] * e2[2];
             let cz = e1[0] * e2[1] - e1[1] * e2[0];
-            0.5 * libm::sqrtf(cx * cx + cy * cy + cz * cz)
+            0.5 * crate::real::sqrt_f32(cx * cx + cy * cy + cz * cz)
         }
     };
     let e = k.weber_weight * t.control[i] * t.accel[i] * (area / k.reference_area);
