@@ -87,7 +87,7 @@
 //! of the particle sampler's.
 
 use crate::error::{Error, Result};
-use crate::lane::{Half, Lane};
+use crate::lane::{Half, Lane, Wide};
 use crate::neighbors::{
     SampleStats, SamplesMut, WaterSample, bounds_lanes, fit_spacing, valid_particle,
 };
@@ -496,20 +496,38 @@ impl WaterBins<'_> {
                 let v = [water.vx[i], water.vy[i], water.vz[i], 1.0];
                 let (b, d) = g.scatter_base(p);
                 let w = d.map(|d| spline_weights(d as f32));
+                // The first two nodes of a row in lanes of `Wide` (eight floats), the third in
+                // lanes of `Half`: the weights wx·wyz and products are those of one node at a
+                // time, so the sums are too, in every build.
+                let pair_v = [v[0], v[1], v[2], v[3], v[0], v[1], v[2], v[3]];
+                let [w0, w1, w2] = w[0];
+                let pair_w = [w0, w0, w0, w0, w1, w1, w1, w1];
                 for dz in 0..3 {
                     for dy in 0..3 {
                         let wyz = w[1][dy] * w[2][dz];
                         let at = NODE_FLOATS * g.index(b[0], b[1] + dy, b[2] + dz - first_plane);
                         // The row's three nodes are 12 consecutive floats: one bounds check.
                         let row = &mut nodes[at..at + 3 * NODE_FLOATS];
-                        for (node, wx) in row.chunks_exact_mut(NODE_FLOATS).zip(w[0]) {
-                            add_scaled::<Half>(node, &v, wx * wyz);
-                        }
+                        let (pair, last) = row.split_at_mut(2 * NODE_FLOATS);
+                        add_pair::<Wide>(pair, &pair_v, &pair_w, wyz);
+                        add_scaled::<Half>(last, &v, w2 * wyz);
                     }
                 }
             }
         }
         Ok(())
+    }
+}
+
+/// Two nodes `nodes[..8]` += v·(w·s) per float, `L::WIDTH` at a time.
+#[inline(always)]
+fn add_pair<L: Lane>(nodes: &mut [f32], v: &[f32; 8], w: &[f32; 8], s: f32) {
+    let s = L::splat(s);
+    let mut c = 0;
+    while c < 2 * NODE_FLOATS {
+        let wc = L::load(&w[c..]) * s;
+        (L::load(&nodes[c..]) + L::load(&v[c..]) * wc).store(&mut nodes[c..]);
+        c += L::WIDTH;
     }
 }
 
