@@ -286,7 +286,7 @@ mod tests {
 
     /// Runs `corrupt` on a copy of a good frame and returns the first violation.
     fn violation(corrupt: impl FnOnce(&mut Workspace, &mut FrameStats)) -> Violation {
-        let mut block = [0u64; 32 * 1024];
+        let mut block = [0u64; 40 * 1024];
         let (layout, mut st) = frame(&mut block);
         let mut ws = Workspace::resume(layout, bytemuck::cast_slice_mut(&mut block[..])).unwrap();
         assert_eq!(check_frame(&mut ws, &st), Ok(()), "the frame is good before corruption");
@@ -317,7 +317,7 @@ mod tests {
 
     #[test]
     fn ids_may_wrap_around_and_come_in_any_order() {
-        let mut block = [0u64; 32 * 1024];
+        let mut block = [0u64; 40 * 1024];
         let (layout, st) = frame(&mut block);
         let mut ws = Workspace::resume(layout, bytemuck::cast_slice_mut(&mut block[..])).unwrap();
         let c = ws.dynamics_parts().foam.live_mut();

@@ -970,8 +970,38 @@ pub(crate) fn build_water_grid<'b, R: Runner>(
     mut lap: impl FnMut(&R, Timed),
 ) -> Result<(WaterGrid<'b>, wg::WaterGridStats)> {
     let WaterGridBuffers { slab_start, order, nodes, omega, count } = bufs;
-    let (bins, stats) = wg::bin(params, water, slab_start, order)?;
-    let g = bins.geometry;
+    let g = wg::bin_geometry(params, water)?;
+    let n = water.len();
+    // The bins in up to BIN_CHUNKS index ranges at once, each with its own slab table.
+    let chunks = Chunks::new(n, runner.chunks().min(wg::BIN_CHUNKS));
+    let layout = wg::WaterGridLayout::new(n, params.max_nodes);
+    wg::check_bins(&layout, chunks.used, slab_start.len(), order.len())?;
+    let invalid = {
+        let tables = Chunks { per: g.slabs() + 1, used: chunks.used };
+        let mut orders = chunks.split(&mut order[..n]).into_iter();
+        let mut tabs = tables.split(slab_start).into_iter();
+        let mut jobs: [Job<BinJob, usize>; MAX_CHUNKS] = core::array::from_fn(|k| {
+            Job::new(BinJob {
+                start: k * chunks.per,
+                table: take(&mut tabs),
+                order: take(&mut orders),
+            })
+        });
+        run_jobs(
+            runner,
+            &mut jobs[..chunks.used],
+            |j| Ok(wg::bin_chunk(&g, water, j.start, j.table, j.order)),
+            |a, b| a + b,
+        )?
+    };
+    let stats = wg::WaterGridStats::new(params, &g, n, invalid);
+    let bins = wg::WaterBins {
+        params: *params,
+        geometry: g,
+        chunks: chunks.used,
+        slab_start,
+        order: &order[..n],
+    };
     let small = |buffer, needed, got| Err(Error::BufferTooSmall { buffer, needed, got });
     if nodes.len() < wg::NODE_FLOATS * g.nodes() {
         return small("water grid nodes", wg::NODE_FLOATS * g.nodes(), nodes.len());
@@ -1021,6 +1051,13 @@ pub(crate) fn build_water_grid<'b, R: Runner>(
         None
     };
     Ok((WaterGrid { params: *params, geometry: g, nodes, omega, count }, stats))
+}
+
+/// One chunk of the grid sampler's bins: water `start..start + order.len()`.
+struct BinJob<'a> {
+    start: usize,
+    table: &'a mut [u32],
+    order: &'a mut [u32],
 }
 
 /// Runs `f(planes, first_plane)` over `out` (one value per node of `g`) cut into chunks of

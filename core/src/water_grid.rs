@@ -58,15 +58,17 @@
 //! ## Threads
 //!
 //! The particles are binned by the z-plane of their base node into slabs of [`SLAB_PLANES`]
-//! planes ([`bin`], a stable counting sort). Slab s writes planes s·P..=(s+1)·P + 1 only, so the
-//! even slabs can be scattered at once, and then the odd ones ([`WaterBins::scatter`]); every
-//! node receives its contributions in the same order (even slab, then odd slab, each in index
-//! order) whatever the thread count, so the grid is bit-identical for any split.
+//! planes (a stable counting sort, [`bin_chunk`]; the pipeline bins up to [`BIN_CHUNKS`]
+//! index ranges at once, each with its own slab table). Slab s writes planes
+//! s·P..=(s+1)·P + 1 only, so the even slabs can be scattered at once, and then the odd ones
+//! ([`WaterBins::scatter`]); every node receives its contributions in the same order (even
+//! slab, then odd slab, each in index order) whatever the thread count, so the grid is
+//! bit-identical for any split.
 //!
 //! ## Fast path and tolerance contract
 //!
-//! The scatter adds w·[vx, vy, vz, 1] to a node as one half-width lane vector
-//! (`wide::f32x4`); the gather reads each corner node as one such vector and accumulates it
+//! The scatter adds w·[vx, vy, vz, 1] to the first two nodes of each row of three as one
+//! full-width lane vector (`wide::f32x8`) and to the third as a half-width one; the gather reads each corner node as one such vector and accumulates it
 //! with the corner's four weights (value and gradient). Against
 //! [`crate::reference::water_grid`] and [`crate::reference::sample_water_grid`] (plain loops in
 //! R = f32 or f64):
@@ -300,10 +302,15 @@ impl WaterGridLayout {
         capacity.saturating_mul(4).clamp(1 << 12, 1 << 24)
     }
 
-    /// `slab_start` entries: enough for any grid of `max_nodes` (planes hold at least 36
-    /// nodes; the bound counts 16).
-    pub fn slab_starts(&self) -> usize {
+    /// Entries of one chunk's slab table: enough for any grid of `max_nodes` (planes hold at
+    /// least 36 nodes; the bound counts 16).
+    pub fn slab_table(&self) -> usize {
         self.max_nodes / (16 * SLAB_PLANES) + 2
+    }
+
+    /// `slab_start` entries: [`BIN_CHUNKS`] slab tables.
+    pub fn slab_starts(&self) -> usize {
+        BIN_CHUNKS * self.slab_table()
     }
 
     /// `u32` elements: `slab_start` and `order` (one per particle).
@@ -377,82 +384,144 @@ pub struct WaterGridStats {
     pub grown: bool,
 }
 
+/// Most chunks [`bin_chunk`] tables a layout holds: the pipeline bins the water in up to this
+/// many index ranges at once.
+pub const BIN_CHUNKS: usize = 8;
+
 /// The water binned by slab: what the scatter reads.
+///
+/// The particles were binned in `chunks` consecutive index ranges, each on its own: chunk c's
+/// table is `slab_start[c·(S + 1)..(c + 1)·(S + 1)]` (S = `geometry.slabs()`), and its
+/// particles of slab s are `order[t[s]..t[s + 1]]`, by index. Visiting the chunks in order
+/// gives a slab's particles in increasing index whatever the number of chunks, so the nodes
+/// do not depend on it.
 #[derive(Clone, Copy, Debug)]
 pub struct WaterBins<'a> {
     /// The parameters.
     pub params: WaterGridParams,
     /// Where the nodes are.
     pub geometry: WaterGridGeometry,
-    /// The particles of slab s are `order[slab_start[s]..slab_start[s + 1]]`.
+    /// Number of chunk tables in `slab_start`.
+    pub chunks: usize,
+    /// The chunks' slab tables, S + 1 absolute offsets into `order` each.
     pub slab_start: &'a [u32],
-    /// Valid water indices, by slab and, within a slab, by index.
+    /// Valid water indices, chunk by chunk, by slab within a chunk and by index within a slab
+    /// (a chunk's entries past its valid particles are unused).
     pub order: &'a [u32],
 }
 
-/// Bins the valid particles of `water` by slab (stable counting sort): the first step of a
-/// grid. Errors on invalid parameters, mismatched columns or buffers too small for `water`.
+/// Validates `params` and `water` and lays the grid over the water's valid positions: the
+/// first step of [`bin`].
+pub fn bin_geometry(params: &WaterGridParams, water: &WaterView) -> Result<WaterGridGeometry> {
+    params.validate()?;
+    water.check()?;
+    if water.len() >= u32::MAX as usize {
+        let capacity = u32::MAX as usize - 1;
+        return Err(Error::TooManyParticles { count: water.len(), capacity });
+    }
+    Ok(WaterGridGeometry::for_bounds(params, bounds_lanes(water)))
+}
+
+/// Bins the valid particles `start..start + order.len()` of `water` by slab of `geometry`
+/// (stable counting sort) into `order`, with their S + 1 offsets (absolute: `start` plus the
+/// position in `order`) in `table`; returns how many were invalid. `water` must be the
+/// checked view `geometry` was laid over, and `table` must hold S + 1 entries.
+pub fn bin_chunk(
+    geometry: &WaterGridGeometry,
+    water: &WaterView,
+    start: usize,
+    table: &mut [u32],
+    order: &mut [u32],
+) -> usize {
+    let slabs = geometry.slabs();
+    let table = &mut table[..slabs + 1];
+    table.fill(0);
+    let slab_of = |i: usize| {
+        let p = [water.x[i], water.y[i], water.z[i]];
+        let valid = valid_particle(p, [water.vx[i], water.vy[i], water.vz[i]]);
+        valid.then(|| geometry.slab_of(p[2]))
+    };
+    let range = start..start + order.len();
+    let mut invalid = 0;
+    for i in range.clone() {
+        match slab_of(i) {
+            Some(s) => table[s + 1] += 1,
+            None => invalid += 1,
+        }
+    }
+    table[0] = start as u32;
+    for s in 0..slabs {
+        table[s + 1] += table[s];
+    }
+    // table[s] is the next free entry of slab s until the shift below.
+    for i in range {
+        if let Some(s) = slab_of(i) {
+            order[table[s] as usize - start] = i as u32;
+            table[s] += 1;
+        }
+    }
+    for s in (1..=slabs).rev() {
+        table[s] = table[s - 1];
+    }
+    table[0] = start as u32;
+    invalid
+}
+
+/// Bins the valid particles of `water` by slab in one chunk (see [`WaterBins`]): the first
+/// step of a grid. Errors on invalid parameters, mismatched columns or buffers too small for
+/// `water`.
 pub fn bin<'a>(
     params: &WaterGridParams,
     water: &WaterView,
     slab_start: &'a mut [u32],
     order: &'a mut [u32],
 ) -> Result<(WaterBins<'a>, WaterGridStats)> {
-    params.validate()?;
-    water.check()?;
+    let geometry = bin_geometry(params, water)?;
     let n = water.len();
-    if n >= u32::MAX as usize {
-        return Err(Error::TooManyParticles { count: n, capacity: u32::MAX as usize - 1 });
-    }
     let need = WaterGridLayout::new(n, params.max_nodes);
-    let small = |buffer, needed, got| Err(Error::BufferTooSmall { buffer, needed, got });
-    if slab_start.len() < need.slab_starts() {
-        return small("slab_start", need.slab_starts(), slab_start.len());
-    }
-    if order.len() < n {
-        return small("order", n, order.len());
-    }
-    let geometry = WaterGridGeometry::for_bounds(params, bounds_lanes(water));
+    check_bins(&need, 1, slab_start.len(), order.len())?;
     let slabs = geometry.slabs();
-    let slab_start = &mut slab_start[..slabs + 1];
-    slab_start.fill(0);
-    let slab_of = |i: usize| {
-        let p = [water.x[i], water.y[i], water.z[i]];
-        let valid = valid_particle(p, [water.vx[i], water.vy[i], water.vz[i]]);
-        valid.then(|| geometry.slab_of(p[2]))
-    };
-    let mut invalid = 0;
-    for i in 0..n {
-        match slab_of(i) {
-            Some(s) => slab_start[s + 1] += 1,
-            None => invalid += 1,
+    let order = &mut order[..n];
+    let invalid = bin_chunk(&geometry, water, 0, &mut slab_start[..slabs + 1], order);
+    let stats = WaterGridStats::new(params, &geometry, n, invalid);
+    Ok((WaterBins { params: *params, geometry, chunks: 1, slab_start, order }, stats))
+}
+
+/// Errors unless `slab_start` holds `chunks` tables of the layout and `order` one entry per
+/// water particle.
+pub(crate) fn check_bins(
+    layout: &WaterGridLayout,
+    chunks: usize,
+    slab_start: usize,
+    order: usize,
+) -> Result<()> {
+    let small = |buffer, needed, got| Err(Error::BufferTooSmall { buffer, needed, got });
+    if slab_start < chunks * layout.slab_table() {
+        return small("slab_start", chunks * layout.slab_table(), slab_start);
+    }
+    if order < layout.capacity {
+        return small("order", layout.capacity, order);
+    }
+    Ok(())
+}
+
+impl WaterGridStats {
+    /// The stats of `input` particles of which `invalid` were left out.
+    pub(crate) fn new(
+        params: &WaterGridParams,
+        geometry: &WaterGridGeometry,
+        input: usize,
+        invalid: usize,
+    ) -> Self {
+        Self {
+            input,
+            inserted: input - invalid,
+            invalid,
+            dims: geometry.dims,
+            spacing: geometry.spacing,
+            grown: geometry.spacing > params.spacing(),
         }
     }
-    for s in 0..slabs {
-        slab_start[s + 1] += slab_start[s];
-    }
-    // slab_start[s] is the next free entry of slab s until the shift below.
-    for i in 0..n {
-        if let Some(s) = slab_of(i) {
-            order[slab_start[s] as usize] = i as u32;
-            slab_start[s] += 1;
-        }
-    }
-    for s in (1..=slabs).rev() {
-        slab_start[s] = slab_start[s - 1];
-    }
-    slab_start[0] = 0;
-    let inserted = n - invalid;
-    let stats = WaterGridStats {
-        input: n,
-        inserted,
-        invalid,
-        dims: geometry.dims,
-        spacing: geometry.spacing,
-        grown: geometry.spacing > params.spacing(),
-    };
-    let bins = WaterBins { params: *params, geometry, slab_start, order: &order[..inserted] };
-    Ok((bins, stats))
 }
 
 impl WaterBins<'_> {
@@ -488,9 +557,10 @@ impl WaterBins<'_> {
                 got: water.len(),
             });
         }
-        for s in slabs {
-            let range = self.slab_start[s] as usize..self.slab_start[s + 1] as usize;
-            for &i in &self.order[range] {
+        let table = g.slabs() + 1;
+        for (s, c) in slabs.flat_map(|s| (0..self.chunks).map(move |c| (s, c))) {
+            let t = &self.slab_start[c * table..(c + 1) * table];
+            for &i in &self.order[t[s] as usize..t[s + 1] as usize] {
                 let i = i as usize;
                 let p = [water.x[i], water.y[i], water.z[i]];
                 let v = [water.vx[i], water.vy[i], water.vz[i], 1.0];

@@ -303,6 +303,39 @@ impl Runner for Reversed {
     }
 }
 
+/// The pipeline bins the water in up to `BIN_CHUNKS` index ranges at once; with invalid
+/// particles scattered through the ranges (so every chunk leaves gaps in `order`), any number
+/// of chunks gives the one-chunk grid bit for bit, and the same counts.
+#[test]
+fn binning_in_chunks_with_invalid_particles_is_bit_identical() {
+    let params = params_for(0.05, 1 << 16);
+    let l = lattice(0.05, 9, |p| [p[1], -p[0], 0.3]);
+    let ps: Vec<_> = (0..l.len())
+        .map(|i| {
+            let (p, v) = ([l.x[i], l.y[i], l.z[i]], [l.vx[i], l.vy[i], l.vz[i]]);
+            let p = if i % 7 == 3 { [f32::NAN, p[1], p[2]] } else { p };
+            let v = if i % 11 == 5 { [f32::INFINITY, 0.0, 0.0] } else { v };
+            (p, v)
+        })
+        .collect();
+    let w = scene(&ps);
+    let layout = WaterGridLayout::new(w.len(), params.max_nodes);
+    let build = |chunks: usize| {
+        let (mut u, mut v) = (vec![7u32; layout.u32s()], vec![7.0f32; layout.f32s()]);
+        let bufs = WaterGridBuffers::carve(layout, &mut u, &mut v).unwrap();
+        let mut runner = Reversed(chunks);
+        let (g, stats) =
+            WaterGrid::build_with(&mut runner, &params, &w.view(), bufs, true).unwrap();
+        let bits = |c: &[f32]| c.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        (bits(g.nodes), bits(g.count), bits(g.omega.unwrap()), stats)
+    };
+    let one = build(1);
+    assert!(one.3.invalid > 100 && one.3.inserted > 500, "{:?}", one.3);
+    for chunks in [2, 3, 5, 8, 13, 64] {
+        assert!(build(chunks) == one, "{chunks} chunks");
+    }
+}
+
 // ---------------------------------------------------------------------------------------------
 // Fallback, errors, growth
 
