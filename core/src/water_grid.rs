@@ -912,6 +912,14 @@ impl<'a> WaterGrid<'a> {
     }
 }
 
+/// `libm::roundf(x) as u32` (half away from zero, saturating, NaN → 0) without the call:
+/// for 0 ≤ x < 2²⁴ the fraction x − ⌊x⌋ is exact, and above every f32 is an integer.
+#[inline(always)]
+fn round_count(x: f32) -> u32 {
+    let t = x as u32;
+    t.saturating_add((x - t as f32 >= 0.5) as u32)
+}
+
 /// The constants of the finishing step.
 struct Finish {
     /// κ_g = V/g³.
@@ -945,7 +953,7 @@ impl Finish {
         let v = [val[0] / m, val[1] / m, val[2] / m];
         let mut out = WaterSample {
             vel: v,
-            count: libm::roundf(count * self.count_per_box) as u32,
+            count: round_count(count * self.count_per_box),
             weight: m,
             ..WaterSample::default()
         };
@@ -966,5 +974,21 @@ impl Finish {
             }
         }
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::round_count;
+
+    /// `round_count` is `libm::roundf(x) as u32` on edge values and every 2¹¹-th bit pattern.
+    #[test]
+    fn round_count_is_roundf_cast() {
+        let edges = [0.0f32, -0.0, 0.5, 0.499_999_97, 1.5, 2.5, 8_388_607.5, 16_777_215.0];
+        let more = [4_294_967_040.0, 4_294_967_296.0, 1e30, f32::INFINITY, f32::NAN, -0.7, -3e9];
+        let bits = (0..=u32::MAX).step_by(1 << 11).map(f32::from_bits);
+        for x in edges.into_iter().chain(more).chain(bits) {
+            assert_eq!(round_count(x), libm::roundf(x) as u32, "{x:e}");
+        }
     }
 }
