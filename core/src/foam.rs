@@ -118,6 +118,35 @@ impl<'a> FoamColumns<'a> {
         Ok(Self { x, y, z, vx, vy, vz, life, age, kind: &mut kind[..cap], id })
     }
 
+    /// Every column cut at `k` (≤ the length): entries `..k` and `k..`.
+    pub(crate) fn split_at(self, k: usize) -> (Self, Self) {
+        let (x, x2) = self.x.split_at_mut(k);
+        let (y, y2) = self.y.split_at_mut(k);
+        let (z, z2) = self.z.split_at_mut(k);
+        let (vx, vx2) = self.vx.split_at_mut(k);
+        let (vy, vy2) = self.vy.split_at_mut(k);
+        let (vz, vz2) = self.vz.split_at_mut(k);
+        let (life, life2) = self.life.split_at_mut(k);
+        let (age, age2) = self.age.split_at_mut(k);
+        let (kind, kind2) = self.kind.split_at_mut(k);
+        let (id, id2) = self.id.split_at_mut(k);
+        (
+            Self { x, y, z, vx, vy, vz, life, age, kind, id },
+            Self {
+                x: x2,
+                y: y2,
+                z: z2,
+                vx: vx2,
+                vy: vy2,
+                vz: vz2,
+                life: life2,
+                age: age2,
+                kind: kind2,
+                id: id2,
+            },
+        )
+    }
+
     fn check(&self) -> Result<usize> {
         let n = self.x.len();
         let lens = [
@@ -358,6 +387,44 @@ impl<'a> FoamPool<'a> {
         self.len += 1;
         self.next_id = self.next_id.wrapping_add(1);
         true
+    }
+
+    /// Columns of the free slots `len..capacity`, to be filled (finite values, valid kinds) by
+    /// several writers at once and then made live with [`FoamPool::adopt`].
+    pub(crate) fn free_mut(&mut self) -> FoamColumns<'_> {
+        let n = self.len;
+        let c = &mut self.cols;
+        FoamColumns {
+            x: &mut c.x[n..],
+            y: &mut c.y[n..],
+            z: &mut c.z[n..],
+            vx: &mut c.vx[n..],
+            vy: &mut c.vy[n..],
+            vz: &mut c.vz[n..],
+            life: &mut c.life[n..],
+            age: &mut c.age[n..],
+            kind: &mut c.kind[n..],
+            id: &mut c.id[n..],
+        }
+    }
+
+    /// Makes live the particles written through [`FoamPool::free_mut`] at `segments`
+    /// ((start, length) relative to the first free slot, in increasing order, disjoint): they
+    /// are appended in that order, the gaps closed, with the ids [`FoamPool::push`] would
+    /// have given them one at a time.
+    pub(crate) fn adopt(&mut self, segments: impl Iterator<Item = (usize, usize)>) {
+        let start = self.len;
+        let mut to = start;
+        for (at, len) in segments {
+            debug_assert!(start + at >= to && start + at + len <= self.capacity());
+            self.move_run(start + at..start + at + len, to);
+            to += len;
+        }
+        for id in &mut self.cols.id[start..to] {
+            *id = self.next_id;
+            self.next_id = self.next_id.wrapping_add(1);
+        }
+        self.len = to;
     }
 
     /// The (length, next id) state, for [`FoamPool::rewind`].

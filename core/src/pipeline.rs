@@ -471,7 +471,7 @@ impl Pipeline {
             if !mask_curvature {
                 p.curvature_threshold = 0.0;
             }
-            let (cs, ss) = ws.sources(camera, &p, self.frame, input.control, false)?;
+            let (cs, ss) = ws.sources_with(runner, camera, &p, self.frame, input.control, false)?;
             st.curvature = cs;
             st.sources = Some(ss);
             st.ran = st.ran.with(Stages::SOURCES);
@@ -1095,13 +1095,13 @@ struct AdvectJob<'a> {
 
 /// A cut of `0..n` into at most [`MAX_CHUNKS`] ranges of a multiple of [`CHUNK_ALIGN`].
 #[derive(Clone, Copy, Debug)]
-struct Chunks {
-    per: usize,
-    used: usize,
+pub(crate) struct Chunks {
+    pub(crate) per: usize,
+    pub(crate) used: usize,
 }
 
 impl Chunks {
-    fn new(n: usize, want: usize) -> Self {
+    pub(crate) fn new(n: usize, want: usize) -> Self {
         let per =
             n.div_ceil(want.clamp(1, MAX_CHUNKS)).next_multiple_of(CHUNK_ALIGN).max(CHUNK_ALIGN);
         Self { per, used: n.div_ceil(per) }

@@ -602,6 +602,19 @@ impl<'a> Workspace<'a> {
         control: Option<&[f32]>,
         want_curvature: bool,
     ) -> Result<(Option<CurvatureStats>, SourceStats)> {
+        self.sources_with(&mut crate::Serial, camera, params, frame, control, want_curvature)
+    }
+
+    /// [`Workspace::sources`] with the emission cut into chunks through `runner`.
+    pub(crate) fn sources_with<R: crate::Runner>(
+        &mut self,
+        runner: &mut R,
+        camera: &Camera,
+        params: &Params,
+        frame: u64,
+        control: Option<&[f32]>,
+        want_curvature: bool,
+    ) -> Result<(Option<CurvatureStats>, SourceStats)> {
         self.check(&camera.grid(), 0)?;
         let maps = self.maps.as_maps();
         let use_curvature = params.curvature_threshold > 0.0;
@@ -615,7 +628,8 @@ impl<'a> Workspace<'a> {
             curvature: use_curvature.then_some(&*self.curvature.curvature),
             control,
         };
-        let result = crate::source::sources(
+        let result = crate::source::sources_with(
+            runner,
             camera,
             params,
             frame,

@@ -5,11 +5,11 @@
 use froth_core::reference::{self, RefFoam, RefPool, RefTriangle};
 use froth_core::source::{
     CandidateMut, EmitStats, MarchStats, SourceInput, Triangle, TrianglesMut, back_project,
-    candidate_mask, emit, march, sources,
+    candidate_mask, emit, emit_with, march, sources,
 };
 use froth_core::{
     AccelSource, Camera, Capacities, EmissionArea, Error, FoamColumns, FoamKind, FoamParticle,
-    FoamPool, Layout, Maps, Params, ScreenGrid, TILE, WaterView, Workspace,
+    FoamPool, Layout, Maps, Params, Runner, ScreenGrid, TILE, WaterView, Workspace,
 };
 use glam::Vec3;
 use proptest::prelude::*;
@@ -639,6 +639,73 @@ fn stale_tiles_are_cleared() {
 }
 
 /// Σ γ·M̄·d̄·A/A_ref over the triangles and the variance of the stochastic rounding.
+/// Cuts work into `.0` chunks and runs them last to first.
+struct Reversed(usize);
+
+impl Runner for Reversed {
+    fn chunks(&self) -> usize {
+        self.0
+    }
+    fn for_each<T: Send, F: Fn(&mut T) + Sync>(&mut self, items: &mut [T], task: F) {
+        items.iter_mut().rev().for_each(task);
+    }
+}
+
+/// `emit_with` in 2 to 64 chunks run last to first gives `emit`'s particles, ids and stats:
+/// with room for everything, with a pool short of room (the thinned shares) and with
+/// triangles whose samples overflow (non-finite, so chunks leave gaps to close).
+#[test]
+fn emission_in_chunks_equals_emit() {
+    let g = grid(120, 90, 2.0);
+    let cam = camera(238, 178, 2.0);
+    let mut m = block(g, 3, 4, 110, 80, 0.3);
+    // Velocities whose triangle means overflow: every sample there is dropped.
+    for i in (0..g.nodes()).filter(|i| i % 97 < 3) {
+        m.vel[0][i] = 3e38;
+    }
+    let params = Params::for_radius(0.05);
+    let input = m.input(false, false);
+    let (mut cmask, mut ctiles) = (vec![0u8; g.nodes()], vec![0u64; g.tile_words()]);
+    let mut cand = CandidateMut::new(g, &mut cmask, &mut ctiles).unwrap();
+    candidate_mask(&params, &input, &mut cand).unwrap();
+    let mut tmem = TriMem::new(40_000);
+    let mut tris = tmem.carve();
+    march(&params, &input, &cand.view(), &mut tris).unwrap();
+    back_project(&cam, &mut tris);
+    let view = tris.view();
+    assert!(view.len() > 10_000, "{} triangles", view.len());
+    let run = |cap: usize, chunks: Option<usize>| {
+        let mut fmem = FoamMem::new(cap);
+        let mut pool = fmem.pool();
+        let dummy = FoamParticle {
+            pos: [1.0; 3],
+            vel: [0.0; 3],
+            life: 1.0,
+            age: 0.5,
+            kind: FoamKind::Spray,
+            id: 0,
+        };
+        for _ in 0..cap.min(5) {
+            pool.push(dummy);
+        }
+        let s = match chunks {
+            None => emit(&params, 9, &view, &mut pool).unwrap(),
+            Some(c) => emit_with(&mut Reversed(c), &params, 9, &view, &mut pool).unwrap(),
+        };
+        let v = pool.view();
+        let cols = [v.x, v.y, v.z, v.vx, v.vy, v.vz, v.life, v.age].map(bits);
+        (s, cols, v.kind.to_vec(), v.id.to_vec(), pool.next_id())
+    };
+    let all = run(1 << 20, None).0;
+    assert!(all.dropped_non_finite > 100 && all.emitted > 10_000, "{all:?}");
+    for cap in [1 << 20, all.emitted / 3, 7, 0] {
+        let one = run(cap, None);
+        for chunks in [2, 3, 8, 64] {
+            assert!(run(cap, Some(chunks)) == one, "capacity {cap}, {chunks} chunks");
+        }
+    }
+}
+
 fn expectation(params: &Params, tris: &[Triangle]) -> (f64, f64) {
     let a_ref = 0.5 * (params.reference_spacing as f64).powi(2);
     tris.iter().fold((0.0, 0.0), |(m, v), t| {

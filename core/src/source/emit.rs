@@ -25,7 +25,9 @@ use super::{SourceConsts, Triangles};
 use crate::error::Result;
 use crate::foam::{FoamKind, FoamPool};
 use crate::params::{EmissionArea, Params};
+use crate::pipeline::{Chunks, MAX_CHUNKS, Runner};
 use crate::rng;
+use core::ops::Range;
 
 /// What emission did. `requested = emitted + dropped()`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -52,6 +54,23 @@ impl EmitStats {
     /// Requested particles not written.
     pub fn dropped(&self) -> usize {
         self.dropped_capacity + self.dropped_non_finite
+    }
+
+    /// Sums the counts of disjoint triangle ranges.
+    pub fn merge(self, o: Self) -> Self {
+        let add = |a: [usize; FoamKind::COUNT], b: [usize; FoamKind::COUNT]| {
+            core::array::from_fn(|k| a[k] + b[k])
+        };
+        Self {
+            triangles: self.triangles + o.triangles,
+            capped: self.capped + o.capped,
+            requested: self.requested + o.requested,
+            emitted: self.emitted + o.emitted,
+            dropped_capacity: self.dropped_capacity + o.dropped_capacity,
+            dropped_non_finite: self.dropped_non_finite + o.dropped_non_finite,
+            emitted_by_kind: add(self.emitted_by_kind, o.emitted_by_kind),
+            dropped_by_kind: add(self.dropped_by_kind, o.dropped_by_kind),
+        }
     }
 }
 
@@ -91,19 +110,7 @@ pub fn emit<'t>(
     let k = SourceConsts::<f32>::new(params, 1.0)?;
     let fk = rng::frame_key(k.seed, rng::DOMAIN_EMIT, frame);
     let n = tris.len();
-    // Every column re-sliced to exactly n, so indexing by i < n needs no bounds checks.
-    let t = tris;
-    let c = |s: &'t [f32]| &s[..n];
-    let w3 = |v: &[&'t [f32]; 3]| [c(v[0]), c(v[1]), c(v[2])];
-    let tris = &Triangles {
-        screen: [w3(&t.screen[0]), w3(&t.screen[1]), w3(&t.screen[2])],
-        world: [w3(&t.world[0]), w3(&t.world[1]), w3(&t.world[2])],
-        area: c(t.area),
-        accel: c(t.accel),
-        control: c(t.control),
-        vel: w3(&t.vel),
-        id: &t.id[..n],
-    };
+    let tris = &resliced(tris);
     let free = pool.free() as u64;
     let mark = pool.mark();
     let mut stats = EmitStats { triangles: n, ..EmitStats::default() };
@@ -151,6 +158,122 @@ pub fn emit<'t>(
         }
     }
     Ok(stats)
+}
+
+/// Every column of `t` re-sliced to exactly its length, so indexing by i < len needs no
+/// bounds checks.
+fn resliced<'t>(t: &Triangles<'t>) -> Triangles<'t> {
+    let n = t.len();
+    let c = |s: &'t [f32]| &s[..n];
+    let w3 = |v: &[&'t [f32]; 3]| [c(v[0]), c(v[1]), c(v[2])];
+    Triangles {
+        screen: [w3(&t.screen[0]), w3(&t.screen[1]), w3(&t.screen[2])],
+        world: [w3(&t.world[0]), w3(&t.world[1]), w3(&t.world[2])],
+        area: c(t.area),
+        accel: c(t.accel),
+        control: c(t.control),
+        vel: w3(&t.vel),
+        id: &t.id[..n],
+    }
+}
+
+/// [`emit`] through `runner`: the same particles, ids, order and stats. With one chunk it is
+/// [`emit`]; with more, the triangles are cut into chunks that first count their request
+/// (Σn and the capped triangles), then, with every chunk's share of the free slots known
+/// (its request, or when the pool is short its thinned share ⌊(C_end·F + φ)/R⌋ −
+/// ⌊(C_start·F + φ)/R⌋, which is the sum of its triangles' shares), write their samples
+/// into their own run of free slots; the runs are then closed up in order and numbered.
+pub fn emit_with<R: Runner>(
+    runner: &mut R,
+    params: &Params,
+    frame: u64,
+    tris: &Triangles,
+    pool: &mut FoamPool,
+) -> Result<EmitStats> {
+    let n = tris.len();
+    let chunks = Chunks::new(n, runner.chunks());
+    if chunks.used <= 1 {
+        return emit(params, frame, tris, pool);
+    }
+    let k = SourceConsts::<f32>::new(params, 1.0)?;
+    let fk = rng::frame_key(k.seed, rng::DOMAIN_EMIT, frame);
+    let tris = &resliced(tris);
+    let range = |c: usize| c * chunks.per..((c + 1) * chunks.per).min(n);
+    let mut jobs: [EmitJob; MAX_CHUNKS] = core::array::from_fn(|c| EmitJob {
+        range: if c < chunks.used { range(c) } else { 0..0 },
+        ..EmitJob::default()
+    });
+    let jobs = &mut jobs[..chunks.used];
+    runner.for_each(jobs, |j| {
+        for i in j.range.clone() {
+            let c = count(&k, rng::stream_key(fk, tris.id[i] as u64), tris, i);
+            j.capped += (c == k.max_per_triangle && c > 0) as usize;
+            j.requested += c as u64;
+        }
+    });
+    let requested: u64 = jobs.iter().map(|j| j.requested).sum();
+    let free = pool.free() as u64;
+    let thin = (requested > free).then(|| (thinning_offset(k.seed, frame, requested), free));
+    let mut cum = 0u64;
+    for j in jobs.iter_mut() {
+        j.cum = cum;
+        cum += j.requested;
+        j.share = match thin {
+            None => j.requested,
+            Some((phi, free)) => thinned(j.cum, cum, free, requested, phi),
+        } as usize;
+    }
+    let mut rest = pool.free_mut();
+    let mut work: [(usize, Option<FoamPool>, EmitStats); MAX_CHUNKS] =
+        core::array::from_fn(|c| (c, None, EmitStats::default()));
+    for (j, w) in jobs.iter().zip(&mut work) {
+        let (mine, r) = rest.split_at(j.share);
+        rest = r;
+        w.1 = Some(FoamPool::new(mine)?);
+    }
+    let shares = &*jobs;
+    runner.for_each(&mut work[..chunks.used], |(c, w, stats)| {
+        let (j, w) = (&shares[*c], w.as_mut().expect("one writer per chunk"));
+        let mut cum = j.cum;
+        stats.triangles = j.range.len();
+        stats.capped = j.capped;
+        stats.requested = j.requested as usize;
+        for i in j.range.clone() {
+            let key = rng::stream_key(fk, tris.id[i] as u64);
+            let c = count(&k, key, tris, i) as u64;
+            let kind = kind_of(&k, tris, i);
+            let keep = match thin {
+                None => c,
+                Some((phi, free)) => thinned(cum, cum + c, free, requested, phi),
+            };
+            cum += c;
+            stats.dropped_capacity += (c - keep) as usize;
+            stats.dropped_by_kind[kind as usize] += (c - keep) as usize;
+            if keep > 0 {
+                samples(&k, tris, i, key, keep, kind, w, stats);
+            }
+        }
+    });
+    let mut segments = [(0usize, 0usize); MAX_CHUNKS];
+    let mut at = 0;
+    for (s, (j, (_, w, _))) in segments.iter_mut().zip(jobs.iter().zip(&work)) {
+        *s = (at, w.as_ref().map_or(0, FoamPool::len));
+        at += j.share;
+    }
+    let stats = work[..chunks.used].iter().fold(EmitStats::default(), |a, w| a.merge(w.2));
+    pool.adopt(segments[..chunks.used].iter().copied());
+    Ok(stats)
+}
+
+/// One chunk of [`emit_with`]: its triangles, request and share of the free slots.
+#[derive(Default)]
+struct EmitJob {
+    range: Range<usize>,
+    requested: u64,
+    capped: usize,
+    /// Σn of the triangles before the chunk.
+    cum: u64,
+    share: usize,
 }
 
 /// The kind of the foam triangle `i` emits.

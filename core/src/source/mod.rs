@@ -88,7 +88,7 @@ mod triangles;
 
 pub use backproject::{BackProjectStats, back_project};
 pub use candidate::{CandidateMut, CandidateStats, Candidates, candidate_mask};
-pub use emit::{EmitStats, emit};
+pub use emit::{EmitStats, emit, emit_with};
 pub use march::{MarchStats, march};
 pub use triangles::{TRIANGLE_F32_COLUMNS, Triangle, Triangles, TrianglesMut};
 
@@ -97,6 +97,7 @@ use crate::error::{Error, Result};
 use crate::foam::FoamPool;
 use crate::grid::Maps;
 use crate::params::{EmissionArea, Params};
+use crate::pipeline::{Runner, Serial};
 use crate::real::Real;
 
 /// The inputs of the source stages: the screen maps of the splat (whole screen) and the
@@ -261,6 +262,21 @@ pub fn sources(
     triangles: &mut TrianglesMut,
     pool: &mut FoamPool,
 ) -> Result<SourceStats> {
+    sources_with(&mut Serial, camera, params, frame, input, candidates, triangles, pool)
+}
+
+/// [`sources`] with the emission cut into chunks through `runner` (same output).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn sources_with<R: Runner>(
+    runner: &mut R,
+    camera: &Camera,
+    params: &Params,
+    frame: u64,
+    input: &SourceInput,
+    candidates: &mut CandidateMut,
+    triangles: &mut TrianglesMut,
+    pool: &mut FoamPool,
+) -> Result<SourceStats> {
     if input.maps.grid != camera.grid() {
         return Err(Error::WorkspaceMismatch {
             what: "screen grid of the maps (camera size or spacing)",
@@ -269,6 +285,6 @@ pub fn sources(
     let c = candidate_mask(params, input, candidates)?;
     let m = march(params, input, &candidates.view(), triangles)?;
     let b = back_project(camera, triangles);
-    let e = emit(params, frame, &triangles.view(), pool)?;
+    let e = emit::emit_with(runner, params, frame, &triangles.view(), pool)?;
     Ok(SourceStats { candidates: c, march: m, back_project: b, emit: e })
 }
