@@ -284,6 +284,29 @@ impl<'a> FoamPool<'a> {
         })
     }
 
+    /// [`FoamPool::with_state`] that checks the lengths and the kinds (one byte per particle)
+    /// but not that the eight f32 columns are finite, for columns only froth has written.
+    pub(crate) fn with_state_trusted(
+        cols: FoamColumns<'a>,
+        len: usize,
+        next_id: u32,
+    ) -> Result<Self> {
+        let cap = cols.check()?;
+        if len > cap {
+            return Err(Error::BufferTooSmall { buffer: "foam pool", needed: len, got: cap });
+        }
+        let pool = Self { cols, len, next_id };
+        let kinds = pool.view().kind.iter().fold(true, |ok, &k| ok & (k < FoamKind::COUNT as u8));
+        if !kinds {
+            return Err(Error::InvalidParam {
+                name: "foam pool kind",
+                value: 0.0,
+                expected: "kind 0, 1 or 2",
+            });
+        }
+        Ok(pool)
+    }
+
     /// Most particles the pool holds.
     pub fn capacity(&self) -> usize {
         self.cols.x.len()

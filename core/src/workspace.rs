@@ -386,11 +386,12 @@ impl<'a> Workspace<'a> {
     pub fn from_bytes(layout: Layout, bytes: &'a mut [u8]) -> Result<Self> {
         check_len(&layout, bytes.len())?;
         bytes.fill(0);
-        let mut ws = Self::carve(layout, bytes, |h| {
+        let init = |h: &mut [u64]| {
             h[H_MAGIC] = MAGIC;
             h[H_FINGERPRINT] = layout.fingerprint();
             Ok(())
-        })?;
+        };
+        let mut ws = Self::carve(layout, bytes, init, false)?;
         ws.maps.clear_all();
         Ok(ws)
     }
@@ -401,15 +402,29 @@ impl<'a> Workspace<'a> {
     /// the header does not carry this layout's fingerprint, and when the live foam holds a
     /// non-finite value or an unknown kind (memory written by someone else).
     pub fn resume(layout: Layout, bytes: &'a mut [u8]) -> Result<Self> {
+        Self::resume_with(layout, bytes, true)
+    }
+
+    /// [`Workspace::resume`] without the scan of the live foam's eight f32 columns for
+    /// non-finite values (about 3 ms per 10⁶ particles on one thread): for a block that only
+    /// froth has written since it was last resumed, as the std adapter keeps its own. The
+    /// header, the lengths and the kinds are still checked. Non-finite foam in such a block
+    /// gives non-finite foam, not a panic.
+    pub fn resume_trusted(layout: Layout, bytes: &'a mut [u8]) -> Result<Self> {
+        Self::resume_with(layout, bytes, false)
+    }
+
+    fn resume_with(layout: Layout, bytes: &'a mut [u8], check_foam: bool) -> Result<Self> {
         check_len(&layout, bytes.len())?;
-        Self::carve(layout, bytes, |h| {
+        let header_ok = |h: &mut [u64]| {
             if h[H_MAGIC] != MAGIC || h[H_FINGERPRINT] != layout.fingerprint() {
                 return Err(Error::WorkspaceMismatch {
                     what: "layout (block was not initialised for it)",
                 });
             }
             Ok(())
-        })
+        };
+        Self::carve(layout, bytes, header_ok, check_foam)
     }
 
     /// [`Workspace::from_bytes`] over any plain-old-data slice (e.g. `&mut [f32]` or
@@ -422,6 +437,7 @@ impl<'a> Workspace<'a> {
         layout: Layout,
         bytes: &'a mut [u8],
         header_ok: impl FnOnce(&mut [u64]) -> Result<()>,
+        check_foam: bool,
     ) -> Result<Self> {
         let mut c = Carver { rest: bytes, total: 0, needed: layout.bytes() };
         c.total = c.rest.len();
@@ -463,11 +479,11 @@ impl<'a> Workspace<'a> {
             header[H_FOAM_LEN] as usize,
             header[H_FOAM_NEXT_ID] as u32,
         );
-        let foam = FoamPool::with_state(
-            FoamColumns::carve(foam_f32, foam_kind, foam_id)?,
-            n_foam,
-            next_id,
-        )
+        let cols = FoamColumns::carve(foam_f32, foam_kind, foam_id)?;
+        let foam = match check_foam {
+            true => FoamPool::with_state(cols, n_foam, next_id),
+            false => FoamPool::with_state_trusted(cols, n_foam, next_id),
+        }
         .map_err(|_| Error::WorkspaceMismatch { what: "foam pool (live foam is not valid)" })?;
         Ok(Self {
             layout,

@@ -191,3 +191,40 @@ fn pipeline_moves_ages_and_removes_foam_and_skips_what_nobody_reads() {
     let bytes: &mut [u8] = bytemuck::cast_slice_mut(&mut block);
     assert!(Workspace::resume(layout, bytes).unwrap().foam().is_empty(), "the header follows");
 }
+
+/// `resume` refuses a block whose live foam holds a non-finite value; `resume_trusted` skips
+/// that scan (not the kinds), and the pipeline then runs on such foam without a panic.
+#[test]
+fn a_trusted_resume_skips_the_finite_scan_and_the_pipeline_survives_bad_foam() {
+    let (cam, s) = (camera(), scene());
+    let params = Params::for_radius(0.05);
+    let n = s.x.len();
+    let water =
+        WaterView::new([&s.x, &s.y, &s.z], [&s.v, &s.v, &s.v], AccelSource::Magnitude(&s.dv))
+            .unwrap();
+    let layout = Layout::new(cam.grid(), Capacities { water: n, triangles: 50_000, foam: 50_000 });
+    let mut block = vec![0u64; layout.bytes().div_ceil(8)];
+    let mut pipe = Pipeline::new(cam, params).unwrap();
+    let x: Vec<f32> = {
+        let mut ws = Workspace::from_pod(layout, &mut block).unwrap();
+        for _ in 0..3 {
+            pipe.step(&mut ws, &water, 0.01).unwrap();
+        }
+        ws.foam().x.to_vec()
+    };
+    assert!(x.len() > 100);
+    // The x column in the raw block; y..age follow it at the capacity's stride.
+    let f32s: &mut [f32] = bytemuck::cast_slice_mut(&mut block);
+    let at = (0..f32s.len() - x.len()).find(|&i| f32s[i..i + x.len()] == x[..]).unwrap();
+    f32s[at + 7] = f32::NAN;
+    f32s[at + 3 * 50_000 + 11] = f32::INFINITY;
+    f32s[at + 6 * 50_000 + 13] = f32::NEG_INFINITY;
+    let bytes: &mut [u8] = bytemuck::cast_slice_mut(&mut block);
+    assert!(Workspace::resume(layout, bytes).is_err());
+    let bytes: &mut [u8] = bytemuck::cast_slice_mut(&mut block);
+    let mut ws = Workspace::resume_trusted(layout, bytes).unwrap();
+    assert!(ws.foam().x[7].is_nan());
+    for _ in 0..5 {
+        let _ = pipe.step(&mut ws, &water, 0.01);
+    }
+}

@@ -33,9 +33,12 @@ impl OwnedWorkspace {
         self.block.len() * 8
     }
 
-    /// The workspace view over the block.
+    /// The workspace view over the block. The block is private and no public froth API writes
+    /// arbitrary values into live foam, so the view skips the scan of the live foam
+    /// ([`Workspace::resume_trusted`]; ≈ 3 ms per 10⁶ foam particles on one thread, every
+    /// frame).
     pub fn workspace(&mut self) -> Workspace<'_> {
-        Workspace::resume(self.layout, bytemuck::cast_slice_mut(&mut self.block))
+        Workspace::resume_trusted(self.layout, bytemuck::cast_slice_mut(&mut self.block))
             .expect("the block was initialised for this layout by OwnedWorkspace::new")
     }
 }
