@@ -259,29 +259,7 @@ impl<'a> FoamPool<'a> {
     /// pool kept in memory across frames). Errors when the columns differ in length, `len`
     /// exceeds the capacity or a live entry is not finite or has an unknown kind.
     pub fn with_state(cols: FoamColumns<'a>, len: usize, next_id: u32) -> Result<Self> {
-        let cap = cols.check()?;
-        if len > cap {
-            return Err(Error::BufferTooSmall { buffer: "foam pool", needed: len, got: cap });
-        }
-        let pool = Self { cols, len, next_id };
-        let v = pool.view();
-        // Column by column first (this runs every time a kept block is carved again); the
-        // particle scan only names the first bad entry.
-        let finite = [v.x, v.y, v.z, v.vx, v.vy, v.vz, v.life, v.age]
-            .iter()
-            .all(|c| c.iter().fold(true, |ok, x| ok & x.is_finite()));
-        let kinds = v.kind.iter().fold(true, |ok, &k| ok & (k < FoamKind::COUNT as u8));
-        if finite && kinds {
-            return Ok(pool);
-        }
-        let bad = (0..len)
-            .find(|&i| FoamKind::from_u8(v.kind[i]).is_none() || !v.get(i).is_finite())
-            .unwrap_or(0);
-        Err(Error::InvalidParam {
-            name: "foam pool entry",
-            value: bad as f64,
-            expected: "finite, with kind 0, 1 or 2",
-        })
+        Self::resumed(cols, len, next_id, true)
     }
 
     /// [`FoamPool::with_state`] that checks the lengths and the kinds (one byte per particle)
@@ -291,20 +269,34 @@ impl<'a> FoamPool<'a> {
         len: usize,
         next_id: u32,
     ) -> Result<Self> {
+        Self::resumed(cols, len, next_id, false)
+    }
+
+    fn resumed(cols: FoamColumns<'a>, len: usize, next_id: u32, check: bool) -> Result<Self> {
         let cap = cols.check()?;
         if len > cap {
             return Err(Error::BufferTooSmall { buffer: "foam pool", needed: len, got: cap });
         }
         let pool = Self { cols, len, next_id };
-        let kinds = pool.view().kind.iter().fold(true, |ok, &k| ok & (k < FoamKind::COUNT as u8));
-        if !kinds {
-            return Err(Error::InvalidParam {
-                name: "foam pool kind",
-                value: 0.0,
-                expected: "kind 0, 1 or 2",
-            });
+        let v = pool.view();
+        // Column by column first (this runs every time a kept block is carved again); the
+        // particle scan only names the first bad entry.
+        let finite = !check
+            || [v.x, v.y, v.z, v.vx, v.vy, v.vz, v.life, v.age]
+                .iter()
+                .all(|c| c.iter().fold(true, |ok, x| ok & x.is_finite()));
+        let kinds = v.kind.iter().fold(true, |ok, &k| ok & (k < FoamKind::COUNT as u8));
+        if finite && kinds {
+            return Ok(pool);
         }
-        Ok(pool)
+        let bad = (0..len)
+            .find(|&i| FoamKind::from_u8(v.kind[i]).is_none() || (check && !v.get(i).is_finite()))
+            .unwrap_or(0);
+        Err(Error::InvalidParam {
+            name: "foam pool entry",
+            value: bad as f64,
+            expected: "finite, with kind 0, 1 or 2",
+        })
     }
 
     /// Most particles the pool holds.
