@@ -83,7 +83,11 @@ impl Lane for f32 {
     }
     #[inline(always)]
     fn sqrt(self) -> Self {
-        crate::real::sqrt_f32(self)
+        // libm's inline-asm sqrtss, not real::sqrt_f32: this lane runs the few tail elements of
+        // a wide kernel (or all of a force-scalar one, where no 256-bit code runs), so the
+        // SSE/AVX transition costs little here, while a sqrt LLVM can see through made it
+        // rework curvature_band's loops into 60 % more instructions (x86-64-v3, measured).
+        libm::sqrtf(self)
     }
     #[inline(always)]
     fn lt(self, o: Self) -> bool {
