@@ -93,6 +93,10 @@ enum Command {
         /// Write a picture every k-th frame read (0: none).
         #[arg(long, default_value_t = 10)]
         picture_every: u32,
+        /// Do not sync each foam file to disk before renaming it into place (faster; a killed
+        /// run still leaves no half file, a power cut may).
+        #[arg(long)]
+        no_sync: bool,
         /// Print no per-frame lines.
         #[arg(long)]
         quiet: bool,
@@ -151,6 +155,7 @@ fn main() -> ExitCode {
             format,
             foam_every,
             picture_every,
+            no_sync,
             quiet,
         } => {
             let range = match FrameRange::new(first, last, step) {
@@ -166,6 +171,7 @@ fn main() -> ExitCode {
                 foam_every,
                 format,
                 picture_every,
+                sync: !no_sync,
             };
             run(config, &opts, quiet)
         }

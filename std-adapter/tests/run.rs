@@ -39,6 +39,7 @@ fn options(input: String, out: &Path, first: u32, last: u32) -> RunOptions {
         foam_every: 2,
         format: FoamFormat::Bgeo,
         picture_every: 3,
+        sync: true,
     }
 }
 
@@ -118,7 +119,10 @@ fn the_dam_break_foams_where_and_when_the_water_hits_the_wall() {
     let mut at_wall = vec![];
     for threads in [1, 2] {
         let out = temp(&format!("wall-{threads}"));
-        let opts = RunOptions { threads, foam_every: 1, ..options(input.clone(), &out, 1, 50) };
+        // The two-thread run also skips the per-file sync (`--no-sync`): same files.
+        let sync = threads == 1;
+        let opts =
+            RunOptions { threads, foam_every: 1, sync, ..options(input.clone(), &out, 1, 50) };
         let mut emitted = vec![];
         run(&c, &opts, |f| emitted.push(f.stats.emitted())).unwrap();
         let mut files = vec![];

@@ -7,7 +7,8 @@ use froth::core::FoamView;
 use froth::core::lifetime::fade;
 use froth::io::foam::{PLY_RECORD_BYTES, ply_header, write_foam_to};
 use froth::io::{
-    Encoding, Fade, FoamFormat, Format, ParticleFrame, read_frame, write_atomic, write_foam,
+    Encoding, Fade, FoamFormat, Format, ParticleFrame, read_frame, write_atomic, write_atomic_with,
+    write_foam, write_foam_with,
 };
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
@@ -403,6 +404,29 @@ fn a_failed_write_leaves_no_file() {
     #[allow(clippy::permissions_set_readonly_false)]
     perm.set_readonly(false);
     std::fs::set_permissions(&ro, perm).unwrap();
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+/// Without the sync (`froth run --no-sync`) the file is the same, gzip included, and a failed
+/// write still leaves no file.
+#[test]
+fn an_unsynced_write_gives_the_same_file_and_no_half_file() {
+    let d = temp_dir("nosync");
+    let foam = sample(3000);
+    for name in ["a.bgeo", "a.bgeo.gz", "a.ply", "a.vtk"] {
+        let format = FoamFormat::from_path(Path::new(name)).unwrap();
+        let (synced, unsynced) = (d.join(format!("s_{name}")), d.join(format!("u_{name}")));
+        write_foam(&synced, format, &foam.view(), FADE).unwrap();
+        write_foam_with(&unsynced, format, &foam.view(), FADE, false).unwrap();
+        assert_eq!(std::fs::read(&synced).unwrap(), std::fs::read(&unsynced).unwrap(), "{name}");
+    }
+    let path = d.join("half.ply");
+    let e = write_atomic_with(&path, false, |w| {
+        w.write_all(b"half")?;
+        Err(std::io::Error::other("stop"))
+    });
+    assert!(e.is_err() && !path.exists());
+    assert_eq!(names(&d).len(), 8, "{:?}", names(&d));
     std::fs::remove_dir_all(&d).unwrap();
 }
 

@@ -120,9 +120,22 @@ pub fn ply_header(n: usize, ascii: bool) -> String {
 /// when everything is written and synced: on any error no file with the final name is
 /// created (an existing one is left as it was) and the temporary file is removed.
 pub fn write_foam(path: &Path, format: FoamFormat, foam: &FoamView, fade: Fade) -> Result<()> {
+    write_foam_with(path, format, foam, fade, true)
+}
+
+/// [`write_foam`], with the temporary file synced to disk before the rename only when `sync`
+/// (without it a power cut can leave a renamed file whose data never reached the disk; a
+/// failed or killed run still leaves no half file).
+pub fn write_foam_with(
+    path: &Path,
+    format: FoamFormat,
+    foam: &FoamView,
+    fade: Fade,
+    sync: bool,
+) -> Result<()> {
     check(foam)?;
     let gz = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("gz"));
-    write_atomic(path, |w| {
+    write_atomic_with(path, sync, |w| {
         if gz {
             // Level 1: foam frames are written every frame, and level 6 is several times
             // slower for files only slightly smaller.
@@ -161,6 +174,15 @@ pub fn write_atomic(
     path: &Path,
     write: impl FnOnce(&mut dyn Write) -> io::Result<()>,
 ) -> Result<()> {
+    write_atomic_with(path, true, write)
+}
+
+/// [`write_atomic`], syncing the temporary file before the rename only when `sync`.
+pub fn write_atomic_with(
+    path: &Path,
+    sync: bool,
+    write: impl FnOnce(&mut dyn Write) -> io::Result<()>,
+) -> Result<()> {
     let tmp = temp_name(path).ok_or_else(|| {
         Error::io(path, io::Error::new(io::ErrorKind::InvalidInput, "not a file name"))
     })?;
@@ -168,7 +190,7 @@ pub fn write_atomic(
     let fill = || -> io::Result<()> {
         let mut file = file;
         write(&mut file)?;
-        file.sync_all()
+        if sync { file.sync_all() } else { Ok(()) }
     };
     fill().and_then(|()| std::fs::rename(&tmp, path)).map_err(|e| {
         let _ = std::fs::remove_file(&tmp);

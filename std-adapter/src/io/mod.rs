@@ -54,7 +54,7 @@ pub mod sequence;
 mod source;
 pub mod vtk;
 
-pub use foam::{Fade, FoamFormat, write_atomic, write_foam};
+pub use foam::{Fade, FoamFormat, write_atomic, write_atomic_with, write_foam, write_foam_with};
 pub use matcher::{DvMatcher, DvSource, MatchStats};
 pub use sequence::{FramePattern, FrameRange, Sequence, SequenceError, SequenceFrame};
 
