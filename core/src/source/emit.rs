@@ -177,12 +177,13 @@ fn resliced<'t>(t: &Triangles<'t>) -> Triangles<'t> {
     }
 }
 
-/// [`emit`] through `runner`: the same particles, ids, order and stats. With one chunk it is
-/// [`emit`]; with more, the triangles are cut into chunks that first count their request
-/// (Σn and the capped triangles), then, with every chunk's share of the free slots known
-/// (its request, or when the pool is short its thinned share ⌊(C_end·F + φ)/R⌋ −
-/// ⌊(C_start·F + φ)/R⌋, which is the sum of its triangles' shares), write their samples
-/// into their own run of free slots; the runs are then closed up in order and numbered.
+/// [`emit`] (METHOD §6 eq. 9–10) through `runner`: the same particles, ids, order and stats.
+/// With one chunk it is [`emit`]; with more, the triangles are cut into chunks that first
+/// count their request (Σn and the capped triangles), then, with every chunk's share of the
+/// free slots known (its request, or when the pool is short its thinned share
+/// ⌊(C_end·F + φ)/R⌋ − ⌊(C_start·F + φ)/R⌋, which is the sum of its triangles' shares), write
+/// their samples into their own run of free slots; the runs are then closed up in order and
+/// numbered.
 pub fn emit_with<R: Runner>(
     runner: &mut R,
     params: &Params,
