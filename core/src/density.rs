@@ -651,31 +651,17 @@ pub fn bin_bands(
     if order.len() < cols.state.len() {
         return small("order", cols.state.len(), order.len());
     }
-    let band_start = &mut band_start[..bands + 1];
-    band_start.fill(0);
     let inv_h = 1.0 / k.span.spacing;
     let band_of = |f: usize| {
+        if !is_counted(cols.state[f]) {
+            return None;
+        }
         // Saturating casts: NaN → 0, ±∞ → the ends.
         let j0 = (((cols.yp[f] - k.radius) * inv_h) as i64 - 3).clamp(0, ny as i64 - 1);
-        (j0 as usize / band_rows).min(bands - 1)
+        Some((j0 as usize / band_rows).min(bands - 1))
     };
-    let counted = |f: usize| is_counted(cols.state[f]);
-    for f in (0..cols.state.len()).filter(|&f| counted(f)) {
-        band_start[band_of(f) + 1] += 1;
-    }
-    for b in 0..bands {
-        band_start[b + 1] += band_start[b];
-    }
-    // band_start[b] is the next free entry of band b until the shift below.
-    for f in (0..cols.state.len()).filter(|&f| counted(f)) {
-        let b = band_of(f);
-        order[band_start[b] as usize] = f as u32;
-        band_start[b] += 1;
-    }
-    for b in (1..=bands).rev() {
-        band_start[b] = band_start[b - 1];
-    }
-    band_start[0] = 0;
+    let n = cols.state.len();
+    crate::sort::counting_sort(0..n, band_of, &mut band_start[..bands + 1], order, 0);
     Ok(bands)
 }
 

@@ -955,8 +955,9 @@ impl Sampler<'_> {
     }
 }
 
-/// The grid sampler's nodes (METHOD §8, [`crate::water_grid`]) through `runner`: the bins on
-/// this thread, the even slabs in parallel (each job first clearing its node planes), then
+/// The grid sampler's nodes (METHOD §8, [`crate::water_grid`]) through `runner`: the bins in
+/// up to [`wg::BIN_CHUNKS`] index ranges, the even slabs in parallel (each job first clearing
+/// its node planes), then
 /// the odd slabs, then C_n for the count and A_n for η when `vorticity`, in z-plane chunks;
 /// `lap(runner, stage)` after the count ([`Timed::Neighbors`]) and after A_n
 /// ([`Timed::Vorticity`]). Any split gives the same bits (the module docs of `water_grid`).
@@ -1174,23 +1175,14 @@ fn take<I: Iterator>(it: &mut I) -> I::Item {
 
 /// The live foam columns cut into `chunks`.
 fn split_foam<'a>(c: FoamColumns<'a>, chunks: &Chunks) -> impl Iterator<Item = FoamColumns<'a>> {
-    let [x, y, z, vx, vy, vz, life, age] =
-        [c.x, c.y, c.z, c.vx, c.vy, c.vz, c.life, c.age].map(|c| chunks.split(c).into_iter());
-    let mut f = [x, y, z, vx, vy, vz, life, age];
-    let (mut kind, mut id) = (chunks.split(c.kind).into_iter(), chunks.split(c.id).into_iter());
+    let per = chunks.per;
+    let mut rest = Some(c);
     core::iter::from_fn(move || {
-        let mut next = |i: usize| f[i].next();
-        Some(FoamColumns {
-            x: next(0)?,
-            y: next(1)?,
-            z: next(2)?,
-            vx: next(3)?,
-            vy: next(4)?,
-            vz: next(5)?,
-            life: next(6)?,
-            age: next(7)?,
-            kind: kind.next()?,
-            id: id.next()?,
-        })
+        let c = rest.take()?;
+        let k = per.min(c.x.len());
+        let (head, tail) = c.split_at(k);
+        rest = Some(tail);
+        Some(head)
     })
+    .take(MAX_CHUNKS)
 }

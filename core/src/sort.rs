@@ -1,6 +1,11 @@
-//! The LSD radix sort of (u32 key, u32 value) pairs shared by the foam's reorder by cell
-//! ([`crate::neighbors::NeighborGrid::cell_order`]) and the id check of
-//! [`crate::invariants`]: stable, no comparison, no allocation, ⌈bits/11⌉ passes.
+//! Sorts without comparisons or allocation: the LSD radix sort of (u32 key, u32 value) pairs
+//! shared by the foam's reorder by cell ([`crate::neighbors::NeighborGrid::cell_order`]) and
+//! the id check of [`crate::invariants`] (⌈bits/11⌉ passes), and the stable counting sort of
+//! indices into buckets shared by the grid sampler's slab bins
+//! ([`crate::water_grid::bin_chunk`]) and the density stage's bands
+//! ([`crate::density::bin_bands`]).
+
+use core::ops::Range;
 
 /// Digit width: 2¹¹ counters (8 KiB) stay in L1.
 const RADIX_BITS: u32 = 11;
@@ -41,4 +46,41 @@ pub(crate) fn sort_pairs(
         dst.0.copy_from_slice(src.0);
         dst.1.copy_from_slice(src.1);
     }
+}
+
+/// Stable counting sort of the indices `range` into buckets: the indices i with
+/// `bucket(i) = Some(b)` (b < `table.len()` − 1) go to `order` by bucket and, within one, in
+/// increasing order; on return bucket b's indices are `order[table[b] − base..table[b + 1] −
+/// base]` (`table` holds positions offset by `base`). Returns how many indices had a bucket.
+/// `bucket` is called twice per index, so it should be cheap and must give the same answer.
+pub(crate) fn counting_sort(
+    range: Range<usize>,
+    bucket: impl Fn(usize) -> Option<usize>,
+    table: &mut [u32],
+    order: &mut [u32],
+    base: u32,
+) -> usize {
+    let buckets = table.len() - 1;
+    table.fill(0);
+    let mut sorted = 0;
+    for b in range.clone().filter_map(&bucket) {
+        table[b + 1] += 1;
+        sorted += 1;
+    }
+    table[0] = base;
+    for b in 0..buckets {
+        table[b + 1] += table[b];
+    }
+    // table[b] is the next free entry of bucket b until the shift below.
+    for i in range {
+        if let Some(b) = bucket(i) {
+            order[(table[b] - base) as usize] = i as u32;
+            table[b] += 1;
+        }
+    }
+    for b in (1..=buckets).rev() {
+        table[b] = table[b - 1];
+    }
+    table[0] = base;
+    sorted
 }

@@ -68,8 +68,9 @@
 //! ## Fast path and tolerance contract
 //!
 //! The scatter adds w·[vx, vy, vz, 1] to the first two nodes of each row of three as one
-//! full-width lane vector (`wide::f32x8`) and to the third as a half-width one; the gather reads each corner node as one such vector and accumulates it
-//! with the corner's four weights (value and gradient). Against
+//! full-width lane vector (`wide::f32x8`) and to the third as a half-width one
+//! (`wide::f32x4`); the gather reads each corner node as one half-width vector and
+//! accumulates it with the corner's four weights (value and gradient). Against
 //! [`crate::reference::water_grid`] and [`crate::reference::sample_water_grid`] (plain loops in
 //! R = f32 or f64):
 //!
@@ -96,6 +97,7 @@ use crate::neighbors::{
 use crate::params::Params;
 use crate::pipeline::{Runner, Serial};
 use crate::real::{Real, sqrt_f32};
+use crate::sort::counting_sort;
 use crate::water::WaterView;
 
 /// Node planes per slab of the scatter (see the module docs).
@@ -433,38 +435,14 @@ pub fn bin_chunk(
     table: &mut [u32],
     order: &mut [u32],
 ) -> usize {
-    let slabs = geometry.slabs();
-    let table = &mut table[..slabs + 1];
-    table.fill(0);
     let slab_of = |i: usize| {
         let p = [water.x[i], water.y[i], water.z[i]];
         let valid = valid_particle(p, [water.vx[i], water.vy[i], water.vz[i]]);
         valid.then(|| geometry.slab_of(p[2]))
     };
+    let table = &mut table[..geometry.slabs() + 1];
     let range = start..start + order.len();
-    let mut invalid = 0;
-    for i in range.clone() {
-        match slab_of(i) {
-            Some(s) => table[s + 1] += 1,
-            None => invalid += 1,
-        }
-    }
-    table[0] = start as u32;
-    for s in 0..slabs {
-        table[s + 1] += table[s];
-    }
-    // table[s] is the next free entry of slab s until the shift below.
-    for i in range {
-        if let Some(s) = slab_of(i) {
-            order[table[s] as usize - start] = i as u32;
-            table[s] += 1;
-        }
-    }
-    for s in (1..=slabs).rev() {
-        table[s] = table[s - 1];
-    }
-    table[0] = start as u32;
-    invalid
+    order.len() - counting_sort(range, slab_of, table, order, start as u32)
 }
 
 /// Bins the valid particles of `water` by slab in one chunk (see [`WaterBins`]): the first
@@ -792,8 +770,8 @@ impl<'a> WaterGrid<'a> {
         Self::build_with(&mut Serial, params, water, bufs, vorticity)
     }
 
-    /// Builds the whole grid through `runner`, as the pipeline does: [`bin`] on this thread,
-    /// the even slabs, then the odd slabs ([`WaterBins::scatter`]), C_n ([`mass_box_x`] into
+    /// Builds the whole grid through `runner`, as the pipeline does: the bins ([`bin_chunk`]
+    /// over up to [`BIN_CHUNKS`] index ranges), the even slabs, then the odd slabs ([`WaterBins::scatter`]), C_n ([`mass_box_x`] into
     /// the C_n buffer, [`mass_box_y`] into the A_n buffer, then [`mass_box_z`]) and A_n when
     /// `vorticity` (needed for η), each in z-plane chunks. The grid is the same bits for any
     /// runner. Errors as [`bin`] does, and when the node buffers are short for the grid.

@@ -2,6 +2,9 @@
 //! order, stage skipping (asserted through `FrameStats`), the foam balance of every frame, and
 //! rejected input that leaves the workspace untouched.
 
+mod common;
+
+use common::Reversed;
 use froth_core::lifetime::Domain;
 use froth_core::{
     AccelSource, Camera, Capacities, DensityRemoval, Error, FoamKind, Frame, FrameStats, Layout,
@@ -98,19 +101,6 @@ fn block_for(water: usize, sampler: WaterSampler) -> (Layout, Vec<u64>) {
     (layout, vec![0u64; layout.bytes().div_ceil(8)])
 }
 
-/// Cuts particle ranges into seven chunks and runs them last to first.
-struct Reversed;
-
-impl Runner for Reversed {
-    fn chunks(&self) -> usize {
-        7
-    }
-
-    fn for_each<T: Send, F: Fn(&mut T) + Sync>(&mut self, items: &mut [T], task: F) {
-        items.iter_mut().rev().for_each(task);
-    }
-}
-
 fn run<R: Runner>(runner: &mut R, frames: u32) -> (Vec<u64>, Vec<FrameStats>) {
     run_with(runner, frames, params())
 }
@@ -135,7 +125,7 @@ fn run_with<R: Runner>(runner: &mut R, frames: u32, params: Params) -> (Vec<u64>
 #[test]
 fn any_chunking_and_order_give_bit_identical_foam() {
     let (serial, s_stats) = run(&mut Serial, 40);
-    let (reversed, r_stats) = run(&mut Reversed, 40);
+    let (reversed, r_stats) = run(&mut Reversed(7), 40);
     assert_eq!(serial, reversed);
     assert_eq!(s_stats, r_stats);
     let peak = s_stats.iter().map(|s| s.foam_after()).max().unwrap();
@@ -151,7 +141,7 @@ fn any_chunking_and_order_give_bit_identical_foam() {
     for removal in [DensityRemoval::Random, DensityRemoval::KeepLongest { per_node: 2 }] {
         let p = Params { removal_fade: false, density_removal: removal, ..params() };
         let (serial, s_stats) = run_with(&mut Serial, 25, p);
-        assert_eq!(run_with(&mut Reversed, 25, p), (serial, s_stats.clone()), "{removal:?}");
+        assert_eq!(run_with(&mut Reversed(7), 25, p), (serial, s_stats.clone()), "{removal:?}");
         assert!(s_stats.iter().map(|s| s.removed()).sum::<usize>() > 0, "{removal:?}");
     }
 }

@@ -2,6 +2,9 @@
 //! contracts of `froth_core::source` (bit-identical masks, triangles, world vertices and foam),
 //! the METHOD §15 tests 4–5, the back-projection round trip and stress cases.
 
+mod common;
+
+use common::Reversed;
 use froth_core::reference::{self, RefFoam, RefPool, RefTriangle};
 use froth_core::source::{
     CandidateMut, EmitStats, MarchStats, SourceInput, Triangle, TrianglesMut, back_project,
@@ -9,7 +12,7 @@ use froth_core::source::{
 };
 use froth_core::{
     AccelSource, Camera, Capacities, EmissionArea, Error, FoamColumns, FoamKind, FoamParticle,
-    FoamPool, Layout, Maps, Params, Runner, ScreenGrid, TILE, WaterView, Workspace,
+    FoamPool, Layout, Maps, Params, ScreenGrid, TILE, WaterView, Workspace,
 };
 use glam::Vec3;
 use proptest::prelude::*;
@@ -181,6 +184,34 @@ fn fast_march(
     let out = (0..v.len()).map(|i| v.get(i)).collect();
     (mask, out, stats)
 }
+
+/// The candidate mask, marching squares and back-projection of `input` into `mem` (fast
+/// path): the triangles emission reads.
+fn source_triangles<'m>(
+    cam: &Camera,
+    params: &Params,
+    input: &SourceInput,
+    mem: &'m mut TriMem,
+) -> TrianglesMut<'m> {
+    let g = input.maps.grid;
+    let (mut mask, mut tiles) = (vec![0u8; g.nodes()], vec![0u64; g.tile_words()]);
+    let mut cand = CandidateMut::new(g, &mut mask, &mut tiles).unwrap();
+    candidate_mask(params, input, &mut cand).unwrap();
+    let mut tris = mem.carve();
+    march(params, input, &cand.view(), &mut tris).unwrap();
+    back_project(cam, &mut tris);
+    tris
+}
+
+/// A live particle to fill a pool with before emission.
+const DUMMY: FoamParticle = FoamParticle {
+    pos: [1.0; 3],
+    vel: [0.0; 3],
+    life: 1.0,
+    age: 0.5,
+    kind: FoamKind::Spray,
+    id: 0,
+};
 
 fn camera(w: u32, h: u32, spacing: f32) -> Camera {
     Camera::look_at_perspective(
@@ -447,24 +478,18 @@ proptest! {
             ..params
         };
         let input = m.input(use_control, use_curv);
-        let (mut cmask, mut ctiles) = (vec![0u8; g.nodes()], vec![0u64; g.tile_words()]);
-        let mut cand = CandidateMut::new(g, &mut cmask, &mut ctiles).unwrap();
-        candidate_mask(&params, &input, &mut cand).unwrap();
         let mut tmem = TriMem::new(10_000);
-        let mut tris = tmem.carve();
-        march(&params, &input, &cand.view(), &mut tris).unwrap();
-        back_project(&cam, &mut tris);
+        let tris = source_triangles(&cam, &params, &input, &mut tmem);
         let view = tris.view();
         let ref_tris: Vec<RefTriangle<f32>> = (0..view.len()).map(|i| to_ref(&view.get(i))).collect();
 
         let cap = cap.max(prefill);
         let mut fmem = FoamMem::new(cap);
         let mut pool = fmem.pool();
-        let dummy = FoamParticle { pos: [1.0; 3], vel: [0.0; 3], life: 1.0, age: 0.5, kind: FoamKind::Spray, id: 0 };
         let dummy_ref = RefFoam { pos: [1.0f32; 3], vel: [0.0; 3], life: 1.0, age: 0.5, kind: FoamKind::Spray, id: 0 };
         let mut ref_store = vec![dummy_ref; cap];
         for (k, r) in ref_store.iter_mut().enumerate().take(prefill) {
-            pool.push(dummy);
+            pool.push(DUMMY);
             r.id = k as u32;
         }
         let s = emit(&params, frame, &view, &mut pool).unwrap();
@@ -638,19 +663,6 @@ fn stale_tiles_are_cleared() {
     assert!(cand.mask.iter().all(|&c| c == 0) && cand.tiles.iter().all(|&w| w == 0));
 }
 
-/// Σ γ·M̄·d̄·A/A_ref over the triangles and the variance of the stochastic rounding.
-/// Cuts work into `.0` chunks and runs them last to first.
-struct Reversed(usize);
-
-impl Runner for Reversed {
-    fn chunks(&self) -> usize {
-        self.0
-    }
-    fn for_each<T: Send, F: Fn(&mut T) + Sync>(&mut self, items: &mut [T], task: F) {
-        items.iter_mut().rev().for_each(task);
-    }
-}
-
 /// `emit_with` in 2 to 64 chunks run last to first gives `emit`'s particles, ids and stats:
 /// with room for everything, with a pool short of room (the thinned shares) and with
 /// triangles whose samples overflow (non-finite, so chunks leave gaps to close).
@@ -664,29 +676,15 @@ fn emission_in_chunks_equals_emit() {
         m.vel[0][i] = 3e38;
     }
     let params = Params::for_radius(0.05);
-    let input = m.input(false, false);
-    let (mut cmask, mut ctiles) = (vec![0u8; g.nodes()], vec![0u64; g.tile_words()]);
-    let mut cand = CandidateMut::new(g, &mut cmask, &mut ctiles).unwrap();
-    candidate_mask(&params, &input, &mut cand).unwrap();
     let mut tmem = TriMem::new(40_000);
-    let mut tris = tmem.carve();
-    march(&params, &input, &cand.view(), &mut tris).unwrap();
-    back_project(&cam, &mut tris);
+    let tris = source_triangles(&cam, &params, &m.input(false, false), &mut tmem);
     let view = tris.view();
     assert!(view.len() > 10_000, "{} triangles", view.len());
     let run = |cap: usize, chunks: Option<usize>| {
         let mut fmem = FoamMem::new(cap);
         let mut pool = fmem.pool();
-        let dummy = FoamParticle {
-            pos: [1.0; 3],
-            vel: [0.0; 3],
-            life: 1.0,
-            age: 0.5,
-            kind: FoamKind::Spray,
-            id: 0,
-        };
         for _ in 0..cap.min(5) {
-            pool.push(dummy);
+            pool.push(DUMMY);
         }
         let s = match chunks {
             None => emit(&params, 9, &view, &mut pool).unwrap(),
@@ -706,6 +704,7 @@ fn emission_in_chunks_equals_emit() {
     }
 }
 
+/// Σ γ·M̄·d̄·A/A_ref over the triangles and the variance of the stochastic rounding.
 fn expectation(params: &Params, tris: &[Triangle]) -> (f64, f64) {
     let a_ref = 0.5 * (params.reference_spacing as f64).powi(2);
     tris.iter().fold((0.0, 0.0), |(m, v), t| {
@@ -725,14 +724,8 @@ fn mean_emitted_count_equals_gamma_d_area_over_reference_area() {
     let params = Params::default();
     for d in [0.025f32, 0.3] {
         let m = block(g, 10, 8, 25, 17, d);
-        let input = m.input(false, false);
-        let (mut cm, mut ct) = (vec![0u8; g.nodes()], vec![0u64; g.tile_words()]);
-        let mut cand = CandidateMut::new(g, &mut cm, &mut ct).unwrap();
-        candidate_mask(&params, &input, &mut cand).unwrap();
         let mut tmem = TriMem::new(10_000);
-        let mut tris = tmem.carve();
-        march(&params, &input, &cand.view(), &mut tris).unwrap();
-        back_project(&cam, &mut tris);
+        let tris = source_triangles(&cam, &params, &m.input(false, false), &mut tmem);
         let v = tris.view();
         let all: Vec<Triangle> = (0..v.len()).map(|i| v.get(i)).collect();
         let (mean, var) = expectation(&params, &all);

@@ -6,8 +6,8 @@
 mod common;
 
 use common::{
-    OMEGA, Scene, columns, config, interior_points, lattice, linear_field, linear_norm, rigid,
-    sampler_coord, sampler_water, scene,
+    OMEGA, Reversed, Scene, columns, config, interior_points, lattice, linear_field, linear_norm,
+    rigid, sampler_coord, sampler_water, scene,
 };
 use froth_core::neighbors::{
     GridLayout, NeighborBuffers, NeighborGrid, NeighborParams, SampleStats, SamplesMut, WaterSample,
@@ -17,7 +17,7 @@ use froth_core::water_grid::{
     MIN_MASS, NODE_FLOATS, SLAB_PLANES, WaterGrid, WaterGridBuffers, WaterGridGeometry,
     WaterGridLayout, WaterGridParams, bin,
 };
-use froth_core::{Error, Params, Runner};
+use froth_core::{Error, Params};
 use proptest::prelude::*;
 
 // ---------------------------------------------------------------------------------------------
@@ -287,19 +287,6 @@ proptest! {
         let same = |a: &[f32], b: &[f32]| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
         prop_assert!(same(grid.nodes, &f.nodes) && same(grid.count, &f.count));
         prop_assert!(same(grid.omega.unwrap(), &f.omega));
-    }
-}
-
-/// Cuts work into `.0` chunks and runs them last to first.
-struct Reversed(usize);
-
-impl Runner for Reversed {
-    fn chunks(&self) -> usize {
-        self.0
-    }
-
-    fn for_each<T: Send, F: Fn(&mut T) + Sync>(&mut self, items: &mut [T], task: F) {
-        items.iter_mut().rev().for_each(task);
     }
 }
 

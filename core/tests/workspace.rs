@@ -34,6 +34,20 @@ fn scene() -> Scene {
     s
 }
 
+impl Scene {
+    /// The columns as water, the one velocity column for all three components.
+    fn view(&self) -> WaterView<'_> {
+        let v = [&self.v[..], &self.v, &self.v];
+        WaterView::new([&self.x, &self.y, &self.z], v, AccelSource::Magnitude(&self.dv)).unwrap()
+    }
+}
+
+/// A layout for `water` particles, room for 50k triangles and `foam` foam, and its block.
+fn block_for(cam: &Camera, water: usize, foam: usize) -> (Layout, Vec<u64>) {
+    let layout = Layout::new(cam.grid(), Capacities { water, triangles: 50_000, foam });
+    (layout, vec![0u64; layout.bytes().div_ceil(8)])
+}
+
 fn camera() -> Camera {
     Camera::look_at_perspective(
         Vec3::new(0.0, 2.5, 4.0),
@@ -53,15 +67,12 @@ fn camera() -> Camera {
 fn workspace_sources_equal_the_stages_on_own_buffers() {
     let (cam, s) = (camera(), scene());
     let n = s.x.len();
-    let water =
-        WaterView::new([&s.x, &s.y, &s.z], [&s.v, &s.v, &s.v], AccelSource::Magnitude(&s.dv))
-            .unwrap();
+    let water = s.view();
     let mut counts = Vec::new();
     for curvature_threshold in [0.0, 2.0] {
         let params = Params { curvature_threshold, ..Params::for_radius(0.05) };
-        let caps = Capacities { water: n, triangles: 50_000, foam: 50_000 };
-        let layout = Layout::new(cam.grid(), caps);
-        let mut block = vec![0u64; layout.bytes().div_ceil(8)];
+        let (layout, mut block) = block_for(&cam, n, 50_000);
+        let caps = layout.capacities;
         let mut ws = Workspace::from_pod(layout, &mut block).unwrap();
         ws.project_and_splat(&cam, &params, &water).unwrap();
         let (cs, got) = ws.sources(&cam, &params, 7, None, false).unwrap();
@@ -119,11 +130,8 @@ fn frame_state_survives_resume_and_ids_keep_counting() {
     let (cam, s) = (camera(), scene());
     let params = Params::for_radius(0.05);
     let n = s.x.len();
-    let water =
-        WaterView::new([&s.x, &s.y, &s.z], [&s.v, &s.v, &s.v], AccelSource::Magnitude(&s.dv))
-            .unwrap();
-    let layout = Layout::new(cam.grid(), Capacities { water: n, triangles: 50_000, foam: 100_000 });
-    let mut block = vec![0u64; layout.bytes().div_ceil(8)];
+    let water = s.view();
+    let (layout, mut block) = block_for(&cam, n, 100_000);
     let first = {
         let mut ws = Workspace::from_pod(layout, &mut block).unwrap();
         ws.project_and_splat(&cam, &params, &water).unwrap();
@@ -153,11 +161,8 @@ fn pipeline_moves_ages_and_removes_foam_and_skips_what_nobody_reads() {
     let (cam, s) = (camera(), scene());
     let params = Params { lifetime_min: 0.05, lifetime_max: 0.1, ..Params::for_radius(0.05) };
     let n = s.x.len();
-    let water =
-        WaterView::new([&s.x, &s.y, &s.z], [&s.v, &s.v, &s.v], AccelSource::Magnitude(&s.dv))
-            .unwrap();
-    let layout = Layout::new(cam.grid(), Capacities { water: n, triangles: 50_000, foam: 50_000 });
-    let mut block = vec![0u64; layout.bytes().div_ceil(8)];
+    let water = s.view();
+    let (layout, mut block) = block_for(&cam, n, 50_000);
     let mut ws = Workspace::from_pod(layout, &mut block).unwrap();
     let domain = froth_core::lifetime::Domain { min: [-5.0; 3], max: [5.0; 3] };
     let pipe = Pipeline::new(cam, params).unwrap().with_domain(domain);
@@ -199,11 +204,8 @@ fn a_trusted_resume_skips_the_finite_scan_and_the_pipeline_survives_bad_foam() {
     let (cam, s) = (camera(), scene());
     let params = Params::for_radius(0.05);
     let n = s.x.len();
-    let water =
-        WaterView::new([&s.x, &s.y, &s.z], [&s.v, &s.v, &s.v], AccelSource::Magnitude(&s.dv))
-            .unwrap();
-    let layout = Layout::new(cam.grid(), Capacities { water: n, triangles: 50_000, foam: 50_000 });
-    let mut block = vec![0u64; layout.bytes().div_ceil(8)];
+    let water = s.view();
+    let (layout, mut block) = block_for(&cam, n, 50_000);
     let mut pipe = Pipeline::new(cam, params).unwrap();
     let x: Vec<f32> = {
         let mut ws = Workspace::from_pod(layout, &mut block).unwrap();

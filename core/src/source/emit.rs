@@ -135,29 +135,66 @@ pub fn emit<'t>(
         return Ok(stats);
     }
     pool.rewind(mark);
-    let mut stats = EmitStats { triangles: n, ..EmitStats::default() };
-    let mut requested = 0u64;
-    for i in 0..n {
-        let c = count(&k, rng::stream_key(fk, tris.id[i] as u64), tris, i);
-        stats.capped += (c == k.max_per_triangle && c > 0) as usize;
+    let (requested, capped) = request(&k, fk, tris, 0..n);
+    let thin = Thin { free, requested, phi: thinning_offset(k.seed, frame, requested) };
+    let mut stats =
+        EmitStats { triangles: n, capped, requested: requested as usize, ..EmitStats::default() };
+    emit_range(&k, fk, tris, 0..n, 0, Some(thin), pool, &mut stats);
+    Ok(stats)
+}
+
+/// A pool short of room: `free` slots for `requested` particles, thinning offset `phi`.
+#[derive(Clone, Copy)]
+struct Thin {
+    free: u64,
+    requested: u64,
+    phi: u64,
+}
+
+impl Thin {
+    /// Particles kept of those whose cumulative counts run from `c_prev` to `c`.
+    fn share(&self, c_prev: u64, c: u64) -> u64 {
+        thinned(c_prev, c, self.free, self.requested, self.phi)
+    }
+}
+
+/// Σn and the number of capped triangles of `range`.
+fn request(k: &SourceConsts<f32>, fk: u64, tris: &Triangles, range: Range<usize>) -> (u64, usize) {
+    let (mut requested, mut capped) = (0u64, 0usize);
+    for i in range {
+        let c = count(k, rng::stream_key(fk, tris.id[i] as u64), tris, i);
+        capped += (c == k.max_per_triangle && c > 0) as usize;
         requested += c as u64;
     }
-    stats.requested = requested as usize;
-    let phi = thinning_offset(k.seed, frame, requested);
-    let mut cum = 0u64;
-    for i in 0..n {
+    (requested, capped)
+}
+
+/// Emits the triangles `range`, whose request before them sums to `cum`, into `pool`: each
+/// triangle's n, or under `thin` its share; adds the written, dropped and thinned counts to
+/// `stats`.
+#[allow(clippy::too_many_arguments)]
+fn emit_range(
+    k: &SourceConsts<f32>,
+    fk: u64,
+    tris: &Triangles,
+    range: Range<usize>,
+    mut cum: u64,
+    thin: Option<Thin>,
+    pool: &mut FoamPool,
+    stats: &mut EmitStats,
+) {
+    for i in range {
         let key = rng::stream_key(fk, tris.id[i] as u64);
-        let c = count(&k, key, tris, i) as u64;
-        let kind = kind_of(&k, tris, i);
-        let keep = thinned(cum, cum + c, free, requested, phi);
+        let c = count(k, key, tris, i) as u64;
+        let kind = kind_of(k, tris, i);
+        let keep = thin.map_or(c, |t| t.share(cum, cum + c));
         cum += c;
         stats.dropped_capacity += (c - keep) as usize;
         stats.dropped_by_kind[kind as usize] += (c - keep) as usize;
         if keep > 0 {
-            samples(&k, tris, i, key, keep, kind, pool, &mut stats);
+            samples(k, tris, i, key, keep, kind, pool, stats);
         }
     }
-    Ok(stats)
 }
 
 /// Every column of `t` re-sliced to exactly its length, so indexing by i < len needs no
@@ -183,7 +220,8 @@ fn resliced<'t>(t: &Triangles<'t>) -> Triangles<'t> {
 /// free slots known (its request, or when the pool is short its thinned share
 /// ⌊(C_end·F + φ)/R⌋ − ⌊(C_start·F + φ)/R⌋, which is the sum of its triangles' shares), write
 /// their samples into their own run of free slots; the runs are then closed up in order and
-/// numbered.
+/// numbered. Each triangle's count (one hash) is drawn in both passes, as in [`emit`]'s
+/// thinned path.
 pub fn emit_with<R: Runner>(
     runner: &mut R,
     params: &Params,
@@ -205,24 +243,19 @@ pub fn emit_with<R: Runner>(
         ..EmitJob::default()
     });
     let jobs = &mut jobs[..chunks.used];
-    runner.for_each(jobs, |j| {
-        for i in j.range.clone() {
-            let c = count(&k, rng::stream_key(fk, tris.id[i] as u64), tris, i);
-            j.capped += (c == k.max_per_triangle && c > 0) as usize;
-            j.requested += c as u64;
-        }
-    });
+    runner.for_each(jobs, |j| (j.requested, j.capped) = request(&k, fk, tris, j.range.clone()));
     let requested: u64 = jobs.iter().map(|j| j.requested).sum();
     let free = pool.free() as u64;
-    let thin = (requested > free).then(|| (thinning_offset(k.seed, frame, requested), free));
+    let thin = (requested > free).then(|| Thin {
+        free,
+        requested,
+        phi: thinning_offset(k.seed, frame, requested),
+    });
     let mut cum = 0u64;
     for j in jobs.iter_mut() {
         j.cum = cum;
         cum += j.requested;
-        j.share = match thin {
-            None => j.requested,
-            Some((phi, free)) => thinned(j.cum, cum, free, requested, phi),
-        } as usize;
+        j.share = thin.map_or(j.requested, |t| t.share(j.cum, cum)) as usize;
     }
     let mut rest = pool.free_mut();
     let mut work: [(usize, Option<FoamPool>, EmitStats); MAX_CHUNKS] =
@@ -235,25 +268,10 @@ pub fn emit_with<R: Runner>(
     let shares = &*jobs;
     runner.for_each(&mut work[..chunks.used], |(c, w, stats)| {
         let (j, w) = (&shares[*c], w.as_mut().expect("one writer per chunk"));
-        let mut cum = j.cum;
         stats.triangles = j.range.len();
         stats.capped = j.capped;
         stats.requested = j.requested as usize;
-        for i in j.range.clone() {
-            let key = rng::stream_key(fk, tris.id[i] as u64);
-            let c = count(&k, key, tris, i) as u64;
-            let kind = kind_of(&k, tris, i);
-            let keep = match thin {
-                None => c,
-                Some((phi, free)) => thinned(cum, cum + c, free, requested, phi),
-            };
-            cum += c;
-            stats.dropped_capacity += (c - keep) as usize;
-            stats.dropped_by_kind[kind as usize] += (c - keep) as usize;
-            if keep > 0 {
-                samples(&k, tris, i, key, keep, kind, w, stats);
-            }
-        }
+        emit_range(&k, fk, tris, j.range.clone(), j.cum, thin, w, stats);
     });
     let mut segments = [(0usize, 0usize); MAX_CHUNKS];
     let mut at = 0;

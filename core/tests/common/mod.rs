@@ -11,12 +11,29 @@
 
 use froth_core::reference::{RefMaps, RefProjected};
 use froth_core::{
-    AccelSource, Camera, Capacities, Layout, MapsMut, Params, ProjectStats, Real, ScreenGrid,
-    SplatStats, TILE, WaterView, Workspace, reference,
+    AccelSource, Camera, Capacities, Layout, MapsMut, Params, ProjectStats, Real, Runner,
+    ScreenGrid, SplatStats, TILE, WaterView, Workspace, reference,
 };
 use glam::{DMat4, DVec3, DVec4, Mat4, Quat, Vec3};
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngSeed};
+
+// ---------------------------------------------------------------------------------------------
+// A runner that changes the split.
+
+/// Cuts work into `.0` chunks and runs them last to first: results that depend on the chunk
+/// count or order show up against [`froth_core::Serial`].
+pub struct Reversed(pub usize);
+
+impl Runner for Reversed {
+    fn chunks(&self) -> usize {
+        self.0
+    }
+
+    fn for_each<T: Send, F: Fn(&mut T) + Sync>(&mut self, items: &mut [T], task: F) {
+        items.iter_mut().rev().for_each(task);
+    }
+}
 
 // ---------------------------------------------------------------------------------------------
 // Approximate equality.
