@@ -7,7 +7,7 @@
 //! *Decision* (METHOD §8 says SPH per foam particle): a query there visits ≈ 213 candidates for
 //! ≈ 33 neighbours, ≈ 330–500 ns per foam particle per thread, which puts 10⁶ foam particles at
 //! 0.3 s on two cores. Here the cost is 27 node writes per water particle and 8 node reads per
-//! foam particle (≈ 50 ns with ω and η, one thread), whatever the neighbourhood.
+//! foam particle (≈ 31 ns with ω and η, one thread, in cell order), whatever the neighbourhood.
 //!
 //! ## The grid
 //!
@@ -69,8 +69,10 @@
 //!
 //! The scatter adds w·[vx, vy, vz, 1] to the first two nodes of each row of three as one
 //! full-width lane vector (`wide::f32x8`) and to the third as a half-width one
-//! (`wide::f32x4`); the gather reads each corner node as one half-width vector and
-//! accumulates it with the corner's four weights (value and gradient). Against
+//! (`wide::f32x4`). The sampler takes eight query points at once, one per lane: it copies
+//! their cells' corner values side by side (so the eight points' cache misses overlap), then
+//! accumulates each corner with its four weights (value and gradient) in lanes, every lane by
+//! the same operations as the scalar tail. Against
 //! [`crate::reference::water_grid`] and [`crate::reference::sample_water_grid`] (plain loops in
 //! R = f32 or f64):
 //!
@@ -91,9 +93,7 @@
 
 use crate::error::{Error, Result};
 use crate::lane::{Half, Lane, Wide};
-use crate::neighbors::{
-    SampleStats, SamplesMut, WaterSample, bounds_lanes, fit_spacing, valid_particle,
-};
+use crate::neighbors::{SampleStats, SamplesMut, bounds_lanes, fit_spacing, valid_particle};
 use crate::params::Params;
 use crate::pipeline::{Runner, Serial};
 use crate::real::{Real, sqrt_f32};
@@ -272,7 +272,10 @@ pub fn spline_weights<R: Real>(d: R) -> [R; 3] {
 /// (3 = m): the vorticity of the module docs, at a node (central differences) and at a query
 /// point (weight gradients), in the fast path and the reference alike.
 #[inline(always)]
-pub(crate) fn grid_vorticity<R: Real>(kg: R, d: impl Fn(usize, usize) -> R, u: [R; 3]) -> [R; 3] {
+pub(crate) fn grid_vorticity<R>(kg: R, d: impl Fn(usize, usize) -> R, u: [R; 3]) -> [R; 3]
+where
+    R: Copy + core::ops::Sub<Output = R> + core::ops::Mul<Output = R>,
+{
     let curl = [d(1, 2) - d(2, 1), d(2, 0) - d(0, 2), d(0, 1) - d(1, 0)];
     let gm = [d(0, 3), d(1, 3), d(2, 3)];
     [
@@ -820,73 +823,137 @@ impl<'a> WaterGrid<'a> {
     ) -> SampleStats {
         let k = Finish::new(self);
         let mut stats = SampleStats { queries: points[0].len(), ..SampleStats::default() };
-        let [px, py, pz] = points;
-        for (i, ((&x, &y), &z)) in px.iter().zip(py).zip(pz).enumerate() {
-            let s = match self.geometry.locate([x, y, z]) {
-                Some((b, f)) => {
-                    stats.candidates += 8;
-                    let (sums, count) = self.gather::<Half, ETA>(b, f.map(|f| f as f32));
-                    k.finish::<VORT, ETA>(&sums, count)
-                }
-                None => WaterSample::default(),
-            };
-            if s.weight == 0.0 {
-                stats.empty += 1;
-            }
-            out.write(i, &s);
+        let n = points[0].len();
+        let mut i = 0;
+        while i + <Wide as Lane>::WIDTH <= n {
+            self.sample_lanes::<Wide, VORT, ETA>(&k, points, i, out, &mut stats);
+            i += <Wide as Lane>::WIDTH;
+        }
+        for i in i..n {
+            self.sample_lanes::<f32, VORT, ETA>(&k, points, i, out, &mut stats);
         }
         stats
     }
 
-    /// The interpolated node values and their gradients at the cell `b` with fractions `f`:
-    /// `[value, ∂x, ∂y, ∂z]` of `[Mx, My, Mz, m, A]`, one corner node (four floats) at a time
-    /// in lanes of `L`, and the interpolated C.
+    /// Points `i..i + L::WIDTH`, one per lane. The corner values of every lane's cell are
+    /// first copied side by side (a transposed gather: the eight points' cache misses overlap
+    /// instead of queueing behind each point's arithmetic), then interpolated in lanes: per
+    /// corner in the order (z, y, x), `[value, ∂x, ∂y, ∂z]` of `[Mx, My, Mz, m, A]` and C,
+    /// the same operations per lane whatever `L`, so a point's sample does not depend on which
+    /// lane or tail it falls in.
     #[inline(always)]
-    fn gather<L: Lane, const ETA: bool>(&self, b: [usize; 3], f: [f32; 3]) -> ([[f32; 5]; 4], f32) {
+    fn sample_lanes<L: Lane, const VORT: bool, const ETA: bool>(
+        &self,
+        k: &Finish,
+        points: [&[f32]; 3],
+        i: usize,
+        out: &mut SamplesMut,
+        stats: &mut SampleStats,
+    ) {
         let g = &self.geometry;
-        let inv = g.inv_spacing as f32;
-        let w = f.map(|f| [1.0 - f, f]);
-        let dw = [-inv, inv];
-        let mut acc = [[L::splat(0.0); NODE_FLOATS]; 4];
-        let mut a = [0.0f32; 4];
-        let mut count = 0.0f32;
+        // Lanes outside the nodes read the cell at node 0 (always there) and are masked.
+        let mut base = [0usize; 8];
+        let mut frac = [[0.0f32; 8]; 3];
+        let mut inside = [0.0f32; 8];
+        for lane in 0..L::WIDTH {
+            let p = points.map(|c| c[i + lane]);
+            if let Some((b, f)) = g.locate(p) {
+                base[lane] = g.index(b[0], b[1], b[2]);
+                for a in 0..3 {
+                    frac[a][lane] = f[a] as f32;
+                }
+                inside[lane] = 1.0;
+            }
+        }
+        // [corner][Mx, My, Mz, m, C, A][lane], corner = 4·dz + 2·dy + dx.
+        let mut vals = [[[0.0f32; 8]; NODE_FLOATS + 2]; 8];
+        let (row, plane) = (g.dims[0] as usize, g.plane());
         let om = self.omega.unwrap_or(&[]);
+        for (lane, &b) in base.iter().enumerate().take(L::WIDTH) {
+            for (c, v) in vals.iter_mut().enumerate() {
+                let n = b + (c >> 2) * plane + (c >> 1 & 1) * row + (c & 1);
+                let node = &self.nodes[NODE_FLOATS * n..][..NODE_FLOATS];
+                for (q, &x) in node.iter().enumerate() {
+                    v[q][lane] = x;
+                }
+                v[NODE_FLOATS][lane] = self.count[n];
+                if ETA {
+                    v[NODE_FLOATS + 1][lane] = om[n];
+                }
+            }
+        }
+
+        let s = L::splat;
+        let zero = s(0.0);
+        let f = frac.map(|f| L::load(&f));
+        let w = f.map(|f| [s(1.0) - f, f]);
+        let inv = g.inv_spacing as f32;
+        let dw = [s(-inv), s(inv)];
+        let mut acc = [[zero; NODE_FLOATS + 1]; 4];
+        let mut count = zero;
         for dz in 0..2 {
             for dy in 0..2 {
-                let row = g.index(b[0], b[1] + dy, b[2] + dz);
                 let (yz, dyz, ydz) = (w[1][dy] * w[2][dz], dw[dy] * w[2][dz], w[1][dy] * dw[dz]);
                 for dx in 0..2 {
                     // Weights of the corner's value and of its gradient along x, y and z.
-                    let k = [w[0][dx] * yz, dw[dx] * yz, w[0][dx] * dyz, w[0][dx] * ydz];
-                    let node = &self.nodes[NODE_FLOATS * (row + dx)..][..NODE_FLOATS];
-                    let mut c = 0;
-                    while c < NODE_FLOATS {
-                        let v = L::load(&node[c..]);
+                    let kq = [w[0][dx] * yz, dw[dx] * yz, w[0][dx] * dyz, w[0][dx] * ydz];
+                    let v = &vals[4 * dz + 2 * dy + dx];
+                    for c in 0..NODE_FLOATS {
+                        let vc = L::load(&v[c]);
                         for q in 0..4 {
-                            acc[q][c] = acc[q][c] + v * L::splat(k[q]);
+                            acc[q][c] = acc[q][c] + vc * kq[q];
                         }
-                        c += L::WIDTH;
                     }
-                    count += k[0] * self.count[row + dx];
+                    count = count + kq[0] * L::load(&v[NODE_FLOATS]);
                     if ETA {
-                        let an = om[row + dx];
+                        let an = L::load(&v[NODE_FLOATS + 1]);
                         for q in 0..4 {
-                            a[q] += k[q] * an;
+                            acc[q][NODE_FLOATS] = acc[q][NODE_FLOATS] + kq[q] * an;
                         }
                     }
                 }
             }
         }
-        let mut out = [[0.0f32; 5]; 4];
-        for q in 0..4 {
-            let mut c = 0;
-            while c < NODE_FLOATS {
-                acc[q][c].store(&mut out[q][c..]);
-                c += L::WIDTH;
-            }
-            out[q][4] = a[q];
+
+        let [val, gx, gy, gz] = acc;
+        let m = val[3];
+        let ok = L::load(&inside).gt(zero) & m.gt(s(MIN_MASS));
+        let keep = |x: L| L::select(ok, x, zero);
+        let vel = [val[0] / m, val[1] / m, val[2] / m];
+        for (col, v) in out.vel.iter_mut().zip(vel) {
+            keep(v).store(&mut col[i..]);
         }
-        (out, count)
+        keep(m).store(&mut out.weight[i..]);
+        let bits = L::bits(ok);
+        let per_box = count * s(k.count_per_box);
+        for lane in 0..L::WIDTH {
+            let inside = bits >> lane & 1 != 0;
+            out.count[i + lane] = if inside { round_count(per_box.lane(lane)) } else { 0 };
+        }
+        if VORT || ETA {
+            let kg = s(k.kg);
+            let grad = [gx, gy, gz];
+            let wv = grid_vorticity(kg, |a, q| grad[a][q], vel);
+            if VORT && let Some(cols) = &mut out.vorticity {
+                for (col, v) in cols.iter_mut().zip(wv) {
+                    keep(v).store(&mut col[i..]);
+                }
+            }
+            if ETA && let Some(cols) = &mut out.eta {
+                let wm = (wv[0] * wv[0] + wv[1] * wv[1] + wv[2] * wv[2]).sqrt();
+                let eta = [
+                    kg * (gx[4] - wm * gx[3]),
+                    kg * (gy[4] - wm * gy[3]),
+                    kg * (gz[4] - wm * gz[3]),
+                ];
+                for (col, v) in cols.iter_mut().zip(eta) {
+                    keep(v).store(&mut col[i..]);
+                }
+            }
+        }
+        let located = L::load(&inside).gt(zero);
+        stats.candidates += 8 * L::bits(located).count_ones() as usize;
+        stats.empty += L::WIDTH - bits.count_ones() as usize;
     }
 }
 
@@ -914,44 +981,6 @@ impl Finish {
             kg: grid.params.volume_factor(g) as f32,
             count_per_box: (4.0 / 3.0 * core::f64::consts::PI * h * h * h / 27.0) as f32,
         }
-    }
-
-    /// The sample from `[value, ∂x, ∂y, ∂z]` of `[Mx, My, Mz, m, A]` and the interpolated C.
-    #[inline(always)]
-    fn finish<const VORT: bool, const ETA: bool>(
-        &self,
-        s: &[[f32; 5]; 4],
-        count: f32,
-    ) -> WaterSample {
-        let [val, gx, gy, gz] = s;
-        let m = val[3];
-        if !(m > MIN_MASS) {
-            return WaterSample::default();
-        }
-        let v = [val[0] / m, val[1] / m, val[2] / m];
-        let mut out = WaterSample {
-            vel: v,
-            count: round_count(count * self.count_per_box),
-            weight: m,
-            ..WaterSample::default()
-        };
-        if VORT || ETA {
-            let grad = [gx, gy, gz];
-            let gm = [gx[3], gy[3], gz[3]];
-            let w = grid_vorticity(self.kg, |a, q| grad[a][q], v);
-            if VORT {
-                out.vorticity = w;
-            }
-            if ETA {
-                let wm = sqrt_f32(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
-                out.eta = [
-                    self.kg * (gx[4] - wm * gm[0]),
-                    self.kg * (gy[4] - wm * gm[1]),
-                    self.kg * (gz[4] - wm * gm[2]),
-                ];
-            }
-        }
-        out
     }
 }
 

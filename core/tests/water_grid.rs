@@ -250,6 +250,42 @@ proptest! {
         }
     }
 
+    /// The sampler takes points in groups of lanes and a scalar tail: each point's sample is
+    /// bit-identical taken in a batch at any offset, taken alone, and with or without the ω
+    /// and η columns, and the stats add up (the pipeline's chunks cut the batches anywhere).
+    #[test]
+    fn a_sample_does_not_depend_on_its_lane(
+        ps in sampler_water(200),
+        qs in prop::collection::vec(query(), 1..40),
+        skip in 0usize..9,
+    ) {
+        let params = params_for(0.25, 1 << 16);
+        let w = scene(&scaled(&ps, params.support));
+        let points: Vec<[f32; 3]> = qs.iter().map(|q| q.map(|c| if c.abs() < 1e6 { c * params.support } else { c })).collect();
+        let bits = |s: &WaterSample| {
+            let f = s.vel.iter().chain(&s.vorticity).chain(&s.eta).chain([&s.weight]);
+            (f.map(|c| c.to_bits()).collect::<Vec<_>>(), s.count)
+        };
+        with_grid(&params, &w, true, |g| {
+            let all = sample_with(g, &points, true, true);
+            let tail = sample_with(g, &points[skip.min(points.len())..], true, true);
+            let bare = sample_with(g, &points, false, false);
+            let mut empty = 0;
+            for (i, &p) in points.iter().enumerate() {
+                let one = sample_with(g, &[p], true, true);
+                empty += one.stats.empty;
+                prop_assert_eq!(bits(&all.out[i]), bits(&one.out[0]), "point {} alone", i);
+                if i >= skip {
+                    prop_assert_eq!(bits(&all.out[i]), bits(&tail.out[i - skip]), "point {} shifted", i);
+                }
+                let (a, b) = (&all.out[i], &bare.out[i]);
+                prop_assert_eq!((a.vel.map(f32::to_bits), a.weight.to_bits(), a.count), (b.vel.map(f32::to_bits), b.weight.to_bits(), b.count));
+            }
+            prop_assert_eq!(all.stats.empty, empty);
+            Ok(())
+        })?;
+    }
+
     /// Scattering the slabs in any grouping of pieces (the even slabs, then the odd ones, as the
     /// pipeline's threads do) gives the nodes of the one-thread build, bit for bit.
     #[test]

@@ -34,6 +34,10 @@ struct Args {
     /// Frames run (pictures every quarter).
     #[arg(long, default_value_t = 100)]
     frames: u32,
+    /// Also write every compared picture pair to this directory as PNG
+    /// (`WxH_rho<ρ_max>_spread<λ_ρ>_f<frame>_{on,off}.png`), to see where they differ.
+    #[arg(long)]
+    pictures: Option<std::path::PathBuf>,
 }
 
 /// Mean live foam over the second half and the foam-only pictures of each quarter.
@@ -110,6 +114,20 @@ fn main() -> froth::Result<()> {
                     .zip(&off.pictures)
                     .map(|(a, b)| psnr(a, b).expect("one camera, one picture size"))
                     .collect();
+                if let Some(dir) = &args.pictures {
+                    std::fs::create_dir_all(dir).map_err(|e| froth::Error::io(dir, e))?;
+                    let quarter = (args.frames / 4).max(1);
+                    for (q, (a, b)) in on.pictures.iter().zip(&off.pictures).enumerate() {
+                        let stem = format!(
+                            "{w}x{h}_rho{rho}_spread{spread}_f{}",
+                            quarter * (q as u32 + 1)
+                        );
+                        let path = dir.join(format!("{stem}_on.png"));
+                        a.write_png(&path).map_err(|e| froth::Error::io(&path, e))?;
+                        let path = dir.join(format!("{stem}_off.png"));
+                        b.write_png(&path).map_err(|e| froth::Error::io(&path, e))?;
+                    }
+                }
                 let worst = db.iter().copied().fold(f64::INFINITY, f64::min);
                 let quarters: Vec<String> = db.iter().map(|d| format!("{d:.1}")).collect();
                 println!(
