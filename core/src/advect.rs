@@ -27,7 +27,8 @@
 //! max|v_w| + k_b·|g|·dt, spray by |v₀| + |g|·age.
 //!
 //! **Tolerance contract**: the fast path runs the arithmetic in lanes with the operations of
-//! [`crate::reference::advect`]`::<f32>` in the same order (look-ups and the hash per lane), so
+//! [`crate::reference::advect`]`::<f32>` in the same order (map reads and the hash per lane,
+//! the look-ups' arithmetic in lanes), so
 //! positions and velocities are bit-identical to it. Against `reference::<f64>` they agree to a
 //! relative 2⁻¹⁸ of the frame's displacement scale away from node-lookup ties.
 
@@ -461,31 +462,44 @@ fn lanes<L: Lane>(
     let vw = load3::<L>(input.water_vel, i);
     let [is_surface, is_wave, is_spray] = kind_masks::<L>(foam.kind, i);
 
-    // The screen points and nodes in lanes, the look-ups per lane (map gathers and the
-    // hash), then lanes again.
+    // The screen points and nodes in lanes, the map reads and the hash per lane, the
+    // look-ups' arithmetic ([`AdvectConsts::lookups_at`]'s operations) in lanes.
     let (sp, front) = project_lanes(k, x);
     let node = nodes_lanes(k, sp, front);
-    let mut sub = [0.0f32; 8];
-    let mut fk = [[0.0f32; 8]; 3];
+    let shape = input.shape.filter(|_| k.curvature_force > 0.0);
+    let mut depth = [f32::NAN; 8];
+    let mut curv = [f32::NAN; 8];
+    let mut normal = [[0.0f32; 8]; 3];
     let mut noise = [[0.0f32; 8]; 3];
     for lane in 0..L::WIDTH {
-        let kind = foam.kind[i + lane];
-        let at = (k.needs_node(input, kind) && node[lane] != usize::MAX)
-            .then(|| (node[lane], [sp[0].lane(lane), sp[1].lane(lane), sp[2].lane(lane)]));
-        let l = k.lookups_at(input, at, kind, foam.id[i + lane]);
-        sub[lane] = l.submerged;
-        for a in 0..3 {
-            fk[a][lane] = l.curvature_force[a];
-            noise[a][lane] = l.noise[a];
+        let (kind, n) = (foam.kind[i + lane], node[lane]);
+        if kind == FoamKind::Surface as u8 {
+            if n != usize::MAX {
+                depth[lane] = input.maps.depth[n];
+            }
+            if k.diffusion > 0.0 {
+                let d = diffusion_sample(k.diffusion_key, foam.id[i + lane]);
+                (0..3).for_each(|a| noise[a][lane] = d[a]);
+            }
+        } else if kind == FoamKind::Wave as u8
+            && n != usize::MAX
+            && let Some(shape) = shape
+        {
+            curv[lane] = shape.curvature[n];
+            (0..3).for_each(|a| normal[a][lane] = shape.normal[a][n]);
         }
     }
     let (dt, zero) = (s(k.dt), s(0.0));
 
     // Surface foam: v = v_w (+ buoyancy), x += dt·v + noise.
-    let submerged = L::load(&sub).gt(zero);
+    let z = L::load(&depth);
+    let submerged = is_surface & z.finite() & sp[2].gt(z + s(k.tolerance));
     let vs: [L; 3] =
         core::array::from_fn(|a| L::select(submerged, vw[a] + s(k.buoyancy_dt[a]), vw[a]));
-    let xs: [L; 3] = core::array::from_fn(|a| x[a] + dt * vs[a] + L::load(&noise[a]));
+    let xs: [L; 3] = core::array::from_fn(|a| {
+        let step = x[a] + dt * vs[a];
+        if k.diffusion > 0.0 { step + s(k.diffusion) * L::load(&noise[a]) } else { step + zero }
+    });
 
     // Wave foam: drag, clamped correction, x += dt·v, position correction.
     let mut vd: [L; 3] = core::array::from_fn(|a| v[a] + s(k.drag) * (vw[a] - v[a]));
@@ -499,8 +513,9 @@ fn lanes<L: Lane>(
         let c = cross(n, om);
         f = core::array::from_fn(|a| f[a] + s(k.confinement) * c[a]);
     }
-    if k.curvature_force > 0.0 && input.shape.is_some() {
-        f = core::array::from_fn(|a| f[a] + L::load(&fk[a]));
+    if shape.is_some() {
+        let fk = curvature_lanes(k, L::load(&curv), normal.map(|c| L::load(&c)));
+        f = core::array::from_fn(|a| f[a] + fk[a]);
     }
     if k.angular > 0.0
         && let Some(om) = input.angular_velocity
@@ -559,6 +574,25 @@ fn lanes<L: Lane>(
     for (kind, m) in [is_surface, is_wave, is_spray].into_iter().enumerate() {
         stats.by_kind[kind] += L::bits(m).count_ones() as usize;
     }
+}
+
+/// f_κ of [`AdvectConsts::lookups_at`] in lanes from each lane's H and view-space normal
+/// (H = NaN where a lane has none: the force is then zero).
+#[inline(always)]
+fn curvature_lanes<L: Lane>(k: &AdvectConsts<f32>, h: L, nv: [L; 3]) -> [L; 3] {
+    let s = L::splat;
+    let (one, zero) = (s(1.0), s(0.0));
+    let ratio = h * s(k.inv_curvature_ref);
+    let c = L::select(ratio.gt(one), one, L::select(ratio.lt(s(-1.0)), s(-1.0), ratio));
+    let kf = zero - s(k.curvature_force) * c;
+    let m = &k.normal_to_world;
+    let w: [L; 3] =
+        core::array::from_fn(|j| s(m[0][j]) * nv[0] + s(m[1][j]) * nv[1] + s(m[2][j]) * nv[2]);
+    let len = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt();
+    let unit = len.gt(zero);
+    let nw = w.map(|c| L::select(unit, c / len, zero));
+    let ok = h.finite() & nw[0].finite() & nw[1].finite() & nw[2].finite();
+    nw.map(|c| L::select(ok, kf * c, zero))
 }
 
 fn lane_bits<L: Lane>() -> u32 {
