@@ -27,10 +27,10 @@
 //! max|v_w| + k_b·|g|·dt, spray by |v₀| + |g|·age.
 //!
 //! **Tolerance contract**: the fast path runs the arithmetic in lanes with the operations of
-//! [`crate::reference::advect`]`::<f32>` in the same order (map reads and the hash per lane,
-//! the look-ups' arithmetic in lanes), so
-//! positions and velocities are bit-identical to it. Against `reference::<f64>` they agree to a
-//! relative 2⁻¹⁸ of the frame's displacement scale away from node-lookup ties.
+//! [`crate::reference::advect`]`::<f32>` in the same order (only the map reads and the hash
+//! go a lane at a time), so positions and velocities are bit-identical to it. Against
+//! `reference::<f64>` they agree to a relative 2⁻¹⁸ of the frame's displacement scale away
+//! from node-lookup ties.
 
 use crate::camera::Camera;
 use crate::error::{Error, Result};
