@@ -248,14 +248,17 @@ impl<R: Real> AdvectConsts<R> {
         core::array::from_fn(|c| q[c][0] * a + q[c][1] * b + q[c][2] * s[2] + q[c][3] * w)
     }
 
-    /// The node nearest to screen point (xp, yp), `None` off the grid.
+    /// The node nearest to screen point (xp, yp), (⌊xp/h + ½⌋, ⌊yp/h + ½⌋); `None` off the
+    /// grid or for a NaN coordinate. The bounds are compared before rounding (t ≥ 0 and t < n
+    /// are ⌊t⌋ ≥ 0 and ⌊t⌋ < n for an integer n), where the floor is the truncation.
     #[inline]
     pub fn node(&self, xp: R, yp: R) -> Option<usize> {
         let h = self.screen[2];
         let half = R::from_f32(0.5);
-        let (i, j) = ((xp / h + half).floor_i64(), (yp / h + half).floor_i64());
-        let (nx, ny) = (self.nodes.0 as i64, self.nodes.1 as i64);
-        (i >= 0 && j >= 0 && i < nx && j < ny).then(|| (j * nx + i) as usize)
+        let (ti, tj) = (xp / h + half, yp / h + half);
+        let (nx, ny) = (R::from_usize(self.nodes.0), R::from_usize(self.nodes.1));
+        (ti >= R::ZERO && tj >= R::ZERO && ti < nx && tj < ny)
+            .then(|| tj.to_i64() as usize * self.nodes.0 + ti.to_i64() as usize)
     }
 
     /// A view-space normal in world space, unit length (zero stays zero).
@@ -612,18 +615,22 @@ fn project_lanes<L: Lane>(k: &AdvectConsts<f32>, x: [L; 3]) -> ([L; 3], L::Mask)
 }
 
 /// [`AdvectConsts::node`] of each lane's screen point, `usize::MAX` off the grid or for lanes
-/// outside `front`.
+/// outside `front`: the bounds in lanes, the index per lane.
 #[inline(always)]
-fn nodes_lanes<L: Lane>(k: &AdvectConsts<f32>, sp: [L; 3], front: L::Mask) -> [usize; 8] {
-    let (h, half) = (L::splat(k.screen[2]), L::splat(0.5));
+pub(crate) fn nodes_lanes<L: Lane>(
+    k: &AdvectConsts<f32>,
+    sp: [L; 3],
+    front: L::Mask,
+) -> [usize; 8] {
+    let (h, half, zero) = (L::splat(k.screen[2]), L::splat(0.5), L::splat(0.0));
     let (ti, tj) = (sp[0] / h + half, sp[1] / h + half);
-    let (nx, ny) = (k.nodes.0 as i64, k.nodes.1 as i64);
-    let bits = L::bits(front);
+    let (nx, ny) = (L::splat(k.nodes.0 as f32), L::splat(k.nodes.1 as f32));
+    let on = front & ti.ge(zero) & tj.ge(zero) & ti.lt(nx) & tj.lt(ny);
+    let bits = L::bits(on);
     let mut out = [usize::MAX; 8];
     for (lane, o) in out.iter_mut().enumerate().take(L::WIDTH) {
-        let (i, j) = (ti.lane(lane).floor_i64(), tj.lane(lane).floor_i64());
-        if bits & (1 << lane) != 0 && i >= 0 && j >= 0 && i < nx && j < ny {
-            *o = (j * nx + i) as usize;
+        if bits & (1 << lane) != 0 {
+            *o = tj.lane(lane) as usize * k.nodes.0 + ti.lane(lane) as usize;
         }
     }
     out
@@ -669,4 +676,55 @@ fn unproject_lanes<L: Lane>(k: &AdvectConsts<f32>, sp: [L; 3]) -> [L; 3] {
     let w = (s(1.0) - s(q[3][2]) * sp[2]) / den;
     let (a, b) = (nx * w, ny * w);
     core::array::from_fn(|c| s(q[c][0]) * a + s(q[c][1]) * b + s(q[c][2]) * sp[2] + s(q[c][3]) * w)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lane::Wide;
+
+    /// `node` rounds to the nearest node and refuses the grid's outside and NaN; the lanes
+    /// give the same node for every lane, in both lane types.
+    #[test]
+    fn nodes_are_the_nearest_on_the_grid_and_agree_in_lanes() {
+        let camera = Camera::look_at_perspective(
+            glam::Vec3::new(0.0, 1.5, 5.0),
+            glam::Vec3::ZERO,
+            glam::Vec3::Y,
+            0.8,
+            0.1,
+            20.0,
+            64,
+            32,
+            2.0,
+        )
+        .unwrap();
+        let k = AdvectConsts::<f32>::new(&camera, &Params::default(), 1.0, 0, 0.01).unwrap();
+        let (nx, ny) = k.nodes;
+        assert_eq!((nx, ny), (33, 17));
+        let below = -1.0f32 - f32::EPSILON;
+        let xs = [-1.0, below, 0.0, 0.99, 1.0, 3.2, 64.99, 65.0, 1e30, f32::INFINITY, f32::NAN];
+        assert_eq!(k.node(-1.0, -1.0), Some(0));
+        assert_eq!(k.node(below, 0.0), None);
+        assert_eq!(k.node(0.99, 0.0), Some(0));
+        assert_eq!(k.node(1.0, 0.0), Some(1));
+        assert_eq!(k.node(64.99, 32.99), Some(16 * nx + 32));
+        assert_eq!(k.node(65.0, 0.0), None);
+        assert_eq!(k.node(0.0, 33.0), None);
+        assert_eq!(k.node(f32::NAN, 0.0), None);
+        assert_eq!(k.node(0.0, f32::NEG_INFINITY), None);
+        let pairs: [(f32, f32); 121] = core::array::from_fn(|p| (xs[p / 11], xs[p % 11]));
+        for chunk in pairs.chunks(8).filter(|c| c.len() == 8) {
+            let px: [f32; 8] = core::array::from_fn(|l| chunk[l].0);
+            let py: [f32; 8] = core::array::from_fn(|l| chunk[l].1);
+            let front = <Wide as Lane>::splat(1.0).gt(<Wide as Lane>::splat(0.0));
+            let sp = [Wide::load(&px), Wide::load(&py), Wide::splat(0.0)];
+            let wide = nodes_lanes::<Wide>(&k, sp, front);
+            for (l, &(x, y)) in chunk.iter().enumerate() {
+                let want = k.node(x, y).unwrap_or(usize::MAX);
+                assert_eq!(wide[l], want, "({x}, {y}) in lane {l}");
+                assert_eq!(nodes_lanes::<f32>(&k, [x, y, 0.0], true)[0], want, "({x}, {y})");
+            }
+        }
+    }
 }

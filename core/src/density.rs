@@ -57,7 +57,7 @@
 //! 1 − ρ_max/ρ_f; and moved positions agree to 2⁻¹⁸ of the distance to the camera (the f32
 //! back-projection of eq. 7–8 carries about 2⁻²⁰ of it), velocities to k_v/dt times that.
 
-use crate::advect::AdvectConsts;
+use crate::advect::{AdvectConsts, nodes_lanes};
 use crate::camera::Camera;
 use crate::error::{Error, Result};
 use crate::foam::{FoamColumns, FoamPool, FoamView};
@@ -353,6 +353,12 @@ impl<R: Real> DensityConsts<R> {
             return STATE_OUTSIDE;
         }
         let Some(n) = self.geom.node(xp, yp) else { return STATE_OUTSIDE };
+        self.state_at(maps, n, zp, life)
+    }
+
+    /// Step 1–2's state of a particle at depth `zp` whose nearest node is `n`.
+    #[inline]
+    pub fn state_at(&self, maps: &Maps, n: usize, zp: R, life: R) -> u32 {
         if !(zp <= R::from_f32(maps.depth[n]) + self.geom.tolerance) {
             STATE_HIDDEN
         } else if life <= self.fade_out {
@@ -537,14 +543,19 @@ fn project_lanes<L: Lane>(
     let two_w = s(2.0) * w;
     let xp = s(k.geom.screen[0]) * (s(0.5) + xc / two_w);
     let yp = s(k.geom.screen[1]) * (s(0.5) + yc / two_w);
-    let front = L::bits(w.gt(s(0.0)));
     xp.store(&mut out.xp[i..]);
     yp.store(&mut out.yp[i..]);
     zc.store(&mut out.zp[i..]);
-    for lane in 0..L::WIDTH {
+    // DensityConsts::classify: the node in lanes, the depth test per lane.
+    let on = w.gt(s(0.0)) & xp.finite() & yp.finite() & zc.finite();
+    let node = nodes_lanes(&k.geom, [xp, yp, zc], on);
+    for (lane, &n) in node.iter().enumerate().take(L::WIDTH) {
         let j = i + lane;
-        let sp = (front >> lane & 1 == 1).then(|| [out.xp[j], out.yp[j], out.zp[j]]);
-        let st = k.classify(maps, sp, foam.life[j]);
+        let st = if n == usize::MAX {
+            STATE_OUTSIDE
+        } else {
+            k.state_at(maps, n, out.zp[j], foam.life[j])
+        };
         out.state[j] = st;
         count_state(st, stats);
     }
