@@ -804,52 +804,6 @@ fn unproject_lanes<L: Lane>(k: &AdvectConsts<f32>, s: [L; 3]) -> [L; 3] {
     core::array::from_fn(|r| c(q[r][0]) * a + c(q[r][1]) * b + c(q[r][2]) * s[2] + c(q[r][3]) * w)
 }
 
-/// [`DensityConsts::sample`] in lanes, by its operations: each axis' clamped cell and
-/// fraction once per offset (x − h, x, x + h and likewise y), the four node reads of each of
-/// the five bilinear reads per lane.
-#[inline(always)]
-fn sample_lanes<L: Lane>(k: &DensityConsts<f32>, rho: &[f32], xp: L, yp: L) -> [L; 3] {
-    let s = L::splat;
-    let (zero, one) = (s(0.0), s(1.0));
-    let (nx, ny) = k.geom.nodes;
-    let h = k.geom.screen[2];
-    // The nodes i and i + 1 (clamped) either side of v and the fraction past i.
-    let axis = |v: L, n: usize| {
-        let top = s((n - 1) as f32);
-        let u = v / s(h);
-        let u = L::select(u.gt(top), top, L::select(u.gt(zero), u, zero));
-        let (mut i0, mut i1, mut fi) = ([0usize; 8], [0usize; 8], [0.0f32; 8]);
-        for lane in 0..L::WIDTH {
-            // u is finite and ≥ 0 here, so the truncating cast is the floor.
-            let i = (u.lane(lane) as usize).min(n.saturating_sub(2));
-            (i0[lane], i1[lane], fi[lane]) = (i, (i + 1).min(n - 1), i as f32);
-        }
-        (i0, i1, u - L::load(&fi))
-    };
-    let bilinear = |(i0, i1, tx): &([usize; 8], [usize; 8], L),
-                    (j0, j1, ty): &([usize; 8], [usize; 8], L)| {
-        let mut c = [[0.0f32; 8]; 4];
-        for lane in 0..L::WIDTH {
-            let (r0, r1) = (j0[lane] * nx, j1[lane] * nx);
-            c[0][lane] = rho[r0 + i0[lane]];
-            c[1][lane] = rho[r0 + i1[lane]];
-            c[2][lane] = rho[r1 + i0[lane]];
-            c[3][lane] = rho[r1 + i1[lane]];
-        }
-        let [a00, a10, a01, a11] = c.map(|c| L::load(&c));
-        let lo = (one - *tx) * a00 + *tx * a10;
-        let hi = (one - *tx) * a01 + *tx * a11;
-        (one - *ty) * lo + *ty * hi
-    };
-    let hs = s(h);
-    let (x0, xa, xb) = (axis(xp, nx), axis(xp + hs, nx), axis(xp - hs, nx));
-    let (y0, ya, yb) = (axis(yp, ny), axis(yp + hs, ny), axis(yp - hs, ny));
-    let inv = s(k.inv_two_h);
-    let gx = (bilinear(&xa, &y0) - bilinear(&xb, &y0)) * inv;
-    let gy = (bilinear(&x0, &ya) - bilinear(&x0, &yb)) * inv;
-    [bilinear(&x0, &y0), gx, gy]
-}
-
 #[inline(always)]
 fn adjust_lanes<L: Lane>(
     k: &DensityConsts<f32>,
@@ -859,32 +813,30 @@ fn adjust_lanes<L: Lane>(
     i: usize,
     stats: &mut DensityStats,
 ) {
-    // ρ_f and ∇ρ in lanes (every lane: the reads are clamped to the grid), the decisions
-    // per counted lane.
-    let xp = L::load(&cols.xp[i..]);
-    let yp = L::load(&cols.yp[i..]);
-    let [dens, gx, gy] = sample_lanes(k, rho, xp, yp);
+    // Grid reads and decisions per lane.
     let mut counted = [0.0f32; 8];
-    for (lane, c) in counted.iter_mut().enumerate().take(L::WIDTH) {
+    let mut grad = [[0.0f32; 8]; 2];
+    let mut dens = [0.0f32; 8];
+    for lane in 0..L::WIDTH {
         let j = i + lane;
         let st = cols.state[j];
         if !is_counted(st) {
             continue;
         }
-        let r = dens.lane(lane);
+        let [r, gx, gy] = k.sample(rho, cols.xp[j], cols.yp[j]);
         cols.rho_f[j] = r;
         stats.max_density = stats.max_density.max(r);
         if k.removal == DensityRemoval::Random && k.random_remove(foam.id[j], r) {
             cols.state[j] = st | STATE_REMOVE;
         }
-        *c = 1.0;
+        (counted[lane], grad[0][lane], grad[1][lane], dens[lane]) = (1.0, gx, gy, r);
     }
     if k.spreads() {
         let s = L::splat;
         let zero = s(0.0);
         let counted = L::load(&counted).gt(zero);
-        let scale = s(0.0) - s(k.spread) / (dens + s(1.0));
-        let ds = [gx * scale, gy * scale];
+        let scale = s(0.0) - s(k.spread) / (L::load(&dens) + s(1.0));
+        let ds = [L::load(&grad[0]) * scale, L::load(&grad[1]) * scale];
         let nonzero = |v: L| !(v.le(zero) & v.ge(zero));
         let moving = counted & (nonzero(ds[0]) | nonzero(ds[1]));
         if L::bits(moving) != 0 {
