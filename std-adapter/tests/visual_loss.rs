@@ -1,17 +1,23 @@
 //! The visual cost of the density removal (METHOD §10 step 6): the built-in scene over 100
 //! frames with removal on and off, foam-only pictures every 25 frames compared by PSNR.
 //!
-//! Measured (10,000 water particles, 320×180, h = 2, every other parameter at its default, the
-//! grid sampler of the water): removal keeps 82.4 % fewer particles alive over frames 51–100,
-//! and the pictures differ by 20.5 dB at frame 25 falling to 12.6 dB at frame 100 (with the
-//! particle sampler: 82.5 %, 20.7 → 12.2 dB). The issue's target of 35 dB is not met.
-//! Inside the saturated foam the pictures agree; the difference is at the edges of the foam
-//! (fewer overlapping splats there) and in the sparse foam that later drifts away from the
-//! dense regions removal thinned. The bounds asserted below are these measurements, so a change
-//! that makes the removal lossier fails. `benches/src/bin/thinning.rs` runs this comparison
-//! for other ρ_max, spreading steps and screens (README "The cost of thinning").
+//! Measured (10,000 water particles, 320×180, h = 2, the grid sampler of the water):
+//!
+//! - at METHOD's ρ_max = 4 and λ_ρ = 0.1 (the defaults) removal keeps 82.4 % fewer particles
+//!   alive over frames 51–100, and the pictures differ by 20.5 dB at frame 25 falling to
+//!   12.6 dB at frame 100: the issue's 35 dB is not met there. Inside the saturated foam the
+//!   pictures agree; the difference is at the edges of the foam (fewer overlapping splats), in
+//!   sparse foam that later drifts away from the dense regions removal thinned, and in the
+//!   spreading, which moves the remaining foam by a ρ that removal changed;
+//! - at ρ_max = 128 without spreading (λ_ρ = 0) removal keeps 53.7 % fewer particles alive and
+//!   the pictures differ by 41.7 dB at worst (52.6, 64.7, 50.4, 41.7 dB): the issue's target
+//!   (≥ 40 % fewer at ≥ 35 dB) is met.
+//!
+//! The bounds asserted below are these measurements, so a change that makes the removal
+//! lossier fails. `benches/src/bin/thinning.rs` runs this comparison for other ρ_max,
+//! spreading steps and screens (README "The cost of thinning").
 
-use froth::picture::psnr;
+use froth::picture::{Image, psnr};
 use froth::render::{RenderOptions, foam_picture};
 use froth::scene::{Scene, SceneConfig};
 use froth::{FoamSim, WaterFrame};
@@ -19,16 +25,14 @@ use froth_core::{Capacities, DensityRemoval, Params};
 
 const FRAMES: u32 = 100;
 
-#[test]
-fn density_removal_cuts_foam_without_visible_loss() {
-    let scene =
-        Scene::try_new(SceneConfig { particles: 10_000, ..SceneConfig::default() }).unwrap();
+/// Removal on against off with `params` otherwise: the fraction of live foam it cuts over
+/// frames 51–100, and the PSNR of the foam pictures at frames 25, 50, 75 and 100.
+fn removal_cost(scene: &Scene, params: Params) -> (f64, Vec<f64>) {
     let camera = scene.default_camera(320, 180, 2.0).unwrap();
-    let base = Params::for_radius(scene.config().particle_radius());
     // Room for all foam without removal, so "off" is never thinned by a full pool.
     let caps = Capacities { water: 10_000, triangles: 1 << 17, foam: 1 << 21 };
-    let run = |removal| {
-        let params = Params { density_removal: removal, ..base };
+    let run = |removal| -> (f64, Vec<Image>) {
+        let params = Params { density_removal: removal, ..params };
         let mut sim = FoamSim::new(camera, params, caps, 2).unwrap();
         let mut water = WaterFrame::default();
         let (mut alive_sum, mut dropped) = (0usize, 0usize);
@@ -52,16 +56,40 @@ fn density_removal_cuts_foam_without_visible_loss() {
     };
     let (with, with_pictures) = run(DensityRemoval::Random);
     let (without, without_pictures) = run(DensityRemoval::Off);
-    let cut = 1.0 - with / without;
     let db: Vec<f64> =
         with_pictures.iter().zip(&without_pictures).map(|(a, b)| psnr(a, b).unwrap()).collect();
     println!(
-        "mean live foam over frames 51-100: {with:.0} with removal, {without:.0} without \
-         ({:.1} % fewer); foam-picture PSNR at frames 25, 50, 75, 100: {db:.1?} dB",
-        100.0 * cut
+        "ρ_max {}, λ_ρ {}: mean live foam over frames 51-100: {with:.0} with removal, \
+         {without:.0} without ({:.1} % fewer); foam-picture PSNR at frames 25, 50, 75, 100: \
+         {db:.1?} dB",
+        params.density_max,
+        params.density_spread,
+        100.0 * (1.0 - with / without)
     );
+    (1.0 - with / without, db)
+}
+
+fn scene() -> Scene {
+    Scene::try_new(SceneConfig { particles: 10_000, ..SceneConfig::default() }).unwrap()
+}
+
+#[test]
+fn density_removal_at_the_defaults_cuts_foam_at_a_stated_visual_cost() {
+    let scene = scene();
+    let (cut, db) = removal_cost(&scene, Params::for_radius(scene.config().particle_radius()));
     assert!(cut >= 0.40, "removal cuts {:.1} % of the foam", 100.0 * cut);
     assert!(db[0] >= 20.0, "frame 25: {:.1} dB", db[0]);
     let worst = db.iter().copied().fold(f64::INFINITY, f64::min);
     assert!(worst >= 11.0, "foam pictures differ by {worst:.1} dB");
+}
+
+#[test]
+fn density_removal_without_visible_loss_at_rho_max_128_without_spreading() {
+    let scene = scene();
+    let base = Params::for_radius(scene.config().particle_radius());
+    let params = Params { density_max: 128.0, density_spread: 0.0, ..base };
+    let (cut, db) = removal_cost(&scene, params);
+    assert!(cut >= 0.40, "removal cuts {:.1} % of the foam", 100.0 * cut);
+    let worst = db.iter().copied().fold(f64::INFINITY, f64::min);
+    assert!(worst >= 35.0, "foam pictures differ by {worst:.1} dB");
 }
