@@ -5,7 +5,8 @@
 //! Knobs, one at a time around the default (h = 2 px, the base screen, fast path, 1 sub-step,
 //! 2 threads): node spacing h; screen size; fast path vs `reference::<f32>` vs
 //! `reference::<f64>` (projection, splat and the source stages: the stages with a reference
-//! driver here); density removal (METHOD §10) off or ρ_max; advection sub-steps (the pipeline
+//! driver here); density removal (METHOD §10) off or ρ_max, and removed foam deleted at once
+//! instead of faded out over T_out (METHOD §11); advection sub-steps (the pipeline
 //! has none: a frame of k sub-steps calls `step` k times with Δt/k on the same water, the
 //! sources only in the first); threads. The build is the one this binary was compiled in
 //! (`build_name()`); CSVs of several builds concatenate (same header, a `build` column).
@@ -171,6 +172,8 @@ struct Setting {
     path: Engine,
     /// ρ_max with the density stage on, or `None` for off.
     density: Option<f32>,
+    /// Removed foam fades out over T_out (METHOD §11, the default) instead of being deleted.
+    removal_fade: bool,
     substeps: u32,
     threads: usize,
     sampler: WaterSampler,
@@ -189,7 +192,11 @@ impl Setting {
             Knob::Spacing => format!("h={}", self.spacing),
             Knob::Screen => format!("{}x{}", self.screen.0, self.screen.1),
             Knob::Path => format!("{} h={}", self.path.name(), self.spacing),
-            Knob::Density => self.density.map_or("off".into(), |r| format!("rho_max={r}")),
+            Knob::Density => match (self.density, self.removal_fade) {
+                (None, _) => "off".into(),
+                (Some(r), true) => format!("rho_max={r}"),
+                (Some(r), false) => format!("rho_max={r} delete"),
+            },
             Knob::SubSteps => format!("k={}", self.substeps),
             Knob::Threads => format!("{}t", self.threads),
             Knob::Sampler => match self.sampler {
@@ -383,6 +390,7 @@ fn run_fast(
     let stages = match s.density {
         Some(rho) => {
             params.density_max = rho;
+            params.removal_fade = s.removal_fade;
             Stages::ALL
         }
         None => Stages::ALL.without(Stages::DENSITY),
@@ -606,6 +614,7 @@ fn settings(plan: &Plan, threads: usize) -> Vec<Setting> {
         screen: plan.base,
         path: Engine::Fast,
         density: Some(Params::default().density_max),
+        removal_fade: Params::default().removal_fade,
         substeps: 1,
         threads,
         sampler: Params::default().water_sampler,
@@ -629,6 +638,7 @@ fn settings(plan: &Plan, threads: usize) -> Vec<Setting> {
         density,
         ..d
     }));
+    v.push(Setting { knob: Knob::Density, removal_fade: !d.removal_fade, ..d });
     v.extend(plan.substeps.iter().filter(|&&k| k != 1).map(|&substeps| Setting {
         knob: Knob::SubSteps,
         substeps,
@@ -713,7 +723,7 @@ fn sweep(
     Ok(points)
 }
 
-const CSV_HEADER: &str = "build,input,knob,value,path,spacing,width,height,density_max,substeps,dt_step,threads,water,frames,timed,frame_ms_median,frame_ms_min,frame_ms_max";
+const CSV_HEADER: &str = "build,input,knob,value,path,spacing,width,height,density_max,removal_fade,substeps,dt_step,threads,water,frames,timed,frame_ms_median,frame_ms_min,frame_ms_max";
 
 fn opt(v: Option<f64>) -> String {
     v.map_or(String::new(), |x| format!("{x:.6e}"))
@@ -730,7 +740,7 @@ fn csv(points: &[Point], dts: &HashMap<&str, f32>) -> String {
         let st = &p.setting;
         let _ = write!(
             s,
-            "{build},{},{},{},{},{},{},{},{},{},{:.6},{},{},{},{},{:.4},{:.4},{:.4}",
+            "{build},{},{},{},{},{},{},{},{},{},{},{:.6},{},{},{},{},{:.4},{:.4},{:.4}",
             p.input,
             st.knob.name(),
             st.value(),
@@ -739,6 +749,7 @@ fn csv(points: &[Point], dts: &HashMap<&str, f32>) -> String {
             st.screen.0,
             st.screen.1,
             st.density.map_or("off".into(), |r| r.to_string()),
+            st.removal_fade,
             st.substeps,
             dts[p.input] / st.substeps as f32,
             st.threads,
