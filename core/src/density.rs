@@ -644,8 +644,9 @@ pub fn band_rows_min(k: &DensityConsts<f32>) -> usize {
 /// into `order`, ≥ the particle count); band b's are
 /// `order[band_start[b]..band_start[b + 1]]`. A band's splat reads its own list and the
 /// previous band's ([`splat_rows`]), instead of every particle. Returns the number of bands,
-/// ⌈rows/band_rows⌉; errors when `band_start` has fewer than that plus one entries or `order`
-/// fewer than the particles.
+/// ⌈rows/band_rows⌉; errors when `band_rows` is below [`band_rows_min`] (a particle could then
+/// reach past the next band), when `band_start` has fewer than that plus one entries or
+/// `order` fewer than the particles.
 pub fn bin_bands(
     k: &DensityConsts<f32>,
     cols: &DensityColumns,
@@ -653,8 +654,15 @@ pub fn bin_bands(
     band_start: &mut [u32],
     order: &mut [u32],
 ) -> Result<usize> {
+    if band_rows < band_rows_min(k) {
+        return Err(Error::InvalidParam {
+            name: "band_rows",
+            value: band_rows as f64,
+            expected: "at least band_rows_min: more rows than a kernel footprint spans",
+        });
+    }
     let ny = k.geom.nodes.1;
-    let bands = ny.div_ceil(band_rows.max(1));
+    let bands = ny.div_ceil(band_rows);
     let small = |buffer, needed, got| Err(Error::BufferTooSmall { buffer, needed, got });
     if band_start.len() <= bands {
         return small("band_start", bands + 1, band_start.len());

@@ -319,6 +319,10 @@ proptest! {
         let (mut band_start, mut order) = (vec![0u32; g.ny + 1], vec![0u32; cols.state.len()]);
         let bands = bin_bands(&k, &cols, per, &mut band_start, &mut order).unwrap();
         prop_assert!(bin_bands(&k, &cols, per, &mut band_start[..bands], &mut order).is_err());
+        for thin in [0, band_rows_min(&k) - 1] {
+            let e = bin_bands(&k, &cols, thin, &mut band_start, &mut order);
+            prop_assert!(matches!(e, Err(Error::InvalidParam { name: "band_rows", .. })), "{:?}", e);
+        }
         let mut binned = vec![f32::NAN; g.nodes()];
         for b in 0..bands {
             let list = |b: usize| &order[band_start[b] as usize..band_start[b + 1] as usize];
