@@ -10,8 +10,8 @@
 //!   deletes life ≤ 0, METHOD §11), life ≥ 0 otherwise (emission draws life from
 //!   [lifetime_min, lifetime_max], and lifetime_min may be 0).
 //! - **Ids**: every live id is unique (a radix sort of the (id, index) pairs, then a look at
-//!   neighbours; the pool is reordered by cell now and then, [`Stages::SORT_FOAM`], so the
-//!   ids are in no particular order). The violation names the later of two particles that share
+//!   neighbours; the pool is reordered by cell each frame, [`Stages::SORT_FOAM`], so the ids
+//!   are in no particular order). The violation names the later of two particles that share
 //!   an id.
 //! - **Counts**: alive ≤ the foam capacity; the kind counts of [`FrameStats::foam_by_kind`]
 //!   equal the pool's; the balance `foam_before + emitted − died = alive` (emitted counts only

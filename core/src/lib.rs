@@ -88,7 +88,7 @@ pub use error::{Error, Result};
 pub use foam::{FoamColumns, FoamKind, FoamParticle, FoamPool, FoamView};
 pub use grid::{MAX_NODES, Maps, MapsMut, ScreenGrid, TILE};
 pub use params::{Capacities, DensityRemoval, EmissionArea, Params, WaterSampler};
-pub use pipeline::{Frame, FrameStats, GRID_SORT_EVERY, Pipeline, Runner, Serial, Stages, Timed};
+pub use pipeline::{Frame, FrameStats, Pipeline, Runner, Serial, Stages, Timed};
 pub use project::{ProjectConsts, ProjectStats};
 pub use real::Real;
 pub use source::{

@@ -818,13 +818,36 @@ impl<'a> NeighborGrid<'a> {
         tmp: &mut [u32],
     ) -> Result<bool> {
         let n = points[0].len();
+        let check = |column, got: usize, expected| match got >= expected {
+            true => Ok(()),
+            false => Err(Error::BufferTooSmall { buffer: column, needed: expected, got }),
+        };
         if points[1].len() != n || points[2].len() != n {
             let got = points[1].len().min(points[2].len());
             return Err(Error::LengthMismatch { column: "points", expected: n, got });
         }
+        check("cell_order keys", keys.len(), n)?;
+        check("cell_order order", order.len(), n)?;
+        check("cell_order tmp", tmp.len(), 2 * n)?;
         let g = &self.geometry;
-        let key = |i: usize| g.cell_of::<f64>([points[0][i], points[1][i], points[2][i]]);
-        crate::sort::order_by_key(n, key, g.cells() as u32, keys, order, tmp)
+        let mut sorted = true;
+        let mut last = 0;
+        for (i, key) in keys[..n].iter_mut().enumerate() {
+            *key = g.cell_of::<f64>([points[0][i], points[1][i], points[2][i]]);
+            sorted &= *key >= last;
+            last = *key;
+        }
+        if sorted {
+            return Ok(false);
+        }
+        let order = &mut order[..n];
+        for (i, o) in order.iter_mut().enumerate() {
+            *o = i as u32;
+        }
+        let (tmp_keys, tmp_order) = tmp[..2 * n].split_at_mut(n);
+        let bits = u32::BITS - (g.cells().max(2) as u32 - 1).leading_zeros();
+        crate::sort::sort_pairs(bits, &mut keys[..n], order, tmp_keys, tmp_order);
+        Ok(true)
     }
 
     #[inline(always)]

@@ -14,7 +14,7 @@ use crate::classify::{ClassifyInput, ClassifyStats};
 use crate::curvature::CurvatureStats;
 use crate::density::{DensityColumnsMut, DensityStats};
 use crate::error::{Error, Result};
-use crate::foam::{FoamColumns, FoamKind, FoamPool, FoamView};
+use crate::foam::{FoamColumns, FoamKind, FoamView};
 use crate::lifetime::{Domain, LifetimeStats};
 use crate::neighbors::{
     AngularMut, GridStats, NeighborBuffers, NeighborGrid, NeighborParams, PAD, SampleStats,
@@ -54,11 +54,9 @@ impl Stages {
     pub const DENSITY: Self = Self(1 << 6);
     /// Ageing and deletion of dead and out-of-domain foam (METHOD §11).
     pub const LIFETIME: Self = Self(1 << 7);
-    /// Reordering the foam pool by the sampler's cell before the water is sampled (cache
-    /// locality for METHOD §8's queries and the map reads after them; ids are unchanged, the
-    /// density stage's sums follow the new order). The particle sampler reorders every frame,
-    /// the grid sampler ([`WaterSampler::Grid`]) on frames divisible by [`GRID_SORT_EVERY`].
-    /// Off keeps the pool in emission order.
+    /// Reordering the foam pool by neighbour-grid cell before the water is sampled (cache
+    /// locality for METHOD §8's queries; ids, and so removal and rendering, are unchanged).
+    /// Off keeps the pool in emission order. The grid sampler ([`WaterSampler::Grid`]) skips it.
     pub const SORT_FOAM: Self = Self(1 << 8);
     /// Every stage.
     pub const ALL: Self = Self((1 << 9) - 1);
@@ -641,9 +639,19 @@ impl Pipeline {
                 let (grid, grid_stats) = NeighborGrid::build(&np, water, bufs)?;
                 st.grid = Some(grid_stats);
                 if stages.contains(Stages::SORT_FOAM) {
-                    sort_foam(foam, parts.samples, cap, st, |p, k, o, t| {
-                        grid.cell_order(p, k, o, t)
-                    })?;
+                    // The sample columns are free until the sampling below writes them.
+                    let scratch: &mut [u32] =
+                        bytemuck::cast_slice_mut(&mut parts.samples[..5 * cap]);
+                    let (keys, r) = scratch.split_at_mut(cap);
+                    let (order, r) = r.split_at_mut(cap);
+                    let (tmp, gather) = r.split_at_mut(2 * cap);
+                    let v = foam.view();
+                    if grid.cell_order([v.x, v.y, v.z], keys, order, tmp)? {
+                        foam.apply_order(order, gather);
+                        st.ran = st.ran.with(Stages::SORT_FOAM);
+                    } else {
+                        st.skipped = st.skipped.with(Stages::SORT_FOAM);
+                    }
                 }
                 timer.lap(runner, st, Timed::Neighbors);
                 // |ω_j| of the water, for η at the foam (METHOD §9a), in chunks of sorted
@@ -681,13 +689,9 @@ impl Pipeline {
                 )?;
                 st.water_grid = Some(stats);
                 if stages.contains(Stages::SORT_FOAM) {
-                    if st.frame.is_multiple_of(GRID_SORT_EVERY) {
-                        sort_foam(foam, parts.samples, cap, st, |p, k, o, t| {
-                            grid.cell_order(p, k, o, t)
-                        })?;
-                    } else {
-                        st.skipped = st.skipped.with(Stages::SORT_FOAM);
-                    }
+                    // Measured: no gain for eight node reads per foam particle over a pool in
+                    // emission order, ≈ 20 ms cost at 10⁶ foam (benches/RESULTS.md).
+                    st.skipped = st.skipped.with(Stages::SORT_FOAM);
                 }
                 (Sampler::Grid(grid), confinement)
             }
@@ -862,38 +866,6 @@ const SAMPLER_MISMATCH: Error = Error::WorkspaceMismatch {
 /// Most mean candidates per water particle ([`GridStats::mean_candidates`]) for which a frame
 /// computes the water vorticity of η (METHOD §9a): 20× the ≈ 213 of water at rest spacing.
 pub const MAX_MEAN_CANDIDATES: f64 = 4096.0;
-
-/// With the grid sampler, [`Stages::SORT_FOAM`] reorders the pool on frames divisible by this.
-/// One reorder costs ≈ 25 ms at 10⁶ foam (serial), more than a frame of sampling in cell
-/// order saves, but the pool stays nearly in cell order for frames after it: every 8th frame
-/// made the 10⁶-water frame ≈ 7 % faster on the whole run than never (every 4th or 16th no
-/// better; benches/RESULTS.md).
-pub const GRID_SORT_EVERY: u64 = 8;
-
-/// Reorders the live foam by `cell_order` (the sampler's [`NeighborGrid::cell_order`] or
-/// [`crate::water_grid::WaterGrid::cell_order`]), with the sample columns (free until the
-/// sampling writes them) as scratch, and records [`Stages::SORT_FOAM`] as ran, or as skipped
-/// when the pool already was in that order.
-fn sort_foam(
-    foam: &mut FoamPool,
-    samples: &mut [f32],
-    cap: usize,
-    st: &mut FrameStats,
-    cell_order: impl FnOnce([&[f32]; 3], &mut [u32], &mut [u32], &mut [u32]) -> Result<bool>,
-) -> Result<()> {
-    let scratch: &mut [u32] = bytemuck::cast_slice_mut(&mut samples[..5 * cap]);
-    let (keys, r) = scratch.split_at_mut(cap);
-    let (order, r) = r.split_at_mut(cap);
-    let (tmp, gather) = r.split_at_mut(2 * cap);
-    let v = foam.view();
-    if cell_order([v.x, v.y, v.z], keys, order, tmp)? {
-        foam.apply_order(order, gather);
-        st.ran = st.ran.with(Stages::SORT_FOAM);
-    } else {
-        st.skipped = st.skipped.with(Stages::SORT_FOAM);
-    }
-    Ok(())
-}
 
 /// f32 columns per foam particle of the workspace's water samples: velocity (3), kernel weight,
 /// angular velocity ω_L (3), centre offset (3), vorticity ω (3) and η = ∇|ω| (3).

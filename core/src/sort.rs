@@ -48,46 +48,6 @@ pub(crate) fn sort_pairs(
     }
 }
 
-/// The stable order of `n` items by `key(i)` (every key < `keys_below`): `order` (n entries)
-/// receives the permutation, entry i the index of the i-th item in key order; `keys` (n) and
-/// `tmp` (2·n) are scratch. Returns false, leaving `order` unwritten, when the items already
-/// are in key order. Errors when a buffer is short. The foam's reorder by cell
-/// ([`crate::neighbors::NeighborGrid::cell_order`], [`crate::water_grid::WaterGrid::cell_order`]).
-pub(crate) fn order_by_key(
-    n: usize,
-    key: impl Fn(usize) -> u32,
-    keys_below: u32,
-    keys: &mut [u32],
-    order: &mut [u32],
-    tmp: &mut [u32],
-) -> crate::Result<bool> {
-    let check = |buffer, got: usize, needed| match got >= needed {
-        true => Ok(()),
-        false => Err(crate::Error::BufferTooSmall { buffer, needed, got }),
-    };
-    check("cell_order keys", keys.len(), n)?;
-    check("cell_order order", order.len(), n)?;
-    check("cell_order tmp", tmp.len(), 2 * n)?;
-    let mut sorted = true;
-    let mut last = 0;
-    for (i, k) in keys[..n].iter_mut().enumerate() {
-        *k = key(i);
-        sorted &= *k >= last;
-        last = *k;
-    }
-    if sorted {
-        return Ok(false);
-    }
-    let order = &mut order[..n];
-    for (i, o) in order.iter_mut().enumerate() {
-        *o = i as u32;
-    }
-    let (tmp_keys, tmp_order) = tmp[..2 * n].split_at_mut(n);
-    let bits = u32::BITS - (keys_below.max(2) - 1).leading_zeros();
-    sort_pairs(bits, &mut keys[..n], order, tmp_keys, tmp_order);
-    Ok(true)
-}
-
 /// Stable counting sort of the indices `range` into buckets: the indices i with
 /// `bucket(i) = Some(b)` (b < `table.len()` − 1) go to `order` by bucket and, within one, in
 /// increasing order; on return bucket b's indices are `order[table[b] − base..table[b + 1] −

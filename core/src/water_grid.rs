@@ -816,33 +816,6 @@ impl<'a> WaterGrid<'a> {
         }
     }
 
-    /// The stable order of the query points `points` by the cell each falls in (its base node
-    /// of [`WaterGridGeometry::locate`]; points outside the nodes last), so that sampling them
-    /// in that order reads the nodes nearly in sequence (≈ 3× faster than random order on
-    /// 10⁶ foam, benches/RESULTS.md). `order` (n entries) receives the permutation, entry i
-    /// the index of the i-th point in cell order; `keys` (n) and `tmp` (2·n) are scratch.
-    /// Returns false, leaving `order` unwritten, when the points already are in cell order.
-    pub fn cell_order(
-        &self,
-        points: [&[f32]; 3],
-        keys: &mut [u32],
-        order: &mut [u32],
-        tmp: &mut [u32],
-    ) -> Result<bool> {
-        let n = points[0].len();
-        if points[1].len() != n || points[2].len() != n {
-            let got = points[1].len().min(points[2].len());
-            return Err(Error::LengthMismatch { column: "points", expected: n, got });
-        }
-        let g = &self.geometry;
-        let outside = g.nodes() as u32;
-        let key = |i: usize| {
-            let p = [points[0][i], points[1][i], points[2][i]];
-            g.locate(p).map_or(outside, |(b, _)| g.index(b[0], b[1], b[2]) as u32)
-        };
-        crate::sort::order_by_key(n, key, outside + 1, keys, order, tmp)
-    }
-
     fn sample_all<const VORT: bool, const ETA: bool>(
         &self,
         points: [&[f32]; 3],

@@ -7,9 +7,8 @@ mod common;
 use common::Reversed;
 use froth_core::lifetime::Domain;
 use froth_core::{
-    AccelSource, Camera, Capacities, DensityRemoval, Error, FoamKind, Frame, FrameStats,
-    GRID_SORT_EVERY, Layout, Params, Pipeline, Runner, Serial, Stages, WaterSampler, WaterView,
-    Workspace,
+    AccelSource, Camera, Capacities, DensityRemoval, Error, FoamKind, Frame, FrameStats, Layout,
+    Params, Pipeline, Runner, Serial, Stages, WaterSampler, WaterView, Workspace,
 };
 use glam::Vec3;
 
@@ -121,43 +120,6 @@ fn run_with<R: Runner>(runner: &mut R, frames: u32, params: Params) -> (Vec<u64>
         hashes.push(ws.foam().fingerprint());
     }
     (hashes, stats)
-}
-
-/// With the grid sampler the pool is reordered by cell on frames divisible by
-/// `GRID_SORT_EVERY` and on no others: turning `SORT_FOAM` off changes nothing before the
-/// first such frame and the pool's order from it on.
-#[test]
-fn the_grid_sampler_reorders_the_pool_every_few_frames() {
-    let frames = 2 * GRID_SORT_EVERY as u32;
-    let run = |stages| {
-        let mut wave = Wave::new();
-        wave.frame(0, 0.05);
-        let (layout, mut mem) = block_for(wave.pos[0].len(), WaterSampler::Grid);
-        let mut ws = Workspace::from_pod(layout, &mut mem).unwrap();
-        let mut pipe = Pipeline::new(camera(), params()).unwrap().with_stages(stages);
-        (1..=frames)
-            .map(|f| {
-                wave.frame(f, 0.05);
-                let s = pipe.step(&mut ws, &wave.view(), 1.0 / 60.0).unwrap();
-                (s, ws.foam().fingerprint())
-            })
-            .collect::<Vec<_>>()
-    };
-    let on = run(Stages::ALL);
-    let off = run(Stages::ALL.without(Stages::SORT_FOAM));
-    for ((s, hash), (s_off, hash_off)) in on.iter().zip(&off) {
-        assert!(!s_off.ran.contains(Stages::SORT_FOAM), "frame {}", s.frame);
-        if s.frame % GRID_SORT_EVERY == 0 {
-            assert!(s.ran.contains(Stages::SORT_FOAM), "frame {}: {:?}", s.frame, s.ran);
-            assert_ne!(hash, hash_off, "frame {}: reordered", s.frame);
-        } else {
-            assert!(s.skipped.contains(Stages::SORT_FOAM), "frame {}", s.frame);
-        }
-        if s.frame < GRID_SORT_EVERY {
-            let same = FrameStats { skipped: s_off.skipped, ..*s };
-            assert_eq!((&same, hash), (s_off, hash_off), "frame {}", s.frame);
-        }
-    }
 }
 
 #[test]
@@ -365,7 +327,7 @@ fn a_workspace_for_another_sampler_is_refused() {
 /// recorded on x86-64; other targets run the test only when asked (`--ignored`), since their
 /// SIMD backends need not sum in the same order.
 const FOAM_AFTER_40_FRAMES: [(WaterSampler, u64); 2] = [
-    (WaterSampler::Grid, 0x76b5_6cba_8ac3_4f69),
+    (WaterSampler::Grid, 0x5ecf_875a_0374_4874),
     (
         WaterSampler::Particles,
         if cfg!(feature = "force-scalar") { 0xbdae_0b94_e8e0_56f3 } else { 0x4d19_fbcf_bf3d_3421 },

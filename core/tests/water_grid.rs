@@ -286,40 +286,6 @@ proptest! {
         })?;
     }
 
-    /// `cell_order` is the stable order by base node (points outside the nodes last), reports
-    /// points already in that order, and names a short buffer.
-    #[test]
-    fn cell_order_sorts_points_by_their_cell_stably(
-        ps in sampler_water(200),
-        qs in prop::collection::vec(query(), 1..300),
-    ) {
-        let params = params_for(0.25, 1 << 16);
-        let w = scene(&scaled(&ps, params.support));
-        let points: Vec<[f32; 3]> = qs.iter().map(|q| q.map(|c| if c.abs() < 1e6 { c * params.support } else { c })).collect();
-        let [x, y, z] = columns(&points);
-        let n = points.len();
-        with_grid(&params, &w, false, |g| {
-            let geo = g.geometry;
-            let key = |p: [f32; 3]| geo.locate(p).map_or(geo.nodes(), |(b, _)| geo.index(b[0], b[1], b[2]));
-            let (mut keys, mut order, mut tmp) = (vec![0u32; n], vec![u32::MAX; n], vec![0u32; 2 * n]);
-            let moved = g.cell_order([&x, &y, &z], &mut keys, &mut order, &mut tmp).unwrap();
-            let mut want: Vec<u32> = (0..n as u32).collect();
-            want.sort_by_key(|&i| key(points[i as usize]));
-            let in_order = want.iter().enumerate().all(|(i, &o)| o == i as u32);
-            prop_assert_eq!(moved, !in_order);
-            if moved {
-                prop_assert_eq!(&order, &want);
-                let sorted = |c: &[f32]| -> Vec<f32> { order.iter().map(|&i| c[i as usize]).collect() };
-                let (sx, sy, sz) = (sorted(&x), sorted(&y), sorted(&z));
-                let again = g.cell_order([&sx, &sy, &sz], &mut keys, &mut order, &mut tmp).unwrap();
-                prop_assert!(!again, "sorted points need no reorder");
-            }
-            let short = g.cell_order([&x, &y, &z], &mut keys, &mut order, &mut tmp[..2 * n - 1]);
-            prop_assert!(matches!(short, Err(Error::BufferTooSmall { .. })), "{:?}", short);
-            Ok(())
-        })?;
-    }
-
     /// Scattering the slabs in any grouping of pieces (the even slabs, then the odd ones, as the
     /// pipeline's threads do) gives the nodes of the one-thread build, bit for bit.
     #[test]

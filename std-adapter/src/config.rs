@@ -879,7 +879,7 @@ const STAGE_DOCS: [(&str, &str); Stages::NAMED.len()] = [
     ("angular_momentum", "Angular-momentum boost of wave foam (METHOD §13; also needs α_L > 0)."),
     ("density", "Screen-space foam density: removal, spreading, hidden ageing (METHOD §10)."),
     ("lifetime", "Ageing and deletion of dead and out-of-domain foam (METHOD §11)."),
-    ("sort_foam", "Reorder the foam by cell before sampling (for speed; see Stages::SORT_FOAM)."),
+    ("sort_foam", "Reorder the foam by neighbour-grid cell before sampling (speed only)."),
 ];
 
 // STAGE_DOCS must name the stages of Stages::NAMED in its order: checked when compiling.
