@@ -714,9 +714,10 @@ mod tests {
         assert_eq!(k.node(f32::NAN, 0.0), None);
         assert_eq!(k.node(0.0, f32::NEG_INFINITY), None);
         let pairs: [(f32, f32); 121] = core::array::from_fn(|p| (xs[p / 11], xs[p % 11]));
-        for chunk in pairs.chunks(8).filter(|c| c.len() == 8) {
-            let px: [f32; 8] = core::array::from_fn(|l| chunk[l].0);
-            let py: [f32; 8] = core::array::from_fn(|l| chunk[l].1);
+        let width = <Wide as Lane>::WIDTH;
+        for chunk in pairs.chunks(width).filter(|c| c.len() == width) {
+            let px: [f32; 8] = core::array::from_fn(|l| chunk.get(l).map_or(0.0, |p| p.0));
+            let py: [f32; 8] = core::array::from_fn(|l| chunk.get(l).map_or(0.0, |p| p.1));
             let front = <Wide as Lane>::splat(1.0).gt(<Wide as Lane>::splat(0.0));
             let sp = [Wide::load(&px), Wide::load(&py), Wide::splat(0.0)];
             let wide = nodes_lanes::<Wide>(&k, sp, front);
