@@ -96,7 +96,7 @@ use crate::lane::{Half, Lane, Wide};
 use crate::neighbors::{SampleStats, SamplesMut, bounds_lanes, fit_spacing, valid_particle};
 use crate::params::Params;
 use crate::pipeline::{Runner, Serial};
-use crate::real::{Real, sqrt_f32};
+use crate::real::Real;
 use crate::sort::counting_sort;
 use crate::water::WaterView;
 
@@ -620,31 +620,71 @@ pub fn node_vorticity(
             got: out.len(),
         });
     }
-    let kg = params.volume_factor(g.spacing) as f32;
-    let half = (0.5 * g.inv_spacing) as f32;
-    let nx = g.dims[0] as usize;
-    let at = |n: usize| -> [f32; 4] {
-        let s = &nodes[NODE_FLOATS * n..NODE_FLOATS * n + NODE_FLOATS];
-        [s[0], s[1], s[2], s[3]]
+    let k = NodeVorticity {
+        kg: params.volume_factor(g.spacing) as f32,
+        half: (0.5 * g.inv_spacing) as f32,
+        steps: [1, g.dims[0] as usize, plane],
     };
-    for (k, a) in out.iter_mut().enumerate() {
-        let n = first_plane * plane + k;
-        let c = at(n);
-        *a = 0.0;
-        // Nodes with mass are never on the grid's outer layers (module docs).
-        if c[3] <= 0.0 {
-            continue;
-        }
-        let d = |step: usize| {
-            let (p, m) = (at(n + step), at(n - step));
-            [0, 1, 2, 3].map(|q| (p[q] - m[q]) * half)
-        };
-        let grad = [d(1), d(nx), d(plane)];
-        let u = [c[0] / c[3], c[1] / c[3], c[2] / c[3]];
-        let w = grid_vorticity(kg, |a, q| grad[a][q], u);
-        *a = c[3] * sqrt_f32(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
+    let first = first_plane * plane;
+    let mut i = 0;
+    while i + <Wide as Lane>::WIDTH <= out.len() {
+        k.lanes::<Wide>(nodes, first + i, &mut out[i..]);
+        i += <Wide as Lane>::WIDTH;
+    }
+    while i < out.len() {
+        k.lanes::<f32>(nodes, first + i, &mut out[i..]);
+        i += 1;
     }
     Ok(())
+}
+
+/// The constants of [`node_vorticity`]: κ_g, 1/(2g) and the index steps along x, y and z.
+struct NodeVorticity {
+    kg: f32,
+    half: f32,
+    steps: [usize; 3],
+}
+
+impl NodeVorticity {
+    /// A_n of the nodes `n0..n0 + L::WIDTH` into `out`, one node per lane: the node and its six
+    /// neighbours are read per lane (only for nodes with mass, which are never on the grid's
+    /// outer layers, module docs), the arithmetic runs in lanes.
+    #[inline(always)]
+    fn lanes<L: Lane>(&self, nodes: &[f32], n0: usize, out: &mut [f32]) {
+        // [node, +x, −x, +y, −y, +z, −z][Mx, My, Mz, m][lane]
+        let mut v = [[[0.0f32; 8]; NODE_FLOATS]; 7];
+        let mut any = false;
+        for (lane, n) in (n0..n0 + L::WIDTH).enumerate() {
+            if nodes[NODE_FLOATS * n + 3] <= 0.0 {
+                continue;
+            }
+            any = true;
+            let at = [n, n + self.steps[0], n - self.steps[0], n + self.steps[1]];
+            let more = [n - self.steps[1], n + self.steps[2], n - self.steps[2]];
+            for (slot, &m) in at.iter().chain(&more).enumerate() {
+                let node = &nodes[NODE_FLOATS * m..][..NODE_FLOATS];
+                for (q, &x) in node.iter().enumerate() {
+                    v[slot][q][lane] = x;
+                }
+            }
+        }
+        if !any {
+            out[..L::WIDTH].fill(0.0);
+            return;
+        }
+        let s = L::splat;
+        let c = v[0].map(|c| L::load(&c));
+        let half = s(self.half);
+        let d = |a: usize| -> [L; NODE_FLOATS] {
+            core::array::from_fn(|q| (L::load(&v[1 + 2 * a][q]) - L::load(&v[2 + 2 * a][q])) * half)
+        };
+        let grad = [d(0), d(1), d(2)];
+        let u = [c[0] / c[3], c[1] / c[3], c[2] / c[3]];
+        let w = grid_vorticity(s(self.kg), |a, q| grad[a][q], u);
+        let a = c[3] * (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt();
+        let mass = !c[3].le(s(0.0));
+        L::select(mass, a, s(0.0)).store(&mut out[..L::WIDTH]);
+    }
 }
 
 /// The first pass of C_n (the count's box filter): Σ m over the 3 nodes around each node
