@@ -437,9 +437,10 @@ fn dynamics(c: &mut Criterion) {
             g.bench_function(id("sample", t), |b| {
                 b.iter(|| pool.install(|| black_box(sample(&grid, foam.pos(), &mut out))))
             });
-            // The per-particle stages do not care about the order.
-            let per_particle = order == "random";
-            if per_particle {
+            // Classification reads only its particle's columns, so the order does not matter
+            // to it; advection also reads the screen maps at each particle, so it is run in
+            // both orders.
+            if order == "random" {
                 g.bench_function(id("classify", t), |b| {
                     b.iter_batched_ref(
                         || foam.clone(),
@@ -448,15 +449,13 @@ fn dynamics(c: &mut Criterion) {
                     )
                 });
             }
-            if per_particle {
-                g.bench_function(id("advect", t), |b| {
-                    b.iter_batched_ref(
-                        || foam.clone(),
-                        |f| pool.install(|| black_box(advect(&s, f, &out))),
-                        BatchSize::LargeInput,
-                    )
-                });
-            }
+            g.bench_function(id("advect", t), |b| {
+                b.iter_batched_ref(
+                    || foam.clone(),
+                    |f| pool.install(|| black_box(advect(&s, f, &out))),
+                    BatchSize::LargeInput,
+                )
+            });
             g.bench_function(id("all", t), |b| {
                 b.iter_batched_ref(
                     || foam.clone(),
