@@ -39,7 +39,10 @@ use std::ops::Range;
 pub const MAX_WAVES: usize = 8;
 
 /// Relative lattice jitter: each rest position sits uniformly within ±JITTER/2 of its cell's
-/// centre along every axis, so neighbours never coincide and no lattice rows show.
+/// centre along every axis, so neighbours never coincide. At 0.5 the lattice's rows still
+/// show through the depth map where the default camera sees them edge-on (fine vertical
+/// stripes in the curvature, the candidates and the wave foam of the demo's frame 61); 1.0
+/// removes them, but moves every number measured on this scene.
 const JITTER: f32 = 0.5;
 
 /// Particles per parallel task of [`Scene::frame`] (a multiple of [`LANES`]).
