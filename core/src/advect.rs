@@ -499,6 +499,8 @@ fn lanes<L: Lane>(
     let submerged = is_surface & z.finite() & sp[2].gt(z + s(k.tolerance));
     let vs: [L; 3] =
         core::array::from_fn(|a| L::select(submerged, vw[a] + s(k.buoyancy_dt[a]), vw[a]));
+    // The reference always adds its noise (0 without diffusion), which turns −0 into +0:
+    // `+ zero` keeps the bits.
     let xs: [L; 3] = core::array::from_fn(|a| {
         let step = x[a] + dt * vs[a];
         if k.diffusion > 0.0 { step + s(k.diffusion) * L::load(&noise[a]) } else { step + zero }

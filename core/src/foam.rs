@@ -262,17 +262,15 @@ impl<'a> FoamPool<'a> {
         Self::resumed(cols, len, next_id, true)
     }
 
-    /// [`FoamPool::with_state`] that checks the lengths and the kinds (one byte per particle)
-    /// but not that the eight f32 columns are finite, for columns only froth has written.
-    pub(crate) fn with_state_trusted(
+    /// [`FoamPool::with_state`]; without `check` it tests the lengths and the kinds (one byte
+    /// per particle) but not that the eight f32 columns are finite, for columns only froth has
+    /// written ([`crate::Workspace::resume_trusted`]).
+    pub(crate) fn resumed(
         cols: FoamColumns<'a>,
         len: usize,
         next_id: u32,
+        check: bool,
     ) -> Result<Self> {
-        Self::resumed(cols, len, next_id, false)
-    }
-
-    fn resumed(cols: FoamColumns<'a>, len: usize, next_id: u32, check: bool) -> Result<Self> {
         let cap = cols.check()?;
         if len > cap {
             return Err(Error::BufferTooSmall { buffer: "foam pool", needed: len, got: cap });

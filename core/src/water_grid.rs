@@ -957,7 +957,8 @@ impl<'a> WaterGrid<'a> {
 
         let [val, gx, gy, gz] = acc;
         let m = val[3];
-        let ok = L::load(&inside).gt(zero) & m.gt(s(MIN_MASS));
+        let located = L::load(&inside).gt(zero);
+        let ok = located & m.gt(s(MIN_MASS));
         let keep = |x: L| L::select(ok, x, zero);
         let vel = [val[0] / m, val[1] / m, val[2] / m];
         for (col, v) in out.vel.iter_mut().zip(vel) {
@@ -967,8 +968,8 @@ impl<'a> WaterGrid<'a> {
         let bits = L::bits(ok);
         let per_box = count * s(k.count_per_box);
         for lane in 0..L::WIDTH {
-            let inside = bits >> lane & 1 != 0;
-            out.count[i + lane] = if inside { round_count(per_box.lane(lane)) } else { 0 };
+            let has_mass = bits >> lane & 1 != 0;
+            out.count[i + lane] = if has_mass { round_count(per_box.lane(lane)) } else { 0 };
         }
         if VORT || ETA {
             let kg = s(k.kg);
@@ -991,7 +992,6 @@ impl<'a> WaterGrid<'a> {
                 }
             }
         }
-        let located = L::load(&inside).gt(zero);
         stats.candidates += 8 * L::bits(located).count_ones() as usize;
         stats.empty += L::WIDTH - bits.count_ones() as usize;
     }

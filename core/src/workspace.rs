@@ -480,11 +480,8 @@ impl<'a> Workspace<'a> {
             header[H_FOAM_NEXT_ID] as u32,
         );
         let cols = FoamColumns::carve(foam_f32, foam_kind, foam_id)?;
-        let foam = match check_foam {
-            true => FoamPool::with_state(cols, n_foam, next_id),
-            false => FoamPool::with_state_trusted(cols, n_foam, next_id),
-        }
-        .map_err(|_| Error::WorkspaceMismatch { what: "foam pool (live foam is not valid)" })?;
+        let foam = FoamPool::resumed(cols, n_foam, next_id, check_foam)
+            .map_err(|_| Error::WorkspaceMismatch { what: "foam pool (live foam is not valid)" })?;
         Ok(Self {
             layout,
             header,

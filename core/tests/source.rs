@@ -203,6 +203,11 @@ fn source_triangles<'m>(
     tris
 }
 
+/// `p` as the reference's particle.
+fn ref_foam(p: FoamParticle) -> RefFoam<f32> {
+    RefFoam { pos: p.pos, vel: p.vel, life: p.life, age: p.age, kind: p.kind, id: p.id }
+}
+
 /// A live particle to fill a pool with before emission.
 const DUMMY: FoamParticle = FoamParticle {
     pos: [1.0; 3],
@@ -486,8 +491,7 @@ proptest! {
         let cap = cap.max(prefill);
         let mut fmem = FoamMem::new(cap);
         let mut pool = fmem.pool();
-        let dummy_ref = RefFoam { pos: [1.0f32; 3], vel: [0.0; 3], life: 1.0, age: 0.5, kind: FoamKind::Spray, id: 0 };
-        let mut ref_store = vec![dummy_ref; cap];
+        let mut ref_store = vec![ref_foam(DUMMY); cap];
         for (k, r) in ref_store.iter_mut().enumerate().take(prefill) {
             pool.push(DUMMY);
             r.id = k as u32;
@@ -504,8 +508,7 @@ proptest! {
         for i in 0..pool.len() {
             let p = pv.get(i);
             prop_assert!(p.is_finite());
-            let fast = RefFoam { pos: p.pos, vel: p.vel, life: p.life, age: p.age, kind: p.kind, id: p.id };
-            prop_assert_eq!(foam_bits(&fast), foam_bits(&rpool.particles[i]), "particle {}", i);
+            prop_assert_eq!(foam_bits(&ref_foam(p)), foam_bits(&rpool.particles[i]), "particle {}", i);
         }
     }
 }
