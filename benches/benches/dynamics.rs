@@ -13,6 +13,9 @@
 //!   foam particle.
 //! - `water_vorticity`: |ω_j| at every water particle, which η needs (1 or 2 threads; ns per
 //!   water particle).
+//! - `water_grid_build`, `grid_sample` and `grid_all`: the same with the grid sampler (the
+//!   default, `WaterSampler::Grid`): its build over the 10⁶ water particles (one thread), its
+//!   sampling, and sampling + classification + advection back to back (issue 4's target).
 //! - `reference_f32`: `reference::sample_water::<f32>` (a brute force over every water
 //!   particle, so measured on [`REF_POINTS`] foam points), and `reference::classify::<f32>` +
 //!   `reference::advect::<f32>` over all the foam (one thread).
@@ -379,6 +382,16 @@ fn advect(s: &Setup, foam: &mut Foam, out: &Samples) -> usize {
         .sum()
 }
 
+/// Foam given the water's velocity and its kinds (hysteresis) warmed by one frame.
+fn warm(s: &Setup, grid: &impl Sampler, foam: &mut Foam, out: &mut Samples) {
+    sample(grid, foam.pos(), out);
+    for a in 0..3 {
+        foam.f[3 + a].copy_from_slice(&out.vel[a]);
+    }
+    classify(s, foam, out);
+    frame(s, grid, &mut foam.clone(), out);
+}
+
 /// One frame of the three stages (the grid and its water vorticity prebuilt).
 fn frame(s: &Setup, grid: &impl Sampler, foam: &mut Foam, out: &mut Samples) {
     sample(grid, foam.pos(), out);
@@ -419,15 +432,7 @@ fn dynamics(c: &mut Criterion) {
         }
         let id = |stage: &str, t: usize| BenchmarkId::new(format!("{stage}_{t}t_{order}"), n);
         let mut out = Samples::new(n);
-        // Warm the kinds (hysteresis) and velocities by one frame.
-        pools[1].install(|| {
-            sample(&grid, foam.pos(), &mut out);
-            for a in 0..3 {
-                foam.f[3 + a].copy_from_slice(&out.vel[a]);
-            }
-            classify(&s, &mut foam, &out);
-            frame(&s, &grid, &mut foam.clone(), &mut out);
-        });
+        pools[1].install(|| warm(&s, &grid, &mut foam, &mut out));
         let waves = foam.kind.iter().filter(|&&k| k == FoamKind::Wave as u8).count();
         let spray = foam.kind.iter().filter(|&&k| k == FoamKind::Spray as u8).count();
         eprintln!("foam {n} {order}: {waves} wave, {spray} spray, {} surface", n - waves - spray);
@@ -507,7 +512,8 @@ fn dynamics(c: &mut Criterion) {
             )
         });
     }
-    // The grid sampler (`WaterSampler::Grid`): its build on one thread, and its sampling.
+    // The grid sampler (`WaterSampler::Grid`): its build on one thread, its sampling, and the
+    // three stages over it.
     let wp = WaterGridParams::from_params(&s.params, WaterGridLayout::default_nodes(WATER));
     let wl = WaterGridLayout::new(WATER, wp.max_nodes);
     let (mut wu, mut wf) = (vec![0u32; wl.u32s()], vec![0f32; wl.f32s()]);
@@ -529,11 +535,20 @@ fn dynamics(c: &mut Criterion) {
             foam = sorted_by_cell(&grid, &foam);
         }
         let mut out = Samples::new(n);
+        pools[1].install(|| warm(&s, &wgrid, &mut foam, &mut out));
         g.throughput(Throughput::Elements(n as u64));
         for (t, pool) in pools.iter().enumerate() {
             let id = BenchmarkId::new(format!("grid_sample_{}t_{order}", t + 1), n);
             g.bench_function(id, |b| {
                 b.iter(|| pool.install(|| black_box(sample(&wgrid, foam.pos(), &mut out))))
+            });
+            let id = BenchmarkId::new(format!("grid_all_{}t_{order}", t + 1), n);
+            g.bench_function(id, |b| {
+                b.iter_batched_ref(
+                    || foam.clone(),
+                    |f| pool.install(|| frame(&s, &wgrid, f, &mut out)),
+                    BatchSize::LargeInput,
+                )
             });
         }
     }

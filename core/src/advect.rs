@@ -629,13 +629,15 @@ pub(crate) fn nodes_lanes<L: Lane>(
     let (nx, ny) = (L::splat(k.nodes.0 as f32), L::splat(k.nodes.1 as f32));
     let on = front & ti.ge(zero) & tj.ge(zero) & ti.lt(nx) & tj.lt(ny);
     let bits = L::bits(on);
-    let mut out = [usize::MAX; 8];
-    for (lane, o) in out.iter_mut().enumerate().take(L::WIDTH) {
-        if bits & (1 << lane) != 0 {
-            *o = tj.lane(lane) as usize * k.nodes.0 + ti.lane(lane) as usize;
+    // Where `on`, 0 ≤ t < n: the truncation in lanes is the floor.
+    let (i, j) = (ti.trunc_lanes(), tj.trunc_lanes());
+    core::array::from_fn(|lane| {
+        if bits >> lane & 1 != 0 {
+            j[lane] as usize * k.nodes.0 + i[lane] as usize
+        } else {
+            usize::MAX
         }
-    }
-    out
+    })
 }
 
 /// §9d (the reference's `correct`) for the lanes of `wave`, in lanes: the positions (unmoved lanes keep theirs)

@@ -60,6 +60,9 @@ pub(crate) trait Lane:
     fn bits(m: Self::Mask) -> u32;
     /// Lane k as f32.
     fn lane(self, k: usize) -> f32;
+    /// Entry k = lane k truncated toward zero, for k < `WIDTH` (the rest 0); lanes outside
+    /// i32's range or NaN give an unspecified value.
+    fn trunc_lanes(self) -> [i32; 8];
 }
 
 impl Lane for f32 {
@@ -121,6 +124,10 @@ impl Lane for f32 {
     fn lane(self, _k: usize) -> f32 {
         self
     }
+    #[inline(always)]
+    fn trunc_lanes(self) -> [i32; 8] {
+        [self as i32, 0, 0, 0, 0, 0, 0, 0]
+    }
 }
 
 impl Lane for f32x8 {
@@ -178,6 +185,10 @@ impl Lane for f32x8 {
     #[inline(always)]
     fn lane(self, k: usize) -> f32 {
         self.as_array()[k]
+    }
+    #[inline(always)]
+    fn trunc_lanes(self) -> [i32; 8] {
+        self.fast_trunc_int().to_array()
     }
 }
 
@@ -237,6 +248,11 @@ impl Lane for f32x4 {
     fn lane(self, k: usize) -> f32 {
         self.as_array()[k]
     }
+    #[inline(always)]
+    fn trunc_lanes(self) -> [i32; 8] {
+        let t = self.fast_trunc_int().to_array();
+        [t[0], t[1], t[2], t[3], 0, 0, 0, 0]
+    }
 }
 
 /// Number of set bits of a lane bitmask (`bits < 256`, which [`Lane::bits`] of an 8-lane mask
@@ -282,7 +298,11 @@ mod tests {
             assert_eq!(L::ramp(3.0).lane(k), 3.0 + k as f32);
             let s = L::select(m, a, b).lane(k);
             assert_eq!(s.to_bits(), if x < 1.0 { x } else { 1.0 }.to_bits());
+            if x.is_finite() {
+                assert_eq!(a.trunc_lanes()[k], x as i32, "lane {k}");
+            }
         }
+        assert!(L::splat(2.5).trunc_lanes()[L::WIDTH..].iter().all(|&t| t == 0));
     }
 
     #[test]

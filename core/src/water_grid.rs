@@ -99,6 +99,7 @@ use crate::pipeline::{Runner, Serial};
 use crate::real::Real;
 use crate::sort::counting_sort;
 use crate::water::WaterView;
+use wide::f64x4;
 
 /// Node planes per slab of the scatter (see the module docs).
 pub const SLAB_PLANES: usize = 4;
@@ -249,6 +250,34 @@ impl WaterGridGeometry {
             frac[a] = t - i as f64;
         }
         Some((base, frac))
+    }
+
+    /// [`Self::locate`] of four points in f64 lanes, with the same operations (so the same
+    /// cells and fractions): the base node's [`Self::index`] (0 where a point is outside), the
+    /// fractions rounded to f32 (0 outside), and bit k set iff point k is inside.
+    #[inline(always)]
+    fn locate4(&self, p: [[f32; 4]; 3]) -> ([usize; 4], [[f32; 4]; 3], u32) {
+        let zero = f64x4::splat(0.0);
+        let mut inside = zero.simd_le(zero);
+        let mut cell = [zero; 3];
+        let mut frac = [zero; 3];
+        for a in 0..3 {
+            let x = f64x4::from(p[a].map(f64::from));
+            let t = (x - f64x4::splat(self.origin[a])) * f64x4::splat(self.inv_spacing);
+            let last = f64x4::splat((self.dims[a] - 1) as f64);
+            inside = inside & t.simd_ge(zero) & t.simd_lt(last);
+            // t ≥ 0 where inside, so truncation is the floor `t as usize` of `locate`.
+            cell[a] = t.trunc();
+            frac[a] = t - cell[a];
+        }
+        let bits = inside.to_bitmask();
+        let [d0, d1] = [0, 1].map(|a| f64x4::splat(self.dims[a] as f64));
+        // Exact in f64: below `nodes()` < 2³².
+        let index = ((cell[2] * d1 + cell[1]) * d0 + cell[0]).to_array();
+        let base =
+            core::array::from_fn(|l| if bits >> l & 1 != 0 { index[l] as u32 as usize } else { 0 });
+        let frac = frac.map(|f| inside.select(f, zero).to_array().map(|f| f as f32));
+        (base, frac, bits)
     }
 
     /// Index of node (i, j, k).
@@ -895,14 +924,28 @@ impl<'a> WaterGrid<'a> {
         let mut base = [0usize; 8];
         let mut frac = [[0.0f32; 8]; 3];
         let mut inside = [0.0f32; 8];
-        for lane in 0..L::WIDTH {
-            let p = points.map(|c| c[i + lane]);
-            if let Some((b, f)) = g.locate(p) {
-                base[lane] = g.index(b[0], b[1], b[2]);
-                for a in 0..3 {
-                    frac[a][lane] = f[a] as f32;
+        if L::WIDTH == 8 {
+            for half in 0..2 {
+                let at = i + 4 * half;
+                let p = points.map(|c| core::array::from_fn(|l| c[at + l]));
+                let (b, f, bits) = g.locate4(p);
+                for l in 0..4 {
+                    let lane = 4 * half + l;
+                    base[lane] = b[l];
+                    (0..3).for_each(|a| frac[a][lane] = f[a][l]);
+                    inside[lane] = (bits >> l & 1) as f32;
                 }
-                inside[lane] = 1.0;
+            }
+        } else {
+            for lane in 0..L::WIDTH {
+                let p = points.map(|c| c[i + lane]);
+                if let Some((b, f)) = g.locate(p) {
+                    base[lane] = g.index(b[0], b[1], b[2]);
+                    for a in 0..3 {
+                        frac[a][lane] = f[a] as f32;
+                    }
+                    inside[lane] = 1.0;
+                }
             }
         }
         // [corner][Mx, My, Mz, m, C, A][lane], corner = 4·dz + 2·dy + dx.
@@ -910,15 +953,21 @@ impl<'a> WaterGrid<'a> {
         let (row, plane) = (g.dims[0] as usize, g.plane());
         let om = self.omega.unwrap_or(&[]);
         for (lane, &b) in base.iter().enumerate().take(L::WIDTH) {
-            for (c, v) in vals.iter_mut().enumerate() {
-                let n = b + (c >> 2) * plane + (c >> 1 & 1) * row + (c & 1);
-                let node = &self.nodes[NODE_FLOATS * n..][..NODE_FLOATS];
-                for (q, &x) in node.iter().enumerate() {
-                    v[q][lane] = x;
+            // The corners in pairs along x (adjacent in memory): one bounds check per pair.
+            for (pair, v) in vals.chunks_exact_mut(2).enumerate() {
+                let n = b + (pair >> 1) * plane + (pair & 1) * row;
+                let nodes: &[f32; 2 * NODE_FLOATS] =
+                    self.nodes[NODE_FLOATS * n..][..2 * NODE_FLOATS].try_into().expect("pair");
+                let count: &[f32; 2] = self.count[n..][..2].try_into().expect("pair");
+                for (dx, v) in v.iter_mut().enumerate() {
+                    for q in 0..NODE_FLOATS {
+                        v[q][lane] = nodes[NODE_FLOATS * dx + q];
+                    }
+                    v[NODE_FLOATS][lane] = count[dx];
                 }
-                v[NODE_FLOATS][lane] = self.count[n];
                 if ETA {
-                    v[NODE_FLOATS + 1][lane] = om[n];
+                    let om: &[f32; 2] = om[n..][..2].try_into().expect("pair");
+                    (0..2).for_each(|dx| v[dx][NODE_FLOATS + 1][lane] = om[dx]);
                 }
             }
         }
