@@ -53,6 +53,10 @@ pub(crate) fn sort_pairs(
 /// increasing order; on return bucket b's indices are `order[table[b] − base..table[b + 1] −
 /// base]` (`table` holds positions offset by `base`). Returns how many indices had a bucket.
 /// `bucket` is called twice per index, so it should be cheap and must give the same answer.
+// Always inlined, so `bucket` inlines into both loops: when LLVM once chose a call instead
+// (after an unrelated change to the grid sampler), the density stage's bins took 1.9× the
+// instructions (callgrind).
+#[inline(always)]
 pub(crate) fn counting_sort(
     range: Range<usize>,
     bucket: impl Fn(usize) -> Option<usize>,

@@ -99,11 +99,11 @@ use crate::pipeline::{Runner, Serial};
 use crate::real::Real;
 use crate::sort::counting_sort;
 use crate::water::WaterView;
-use wide::f64x4;
+use wide::{f32x8, f64x4};
 
 /// Node planes per slab of the scatter (see the module docs).
 pub const SLAB_PLANES: usize = 4;
-/// f32 values per node: Mx, My, Mz, m.
+/// f32 values per node: Mx, My, Mz, m (two nodes fill the eight lanes the sampler transposes).
 pub const NODE_FLOATS: usize = 4;
 /// Fewest nodes a grid can have (6 per axis: the empty layers, the spline's reach, one cell).
 pub const MIN_NODES: usize = 216;
@@ -952,19 +952,36 @@ impl<'a> WaterGrid<'a> {
         let mut vals = [[[0.0f32; 8]; NODE_FLOATS + 2]; 8];
         let (row, plane) = (g.dims[0] as usize, g.plane());
         let om = self.omega.unwrap_or(&[]);
-        for (lane, &b) in base.iter().enumerate().take(L::WIDTH) {
-            // The corners in pairs along x (adjacent in memory): one bounds check per pair.
-            for (pair, v) in vals.chunks_exact_mut(2).enumerate() {
-                let n = b + (pair >> 1) * plane + (pair & 1) * row;
-                let nodes: &[f32; 2 * NODE_FLOATS] =
-                    self.nodes[NODE_FLOATS * n..][..2 * NODE_FLOATS].try_into().expect("pair");
-                let count: &[f32; 2] = self.count[n..][..2].try_into().expect("pair");
+        // The corners in pairs along x (adjacent in memory): one bounds check per pair.
+        let pair_at = |n: usize| -> &[f32; 2 * NODE_FLOATS] {
+            self.nodes[NODE_FLOATS * n..][..2 * NODE_FLOATS].try_into().expect("pair")
+        };
+        for (pair, v) in vals.chunks_exact_mut(2).enumerate() {
+            let offset = (pair >> 1) * plane + (pair & 1) * row;
+            if L::WIDTH == 8 {
+                // Eight lanes' pairs [Mx, My, Mz, m] × 2 transposed in registers.
+                let t = f32x8::transpose(core::array::from_fn(|l| {
+                    f32x8::from(*pair_at(base[l] + offset))
+                }));
                 for (dx, v) in v.iter_mut().enumerate() {
                     for q in 0..NODE_FLOATS {
-                        v[q][lane] = nodes[NODE_FLOATS * dx + q];
+                        v[q] = t[NODE_FLOATS * dx + q].to_array();
                     }
-                    v[NODE_FLOATS][lane] = count[dx];
                 }
+            } else {
+                for (lane, &b) in base.iter().enumerate().take(L::WIDTH) {
+                    let nodes = pair_at(b + offset);
+                    for (dx, v) in v.iter_mut().enumerate() {
+                        for q in 0..NODE_FLOATS {
+                            v[q][lane] = nodes[NODE_FLOATS * dx + q];
+                        }
+                    }
+                }
+            }
+            for (lane, &b) in base.iter().enumerate().take(L::WIDTH) {
+                let n = b + offset;
+                let count: &[f32; 2] = self.count[n..][..2].try_into().expect("pair");
+                (0..2).for_each(|dx| v[dx][NODE_FLOATS][lane] = count[dx]);
                 if ETA {
                     let om: &[f32; 2] = om[n..][..2].try_into().expect("pair");
                     (0..2).for_each(|dx| v[dx][NODE_FLOATS + 1][lane] = om[dx]);
