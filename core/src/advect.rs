@@ -477,17 +477,18 @@ fn lanes<L: Lane>(
     for lane in 0..L::WIDTH {
         let (kind, n) = (foam.kind[i + lane], node[lane]);
         if kind == FoamKind::Surface as u8 {
-            if n != usize::MAX {
-                depth[lane] = input.maps.depth[n];
+            if n != NO_NODE {
+                depth[lane] = input.maps.depth[n as usize];
             }
             if k.diffusion > 0.0 {
                 let d = diffusion_sample(k.diffusion_key, foam.id[i + lane]);
                 (0..3).for_each(|a| noise[a][lane] = d[a]);
             }
         } else if kind == FoamKind::Wave as u8
-            && n != usize::MAX
+            && n != NO_NODE
             && let Some(shape) = shape
         {
+            let n = n as usize;
             curv[lane] = shape.curvature[n];
             (0..3).for_each(|a| normal[a][lane] = shape.normal[a][n]);
         }
@@ -616,28 +617,20 @@ fn project_lanes<L: Lane>(k: &AdvectConsts<f32>, x: [L; 3]) -> ([L; 3], L::Mask)
     (sp, w.gt(s(0.0)))
 }
 
-/// [`AdvectConsts::node`] of each lane's screen point, `usize::MAX` off the grid or for lanes
-/// outside `front`: the bounds in lanes, the index per lane.
+/// The entry of [`nodes_lanes`] for no node.
+pub(crate) const NO_NODE: u32 = u32::MAX;
+
+/// [`AdvectConsts::node`] of each lane's screen point, [`NO_NODE`] off the grid or for lanes
+/// outside `front`, all in lanes.
 #[inline(always)]
-pub(crate) fn nodes_lanes<L: Lane>(
-    k: &AdvectConsts<f32>,
-    sp: [L; 3],
-    front: L::Mask,
-) -> [usize; 8] {
+pub(crate) fn nodes_lanes<L: Lane>(k: &AdvectConsts<f32>, sp: [L; 3], front: L::Mask) -> [u32; 8] {
     let (h, half, zero) = (L::splat(k.screen[2]), L::splat(0.5), L::splat(0.0));
     let (ti, tj) = (sp[0] / h + half, sp[1] / h + half);
     let (nx, ny) = (L::splat(k.nodes.0 as f32), L::splat(k.nodes.1 as f32));
     let on = front & ti.ge(zero) & tj.ge(zero) & ti.lt(nx) & tj.lt(ny);
-    let bits = L::bits(on);
-    // Where `on`, 0 ≤ t < n: the truncation in lanes is the floor.
-    let (i, j) = (ti.trunc_lanes(), tj.trunc_lanes());
-    core::array::from_fn(|lane| {
-        if bits >> lane & 1 != 0 {
-            j[lane] as usize * k.nodes.0 + i[lane] as usize
-        } else {
-            usize::MAX
-        }
-    })
+    // Where `on`, 0 ≤ t < n: the truncation is the floor, and the index is below the
+    // camera's node limit (2²⁶).
+    L::node_index(ti, tj, k.nodes.0 as u32, on)
 }
 
 /// §9d (the reference's `correct`) for the lanes of `wave`, in lanes: the positions (unmoved lanes keep theirs)
@@ -654,8 +647,8 @@ fn correct_lanes<L: Lane>(
     let node = nodes_lanes(k, sp, front);
     let mut depth = [f32::NAN; 8];
     for (d, &n) in depth.iter_mut().zip(&node).take(L::WIDTH) {
-        if n != usize::MAX {
-            *d = input.maps.depth[n];
+        if n != NO_NODE {
+            *d = input.maps.depth[n as usize];
         }
     }
     let z = L::load(&depth);
@@ -726,7 +719,7 @@ mod tests {
             let sp = [Wide::load(&px), Wide::load(&py), Wide::splat(0.0)];
             let wide = nodes_lanes::<Wide>(&k, sp, front);
             for (l, &(x, y)) in chunk.iter().enumerate() {
-                let want = k.node(x, y).unwrap_or(usize::MAX);
+                let want = k.node(x, y).map_or(NO_NODE, |n| n as u32);
                 assert_eq!(wide[l], want, "({x}, {y}) in lane {l}");
                 assert_eq!(nodes_lanes::<f32>(&k, [x, y, 0.0], true)[0], want, "({x}, {y})");
             }

@@ -57,7 +57,7 @@
 //! 1 − ρ_max/ρ_f; and moved positions agree to 2⁻¹⁸ of the distance to the camera (the f32
 //! back-projection of eq. 7–8 carries about 2⁻²⁰ of it), velocities to k_v/dt times that.
 
-use crate::advect::{AdvectConsts, nodes_lanes};
+use crate::advect::{AdvectConsts, NO_NODE, nodes_lanes};
 use crate::camera::Camera;
 use crate::error::{Error, Result};
 use crate::foam::{FoamColumns, FoamPool, FoamView};
@@ -551,10 +551,10 @@ fn project_lanes<L: Lane>(
     let node = nodes_lanes(&k.geom, [xp, yp, zc], on);
     for (lane, &n) in node.iter().enumerate().take(L::WIDTH) {
         let j = i + lane;
-        let st = if n == usize::MAX {
+        let st = if n == NO_NODE {
             STATE_OUTSIDE
         } else {
-            k.state_at(maps, n, out.zp[j], foam.life[j])
+            k.state_at(maps, n as usize, out.zp[j], foam.life[j])
         };
         out.state[j] = st;
         count_state(st, stats);

@@ -6,8 +6,9 @@
 //! operation here is fused or approximated, which is what lets the projection and splat kernels
 //! be bit-identical to `reference::<f32>`.
 
+use bytemuck::cast;
 use core::ops::{Add, BitAnd, BitOr, Div, Mul, Not, Sub};
-use wide::{f32x4, f32x8};
+use wide::{f32x4, f32x8, u32x4, u32x8};
 
 /// The bulk lane type of the fast path.
 #[cfg(not(feature = "force-scalar"))]
@@ -60,9 +61,9 @@ pub(crate) trait Lane:
     fn bits(m: Self::Mask) -> u32;
     /// Lane k as f32.
     fn lane(self, k: usize) -> f32;
-    /// Entry k = lane k truncated toward zero, for k < `WIDTH` (the rest 0); lanes outside
-    /// i32's range or NaN give an unspecified value.
-    fn trunc_lanes(self) -> [i32; 8];
+    /// Entry k < `WIDTH`: ⌊j_k⌋·`row` + ⌊i_k⌋ (truncation) where lane k of `on` is set, which
+    /// needs 0 ≤ i_k, j_k and the index below 2³¹; `u32::MAX` elsewhere and past `WIDTH`.
+    fn node_index(i: Self, j: Self, row: u32, on: Self::Mask) -> [u32; 8];
 }
 
 impl Lane for f32 {
@@ -125,8 +126,12 @@ impl Lane for f32 {
         self
     }
     #[inline(always)]
-    fn trunc_lanes(self) -> [i32; 8] {
-        [self as i32, 0, 0, 0, 0, 0, 0, 0]
+    fn node_index(i: Self, j: Self, row: u32, on: bool) -> [u32; 8] {
+        let mut out = [u32::MAX; 8];
+        if on {
+            out[0] = (j as u32).wrapping_mul(row).wrapping_add(i as u32);
+        }
+        out
     }
 }
 
@@ -187,8 +192,10 @@ impl Lane for f32x8 {
         self.as_array()[k]
     }
     #[inline(always)]
-    fn trunc_lanes(self) -> [i32; 8] {
-        self.fast_trunc_int().to_array()
+    fn node_index(i: Self, j: Self, row: u32, on: f32x8) -> [u32; 8] {
+        let (i, j): (u32x8, u32x8) = (cast(i.fast_trunc_int()), cast(j.fast_trunc_int()));
+        // `on` is all ones where set: or-ing its complement leaves those lanes, sets the rest.
+        ((j * u32x8::splat(row) + i) | !on.to_bits()).to_array()
     }
 }
 
@@ -249,9 +256,10 @@ impl Lane for f32x4 {
         self.as_array()[k]
     }
     #[inline(always)]
-    fn trunc_lanes(self) -> [i32; 8] {
-        let t = self.fast_trunc_int().to_array();
-        [t[0], t[1], t[2], t[3], 0, 0, 0, 0]
+    fn node_index(i: Self, j: Self, row: u32, on: f32x4) -> [u32; 8] {
+        let (i, j): (u32x4, u32x4) = (cast(i.fast_trunc_int()), cast(j.fast_trunc_int()));
+        let t = ((j * u32x4::splat(row) + i) | !on.to_bits()).to_array();
+        [t[0], t[1], t[2], t[3], u32::MAX, u32::MAX, u32::MAX, u32::MAX]
     }
 }
 
@@ -298,11 +306,17 @@ mod tests {
             assert_eq!(L::ramp(3.0).lane(k), 3.0 + k as f32);
             let s = L::select(m, a, b).lane(k);
             assert_eq!(s.to_bits(), if x < 1.0 { x } else { 1.0 }.to_bits());
-            if x.is_finite() {
-                assert_eq!(a.trunc_lanes()[k], x as i32, "lane {k}");
-            }
         }
-        assert!(L::splat(2.5).trunc_lanes()[L::WIDTH..].iter().all(|&t| t == 0));
+        // Node indices: set lanes ⌊j⌋·row + ⌊i⌋, the others and those past WIDTH u32::MAX.
+        let i: [f32; 8] = [0.0, 0.99, 7.5, 3.0, 1e-40, 2.0, 31.999, 5.25];
+        let j: [f32; 8] = [0.0, 0.0, 1.0, 2.5, 4.0, 9.75, 0.5, 100.0];
+        let on = L::load(&[1.0, 1.0, 1.0, 0.0, 1.0, 1.0, 1.0, 1.0]).gt(L::splat(0.0));
+        let got = L::node_index(L::load(&i), L::load(&j), 32, on);
+        for k in 0..8 {
+            let want =
+                if k >= L::WIDTH || k == 3 { u32::MAX } else { j[k] as u32 * 32 + i[k] as u32 };
+            assert_eq!(got[k], want, "lane {k}");
+        }
     }
 
     #[test]
