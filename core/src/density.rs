@@ -47,8 +47,9 @@
 //! ## Tolerance contract
 //!
 //! The fast path performs the operations of [`crate::reference::density::density`]`::<f32>` in the
-//! same order (the projection and the spreading arithmetic in lanes, the grid reads and the
-//! hash per lane, ρ summed per node in particle index order), so the pool, the scratch
+//! same order (the projection, the ρ and ∇ρ read-back where three or more of eight particles
+//! are counted, and the spreading arithmetic in lanes; the grid reads and the hash per lane;
+//! ρ summed per node in particle index order), so the pool, the scratch
 //! columns, ρ and the stats are bit-identical to it, for any particle chunking and row
 //! banding. Against `reference::<f64>` (which rounds to f32 where it stores, so its xp, yp, zp
 //! and ρ columns are f32 too): ρ_f agrees to a relative 2⁻²⁰; states agree except for
@@ -62,7 +63,7 @@ use crate::camera::Camera;
 use crate::error::{Error, Result};
 use crate::foam::{FoamColumns, FoamPool, FoamView};
 use crate::grid::{Maps, ScreenGrid};
-use crate::lane::{Lane, Wide};
+use crate::lane::{Lane, Wide, ones};
 use crate::params::{DensityRemoval, Params};
 use crate::real::Real;
 use crate::rng;
@@ -799,6 +800,55 @@ pub fn adjust_range(
     stats
 }
 
+/// Fewest counted particles of a lane group for which [`sample_lanes`] runs: it costs about
+/// what two or three scalar samples do (callgrind), and most of a pool can be fading foam that
+/// is not counted.
+const LANE_SAMPLE_MIN: usize = 3;
+
+/// [`DensityConsts::sample`] in lanes: the same operations per lane, on grids of at least
+/// 2 × 2 nodes.
+#[inline(always)]
+fn sample_lanes<L: Lane>(k: &DensityConsts<f32>, rho: &[f32], xp: L, yp: L) -> [L; 3] {
+    let (h, inv_two_h) = (L::splat(k.geom.screen[2]), L::splat(k.inv_two_h));
+    let b = |x, y| bilinear_lanes(k, rho, x, y);
+    let gx = (b(xp + h, yp) - b(xp - h, yp)) * inv_two_h;
+    let gy = (b(xp, yp + h) - b(xp, yp - h)) * inv_two_h;
+    [b(xp, yp), gx, gy]
+}
+
+/// [`DensityConsts::bilinear`] in lanes, on grids of at least 2 × 2 nodes (where a cell's
+/// right and lower nodes are i + 1 and j + 1); the four nodes are read per lane.
+#[inline(always)]
+fn bilinear_lanes<L: Lane>(k: &DensityConsts<f32>, rho: &[f32], x: L, y: L) -> L {
+    let (nx, ny) = k.geom.nodes;
+    let (h, zero, one) = (L::splat(k.geom.screen[2]), L::splat(0.0), L::splat(1.0));
+    let axis = |v: L, n: usize| {
+        let top = L::splat((n - 1) as f32);
+        let u = v / h;
+        // NaN goes to 0, as in the scalar clamp.
+        let u = L::select(u.gt(top), top, L::select(u.gt(zero), u, zero));
+        let (f, last) = (u.floor(), L::splat((n - 2) as f32));
+        let i = L::select(f.gt(last), last, f);
+        (i, u - i)
+    };
+    let (i, tx) = axis(x, nx);
+    let (j, ty) = axis(y, ny);
+    let at = L::node_index(i, j, nx as u32, zero.le(zero));
+    let mut c = [[0.0f32; 8]; 4];
+    for (lane, &n) in at.iter().enumerate().take(L::WIDTH) {
+        let n = n as usize;
+        let (r0, r1): (&[f32; 2], &[f32; 2]) = (
+            rho[n..][..2].try_into().expect("two nodes"),
+            rho[n + nx..][..2].try_into().expect("two nodes"),
+        );
+        [c[0][lane], c[1][lane], c[2][lane], c[3][lane]] = [r0[0], r0[1], r1[0], r1[1]];
+    }
+    let [a00, a10, a01, a11] = c.map(|c| L::load(&c));
+    let lo = (one - tx) * a00 + tx * a10;
+    let hi = (one - tx) * a01 + tx * a11;
+    (one - ty) * lo + ty * hi
+}
+
 /// Eq. 7–8 in lanes: the arithmetic of [`AdvectConsts::unproject`].
 #[inline(always)]
 fn unproject_lanes<L: Lane>(k: &AdvectConsts<f32>, s: [L; 3]) -> [L; 3] {
@@ -821,7 +871,24 @@ fn adjust_lanes<L: Lane>(
     i: usize,
     stats: &mut DensityStats,
 ) {
-    // Grid reads and decisions per lane.
+    // ρ and ∇ρ of the counted lanes: in lanes where enough of them are (on grids of 2 × 2
+    // nodes or more), else DensityConsts::sample per lane. The decisions go per lane.
+    let (nx, ny) = k.geom.nodes;
+    let counted_bits =
+        (0..L::WIDTH).fold(0u32, |b, l| b | (is_counted(cols.state[i + l]) as u32) << l);
+    let mut sampled = [[0.0f32; 8]; 3];
+    if nx >= 2 && ny >= 2 && ones(counted_bits) >= LANE_SAMPLE_MIN {
+        let (xp, yp) = (L::load(&cols.xp[i..]), L::load(&cols.yp[i..]));
+        for (out, v) in sampled.iter_mut().zip(sample_lanes(k, rho, xp, yp)) {
+            v.store(out);
+        }
+    } else {
+        for lane in (0..L::WIDTH).filter(|l| counted_bits >> l & 1 != 0) {
+            let j = i + lane;
+            let v = k.sample(rho, cols.xp[j], cols.yp[j]);
+            (0..3).for_each(|c| sampled[c][lane] = v[c]);
+        }
+    }
     let mut counted = [0.0f32; 8];
     let mut grad = [[0.0f32; 8]; 2];
     let mut dens = [0.0f32; 8];
@@ -831,7 +898,7 @@ fn adjust_lanes<L: Lane>(
         if !is_counted(st) {
             continue;
         }
-        let [r, gx, gy] = k.sample(rho, cols.xp[j], cols.yp[j]);
+        let [r, gx, gy] = sampled.map(|c| c[lane]);
         cols.rho_f[j] = r;
         stats.max_density = stats.max_density.max(r);
         if k.removal == DensityRemoval::Random && k.random_remove(foam.id[j], r) {

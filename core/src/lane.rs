@@ -45,6 +45,8 @@ pub(crate) trait Lane:
     fn ramp(start: f32) -> Self;
     /// Correctly rounded square root.
     fn sqrt(self) -> Self;
+    /// The largest integer ≤ self (NaN and infinities unchanged; a zero's sign may differ).
+    fn floor(self) -> Self;
     /// `self < o`, false when either is NaN.
     fn lt(self, o: Self) -> Self::Mask;
     /// `self <= o`, false when either is NaN.
@@ -92,6 +94,10 @@ impl Lane for f32 {
         // SSE/AVX transition costs little here, while a sqrt LLVM can see through made it
         // rework curvature_band's loops into 60 % more instructions (x86-64-v3, measured).
         libm::sqrtf(self)
+    }
+    #[inline(always)]
+    fn floor(self) -> Self {
+        libm::floorf(self)
     }
     #[inline(always)]
     fn lt(self, o: Self) -> bool {
@@ -160,6 +166,10 @@ impl Lane for f32x8 {
         f32x8::sqrt(self)
     }
     #[inline(always)]
+    fn floor(self) -> Self {
+        f32x8::floor(self)
+    }
+    #[inline(always)]
     fn lt(self, o: Self) -> f32x8 {
         self.simd_lt(o)
     }
@@ -222,6 +232,10 @@ impl Lane for f32x4 {
     #[inline(always)]
     fn sqrt(self) -> Self {
         f32x4::sqrt(self)
+    }
+    #[inline(always)]
+    fn floor(self) -> Self {
+        f32x4::floor(self)
     }
     #[inline(always)]
     fn lt(self, o: Self) -> f32x4 {
@@ -306,6 +320,8 @@ mod tests {
             assert_eq!(L::ramp(3.0).lane(k), 3.0 + k as f32);
             let s = L::select(m, a, b).lane(k);
             assert_eq!(s.to_bits(), if x < 1.0 { x } else { 1.0 }.to_bits());
+            let f = a.floor().lane(k);
+            assert!(f == libm::floorf(x) || x.is_nan() && f.is_nan(), "{x}");
         }
         // Node indices: set lanes ⌊j⌋·row + ⌊i⌋, the others and those past WIDTH u32::MAX.
         let i: [f32; 8] = [0.0, 0.99, 7.5, 3.0, 1e-40, 2.0, 31.999, 5.25];
