@@ -958,7 +958,8 @@ impl<'a> WaterGrid<'a> {
         };
         for (pair, v) in vals.chunks_exact_mut(2).enumerate() {
             let offset = (pair >> 1) * plane + (pair & 1) * row;
-            if L::WIDTH == 8 {
+            // Without AVX wide's transpose is per element, slower than the moves below.
+            if L::WIDTH == 8 && cfg!(target_feature = "avx") {
                 // Eight lanes' pairs [Mx, My, Mz, m] × 2 transposed in registers.
                 let t = f32x8::transpose(core::array::from_fn(|l| {
                     f32x8::from(*pair_at(base[l] + offset))
