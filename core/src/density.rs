@@ -890,28 +890,24 @@ fn adjust_lanes<L: Lane>(
         }
     }
     let mut counted = [0.0f32; 8];
-    let mut grad = [[0.0f32; 8]; 2];
-    let mut dens = [0.0f32; 8];
-    for lane in 0..L::WIDTH {
+    for lane in (0..L::WIDTH).filter(|l| counted_bits >> l & 1 != 0) {
         let j = i + lane;
-        let st = cols.state[j];
-        if !is_counted(st) {
-            continue;
-        }
-        let [r, gx, gy] = sampled.map(|c| c[lane]);
+        let r = sampled[0][lane];
         cols.rho_f[j] = r;
         stats.max_density = stats.max_density.max(r);
         if k.removal == DensityRemoval::Random && k.random_remove(foam.id[j], r) {
-            cols.state[j] = st | STATE_REMOVE;
+            cols.state[j] |= STATE_REMOVE;
         }
-        (counted[lane], grad[0][lane], grad[1][lane], dens[lane]) = (1.0, gx, gy, r);
+        counted[lane] = 1.0;
     }
     if k.spreads() {
         let s = L::splat;
         let zero = s(0.0);
+        // Lanes not counted hold a finite sample or 0 and are masked out by `counted`.
         let counted = L::load(&counted).gt(zero);
-        let scale = s(0.0) - s(k.spread) / (L::load(&dens) + s(1.0));
-        let ds = [L::load(&grad[0]) * scale, L::load(&grad[1]) * scale];
+        let [dens, gx, gy] = sampled.map(|c| L::load(&c));
+        let scale = s(0.0) - s(k.spread) / (dens + s(1.0));
+        let ds = [gx * scale, gy * scale];
         let nonzero = |v: L| !(v.le(zero) & v.ge(zero));
         let moving = counted & (nonzero(ds[0]) | nonzero(ds[1]));
         if L::bits(moving) != 0 {

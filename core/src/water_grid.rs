@@ -1093,7 +1093,62 @@ impl Finish {
 
 #[cfg(test)]
 mod tests {
-    use super::round_count;
+    use super::{WaterGridGeometry, round_count};
+
+    /// `locate4` gives `locate`'s cell index, fractions and inside bit for every point,
+    /// including points exactly on the first and last node planes and one ulp either side.
+    #[test]
+    fn locate4_is_locate_in_every_lane() {
+        let g = WaterGridGeometry {
+            origin: [-1.0, 0.5, 2.0],
+            spacing: 0.25,
+            inv_spacing: 4.0,
+            dims: [7, 9, 12],
+        };
+        let mut coords: [[f32; 12]; 3] = [[0.0; 12]; 3];
+        for (a, c) in coords.iter_mut().enumerate() {
+            let (lo, hi) =
+                (g.origin[a] as f32, (g.origin[a] + 0.25 * (g.dims[a] - 1) as f64) as f32);
+            let step = |x: f32, up: bool| {
+                f32::from_bits(if (x > 0.0) == up { x.to_bits() + 1 } else { x.to_bits() - 1 })
+            };
+            *c = [
+                lo,
+                step(lo, false),
+                step(lo, true),
+                hi,
+                step(hi, false),
+                step(hi, true),
+                (lo + hi) / 2.0,
+                f32::NAN,
+                f32::INFINITY,
+                f32::NEG_INFINITY,
+                1e30,
+                lo + 0.3,
+            ];
+        }
+        let n = coords[0].len();
+        for p in 0..n * n * n {
+            let q = [p % n, p / n % n, p / (n * n)];
+            let pts: [[f32; 4]; 3] = core::array::from_fn(|a| {
+                core::array::from_fn(|l| coords[a][(q[a] + 5 * l * (a + 1)) % n])
+            });
+            let (base, frac, bits) = g.locate4(pts);
+            for l in 0..4 {
+                let one = [pts[0][l], pts[1][l], pts[2][l]];
+                match g.locate(one) {
+                    Some((b, f)) => {
+                        assert_eq!(bits >> l & 1, 1, "{one:?}");
+                        assert_eq!(base[l], g.index(b[0], b[1], b[2]), "{one:?}");
+                        for a in 0..3 {
+                            assert_eq!(frac[a][l].to_bits(), (f[a] as f32).to_bits(), "{one:?}");
+                        }
+                    }
+                    None => assert_eq!((bits >> l & 1, base[l]), (0, 0), "{one:?}"),
+                }
+            }
+        }
+    }
 
     /// `round_count` is `libm::roundf(x) as u32` on edge values and every 2¹¹-th bit pattern.
     #[test]
