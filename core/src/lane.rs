@@ -59,6 +59,11 @@ pub(crate) trait Lane:
     fn finite(self) -> Self::Mask;
     /// Per lane `if m { a } else { b }`.
     fn select(m: Self::Mask, a: Self, b: Self) -> Self;
+    /// Writes `self` into the lanes of `s[..WIDTH]` where `m` is set and leaves the others, as
+    /// one load and one whole-vector store of old + ((new − old) & m) in integer lanes: a
+    /// select of the loaded value would be compiled into `vmaskmovps`, which AMD Zen 1–3 run
+    /// as microcode (≈ 12 cycles a 256-bit store) and which more than doubled the splat there.
+    fn merge_store(self, m: Self::Mask, s: &mut [f32]);
     /// Bit k set iff lane k of `m` is true.
     fn bits(m: Self::Mask) -> u32;
     /// Lane k as f32.
@@ -122,6 +127,12 @@ impl Lane for f32 {
     #[inline(always)]
     fn select(m: bool, a: Self, b: Self) -> Self {
         if m { a } else { b }
+    }
+    #[inline(always)]
+    fn merge_store(self, m: bool, s: &mut [f32]) {
+        if m {
+            s[0] = self;
+        }
     }
     #[inline(always)]
     fn bits(m: bool) -> u32 {
@@ -194,6 +205,12 @@ impl Lane for f32x8 {
         m.select(a, b)
     }
     #[inline(always)]
+    fn merge_store(self, m: f32x8, s: &mut [f32]) {
+        let old = Self::load(s).to_bits();
+        let new = old + ((self.to_bits() - old) & m.to_bits());
+        Self::from_bits(new).store(s);
+    }
+    #[inline(always)]
     fn bits(m: f32x8) -> u32 {
         m.to_bitmask()
     }
@@ -262,6 +279,12 @@ impl Lane for f32x4 {
         m.select(a, b)
     }
     #[inline(always)]
+    fn merge_store(self, m: f32x4, s: &mut [f32]) {
+        let old = Self::load(s).to_bits();
+        let new = old + ((self.to_bits() - old) & m.to_bits());
+        Self::from_bits(new).store(s);
+    }
+    #[inline(always)]
     fn bits(m: f32x4) -> u32 {
         m.to_bitmask()
     }
@@ -322,6 +345,15 @@ mod tests {
             assert_eq!(s.to_bits(), if x < 1.0 { x } else { 1.0 }.to_bits());
             let f = a.floor().lane(k);
             assert!(f == libm::floorf(x) || x.is_nan() && f.is_nan(), "{x}");
+        }
+        // merge_store moves bits: set lanes take `a`'s (NaN payloads, −0, subnormals), the
+        // others and those past WIDTH keep theirs.
+        let old = [f32::from_bits(0x7fc0_1234), -0.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0];
+        let mut s = old;
+        a.merge_store(m, &mut s);
+        for k in 0..8 {
+            let want = if k < L::WIDTH && v[k] < 1.0 { v[k] } else { old[k] };
+            assert_eq!(s[k].to_bits(), want.to_bits(), "lane {k}");
         }
         // Node indices: set lanes ⌊j⌋·row + ⌊i⌋, the others and those past WIDTH u32::MAX.
         let i: [f32; 8] = [0.0, 0.99, 7.5, 3.0, 1e-40, 2.0, 31.999, 5.25];

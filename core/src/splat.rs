@@ -412,10 +412,10 @@ impl Sink for Values {
     #[inline(always)]
     fn win<L: Lane>(&mut self, maps: &mut MapsMut, at: usize, win: L::Mask) {
         let [vx, vy, vz] = self.vel;
-        L::select(win, L::splat(self.dv), L::load(&maps.accel[at..])).store(&mut maps.accel[at..]);
-        L::select(win, L::splat(vx), L::load(&maps.vel_x[at..])).store(&mut maps.vel_x[at..]);
-        L::select(win, L::splat(vy), L::load(&maps.vel_y[at..])).store(&mut maps.vel_y[at..]);
-        L::select(win, L::splat(vz), L::load(&maps.vel_z[at..])).store(&mut maps.vel_z[at..]);
+        L::splat(self.dv).merge_store(win, &mut maps.accel[at..]);
+        L::splat(vx).merge_store(win, &mut maps.vel_x[at..]);
+        L::splat(vy).merge_store(win, &mut maps.vel_y[at..]);
+        L::splat(vz).merge_store(win, &mut maps.vel_z[at..]);
     }
 }
 
@@ -430,7 +430,7 @@ impl Sink for Winner<'_> {
     const ALWAYS_STORE: bool = true;
     #[inline(always)]
     fn win<L: Lane>(&mut self, _maps: &mut MapsMut, at: usize, win: L::Mask) {
-        L::select(win, L::splat(self.id), L::load(&self.ids[at..])).store(&mut self.ids[at..]);
+        L::splat(self.id).merge_store(win, &mut self.ids[at..]);
     }
 }
 
@@ -523,7 +523,7 @@ fn splat_particle<L: Lane, S: Sink>(
                 let win_bits = L::bits(win);
                 // Behind everything written so far: the other maps keep their values.
                 if S::ALWAYS_STORE || win_bits != 0 {
-                    L::select(win, z_new, z_old).store(&mut maps.depth[at..]);
+                    z_new.merge_store(win, &mut maps.depth[at..]);
                     sink.win::<L>(maps, at, win);
                     writes += ones(win_bits);
                 }
