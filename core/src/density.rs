@@ -671,18 +671,33 @@ pub fn bin_bands(
     if order.len() < cols.state.len() {
         return small("order", cols.state.len(), order.len());
     }
-    let inv_h = 1.0 / k.span.spacing;
-    let band_of = |f: usize| {
-        if !is_counted(cols.state[f]) {
-            return None;
-        }
-        // Saturating casts: NaN → 0, ±∞ → the ends.
-        let j0 = (((cols.yp[f] - k.radius) * inv_h) as i64 - 3).clamp(0, ny as i64 - 1);
-        Some((j0 as usize / band_rows).min(bands - 1))
-    };
-    let n = cols.state.len();
-    crate::sort::counting_sort(0..n, band_of, &mut band_start[..bands + 1], order, 0);
+    let pairs = BandPairs { k, cols, inv_h: 1.0 / k.span.spacing, ny, band_rows, bands };
+    crate::sort::counting_sort(pairs, &mut band_start[..bands + 1], order, 0);
     Ok(bands)
+}
+
+/// The counted particles of [`bin_bands`] and their bands.
+struct BandPairs<'a> {
+    k: &'a DensityConsts<f32>,
+    cols: &'a DensityColumns<'a>,
+    inv_h: f32,
+    ny: usize,
+    band_rows: usize,
+    bands: usize,
+}
+
+impl crate::sort::Buckets for BandPairs<'_> {
+    #[inline(always)]
+    fn each(&self, mut f: impl FnMut(usize, usize)) {
+        let (cols, ny) = (self.cols, self.ny as i64);
+        for (i, (&state, &yp)) in cols.state.iter().zip(&cols.yp[..cols.state.len()]).enumerate() {
+            if is_counted(state) {
+                // Saturating casts: NaN → 0, ±∞ → the ends.
+                let j0 = (((yp - self.k.radius) * self.inv_h) as i64 - 3).clamp(0, ny - 1);
+                f(i, (j0 as usize / self.band_rows).min(self.bands - 1));
+            }
+        }
+    }
 }
 
 /// The union of two increasing index lists, in increasing order.

@@ -1102,15 +1102,23 @@ pub(crate) fn bounds_lanes(water: &WaterView) -> Option<([f32; 3], [f32; 3])> {
     (lo1[0] <= hi1[0]).then_some((lo1, hi1))
 }
 
+/// [`valid_particle`] of the particles `i..i + L::WIDTH`, and their positions.
 #[inline(always)]
-fn bounds_step<L: Lane>(water: &WaterView, i: usize, lo: &mut [L; 3], hi: &mut [L; 3]) {
+pub(crate) fn valid_lanes<L: Lane>(water: &WaterView, i: usize) -> (L::Mask, [L; 3]) {
     let p = [L::load(&water.x[i..]), L::load(&water.y[i..]), L::load(&water.z[i..])];
     let v = [L::load(&water.vx[i..]), L::load(&water.vy[i..]), L::load(&water.vz[i..])];
     let (vmax, vmin) = (L::splat(MAX_SPEED), L::splat(-MAX_SPEED));
     let mut ok = p[0].finite() & p[1].finite() & p[2].finite();
+    // NaN fails both comparisons, as it fails `|c| ≤ MAX_SPEED`.
     for c in v {
         ok = ok & c.le(vmax) & c.ge(vmin);
     }
+    (ok, p)
+}
+
+#[inline(always)]
+fn bounds_step<L: Lane>(water: &WaterView, i: usize, lo: &mut [L; 3], hi: &mut [L; 3]) {
+    let (ok, p) = valid_lanes::<L>(water, i);
     for a in 0..3 {
         lo[a] = L::select(ok & p[a].lt(lo[a]), p[a], lo[a]);
         hi[a] = L::select(ok & p[a].gt(hi[a]), p[a], hi[a]);

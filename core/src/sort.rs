@@ -5,8 +5,6 @@
 //! ([`crate::water_grid::bin_chunk`]) and the density stage's bands
 //! ([`crate::density::bin_bands`]).
 
-use core::ops::Range;
-
 /// Digit width: 2¹¹ counters (8 KiB) stay in L1.
 const RADIX_BITS: u32 = 11;
 
@@ -48,18 +46,24 @@ pub(crate) fn sort_pairs(
     }
 }
 
-/// Stable counting sort of the indices `range` into buckets: the indices i with
-/// `bucket(i) = Some(b)` (b < `table.len()` − 1) go to `order` by bucket and, within one, in
-/// increasing order; on return bucket b's indices are `order[table[b] − base..table[b + 1] −
-/// base]` (`table` holds positions offset by `base`). Returns how many indices had a bucket.
-/// `bucket` is called twice per index, so it should be cheap and must give the same answer.
-// Always inlined, so `bucket` inlines into both loops: when LLVM once chose a call instead
+/// The (index, bucket) pairs a [`counting_sort`] orders.
+pub(crate) trait Buckets {
+    /// Calls `f(i, b)` for every index i that has a bucket b, in increasing i; every call
+    /// must give the same pairs.
+    fn each(&self, f: impl FnMut(usize, usize));
+}
+
+/// Stable counting sort of indices into buckets: the pairs (i, b) of `pairs` (b <
+/// `table.len()` − 1) go to `order` by bucket and, within one, in increasing i; on return
+/// bucket b's indices are `order[table[b] − base..table[b + 1] − base]` (`table` holds
+/// positions offset by `base`). Returns how many indices had a bucket. The pairs are visited
+/// twice, so computing them should be cheap.
+// Always inlined, so the visit inlines into both loops: when LLVM once chose a call instead
 // (after an unrelated change to the grid sampler), the density stage's bins took 1.9× the
 // instructions (callgrind).
 #[inline(always)]
 pub(crate) fn counting_sort(
-    range: Range<usize>,
-    bucket: impl Fn(usize) -> Option<usize>,
+    pairs: impl Buckets,
     table: &mut [u32],
     order: &mut [u32],
     base: u32,
@@ -67,21 +71,19 @@ pub(crate) fn counting_sort(
     let buckets = table.len() - 1;
     table.fill(0);
     let mut sorted = 0;
-    for b in range.clone().filter_map(&bucket) {
+    pairs.each(|_, b| {
         table[b + 1] += 1;
         sorted += 1;
-    }
+    });
     table[0] = base;
     for b in 0..buckets {
         table[b + 1] += table[b];
     }
     // table[b] is the next free entry of bucket b until the shift below.
-    for i in range {
-        if let Some(b) = bucket(i) {
-            order[(table[b] - base) as usize] = i as u32;
-            table[b] += 1;
-        }
-    }
+    pairs.each(|i, b| {
+        order[(table[b] - base) as usize] = i as u32;
+        table[b] += 1;
+    });
     for b in (1..=buckets).rev() {
         table[b] = table[b - 1];
     }

@@ -93,12 +93,15 @@
 
 use crate::error::{Error, Result};
 use crate::lane::{Half, Lane, Wide};
-use crate::neighbors::{SampleStats, SamplesMut, bounds_lanes, fit_spacing, valid_particle};
+use crate::neighbors::{
+    SampleStats, SamplesMut, bounds_lanes, fit_spacing, valid_lanes, valid_particle,
+};
 use crate::params::Params;
 use crate::pipeline::{Runner, Serial};
 use crate::real::Real;
-use crate::sort::counting_sort;
+use crate::sort::{Buckets, counting_sort};
 use crate::water::WaterView;
+use core::ops::Range;
 use wide::{f32x8, f64x4};
 
 /// Node planes per slab of the scatter (see the module docs).
@@ -231,6 +234,25 @@ impl WaterGridGeometry {
     #[inline]
     pub fn slab_of(&self, z: f32) -> usize {
         self.scatter_axis(2, z).0 / SLAB_PLANES
+    }
+
+    /// [`Self::slab_of`] of eight heights of valid particles, with the same operations in f64
+    /// lanes: ⌊t⌋ is the truncation-and-step of `scatter_axis`, and clamping the float first
+    /// gives its clamp of the integer (t is finite: the grid covers every valid particle).
+    #[inline(always)]
+    fn slabs8(&self, z: [f32; 8]) -> [u32; 8] {
+        let (o, inv) = (f64x4::splat(self.origin[2]), f64x4::splat(self.inv_spacing));
+        let (lo, hi) = (f64x4::splat(2.0), f64x4::splat((self.dims[2] as i64 - 3) as f64));
+        let mut out = [0; 8];
+        for (half, out) in out.chunks_exact_mut(4).enumerate() {
+            let z = f64x4::from(core::array::from_fn(|l| f64::from(z[4 * half + l])));
+            let t = (z - o) * inv + f64x4::splat(0.5);
+            let node = t.floor().fast_max(lo).fast_min(hi).to_array();
+            for (s, n) in out.iter_mut().zip(node) {
+                *s = (n as u32 - 1) / SLAB_PLANES as u32;
+            }
+        }
+        out
     }
 
     /// The base node (0..=dims−2 per axis) and fractions (f64) of a query point, `None` when
@@ -467,14 +489,45 @@ pub fn bin_chunk(
     table: &mut [u32],
     order: &mut [u32],
 ) -> usize {
-    let slab_of = |i: usize| {
-        let p = [water.x[i], water.y[i], water.z[i]];
-        let valid = valid_particle(p, [water.vx[i], water.vy[i], water.vz[i]]);
-        valid.then(|| geometry.slab_of(p[2]))
-    };
     let table = &mut table[..geometry.slabs() + 1];
-    let range = start..start + order.len();
-    order.len() - counting_sort(range, slab_of, table, order, start as u32)
+    let pairs = SlabPairs { geometry, water, range: start..start + order.len() };
+    order.len() - counting_sort(pairs, table, order, start as u32)
+}
+
+/// The valid particles of `range` and their slabs ([`WaterGridGeometry::slab_of`]), eight at a
+/// time in lanes where the build has them: the scalar test and slab cost ≈ 45 instructions
+/// per particle, and a counting sort visits each particle twice.
+struct SlabPairs<'a> {
+    geometry: &'a WaterGridGeometry,
+    water: &'a WaterView<'a>,
+    range: Range<usize>,
+}
+
+impl Buckets for SlabPairs<'_> {
+    #[inline(always)]
+    fn each(&self, mut f: impl FnMut(usize, usize)) {
+        let (g, w) = (self.geometry, self.water);
+        let mut i = self.range.start;
+        if <Wide as Lane>::WIDTH == 8 {
+            while i + 8 <= self.range.end {
+                let (ok, p) = valid_lanes::<Wide>(w, i);
+                let slabs = g.slabs8(core::array::from_fn(|l| p[2].lane(l)));
+                let mut bits = Wide::bits(ok);
+                while bits != 0 {
+                    let l = bits.trailing_zeros() as usize;
+                    bits &= bits - 1;
+                    f(i + l, slabs[l] as usize);
+                }
+                i += 8;
+            }
+        }
+        for i in i..self.range.end {
+            let p = [w.x[i], w.y[i], w.z[i]];
+            if valid_particle(p, [w.vx[i], w.vy[i], w.vz[i]]) {
+                f(i, g.slab_of(p[2]));
+            }
+        }
+    }
 }
 
 /// Bins the valid particles of `water` by slab in one chunk (see [`WaterBins`]): the first
@@ -1093,10 +1146,43 @@ impl Finish {
 
 #[cfg(test)]
 mod tests {
+    extern crate std;
     use super::{WaterGridGeometry, round_count};
+    use std::vec::Vec;
 
     /// `locate4` gives `locate`'s cell index, fractions and inside bit for every point,
     /// including points exactly on the first and last node planes and one ulp either side.
+    /// `slabs8` gives `slab_of` for every height of a valid particle: on the half-node planes
+    /// where the nearest node changes and one ulp either side, and below the second node and
+    /// above the third-last (the clamps; a valid particle lies inside the grid).
+    #[test]
+    fn slabs8_is_slab_of_in_every_lane() {
+        let g = WaterGridGeometry {
+            origin: [0.0, 0.0, -1.5],
+            spacing: 0.25,
+            inv_spacing: 4.0,
+            dims: [6, 6, 23],
+        };
+        let mut z = Vec::new();
+        for k in -3..=27 {
+            let c = (g.origin[2] + 0.25 * (k as f64 - 0.5)) as f32;
+            let up =
+                |x: f32| f32::from_bits(if x > 0.0 { x.to_bits() + 1 } else { x.to_bits() - 1 });
+            let down = |x: f32| -up(-x);
+            z.extend([c, up(c), down(c), c + 0.1]);
+        }
+        z.extend([-100.0, 100.0, -0.0, 0.0, f32::MIN_POSITIVE]);
+        while z.len() % 8 != 0 {
+            z.push(0.3);
+        }
+        for c in z.chunks_exact(8) {
+            let got = g.slabs8(c.try_into().expect("eight"));
+            for (l, &h) in c.iter().enumerate() {
+                assert_eq!(got[l] as usize, g.slab_of(h), "z = {h}");
+            }
+        }
+    }
+
     #[test]
     fn locate4_is_locate_in_every_lane() {
         let g = WaterGridGeometry {
