@@ -62,7 +62,7 @@ pub(crate) trait Lane:
     /// Writes `self` into the lanes of `s[..WIDTH]` where `m` is set and leaves the others, as
     /// one load and one whole-vector store of old + ((new − old) & m) in integer lanes: a
     /// select of the loaded value would be compiled into `vmaskmovps`, which AMD Zen 1–3 run
-    /// as microcode (≈ 12 cycles a 256-bit store): project+splat took 1.35–1.7× as long there.
+    /// as microcode (≈ 12 cycles a 256-bit store): project+splat took 1.35–1.9× as long there.
     fn merge_store(self, m: Self::Mask, s: &mut [f32]);
     /// Bit k set iff lane k of `m` is true.
     fn bits(m: Self::Mask) -> u32;

@@ -510,8 +510,8 @@ impl Buckets for SlabPairs<'_> {
         let mut i = self.range.start;
         if <Wide as Lane>::WIDTH == 8 {
             while i + 8 <= self.range.end {
-                let (ok, p) = valid_lanes::<Wide>(w, i);
-                let slabs = g.slabs8(core::array::from_fn(|l| p[2].lane(l)));
+                let (ok, _) = valid_lanes::<Wide>(w, i);
+                let slabs = g.slabs8(w.z[i..i + 8].try_into().expect("eight heights"));
                 let mut bits = Wide::bits(ok);
                 while bits != 0 {
                     let l = bits.trailing_zeros() as usize;
@@ -1150,8 +1150,6 @@ mod tests {
     use super::{WaterGridGeometry, round_count};
     use std::vec::Vec;
 
-    /// `locate4` gives `locate`'s cell index, fractions and inside bit for every point,
-    /// including points exactly on the first and last node planes and one ulp either side.
     /// `slabs8` gives `slab_of` for every height of a valid particle: on the half-node planes
     /// where the nearest node changes and one ulp either side, and below the second node and
     /// above the third-last (the clamps; a valid particle lies inside the grid).
@@ -1183,6 +1181,8 @@ mod tests {
         }
     }
 
+    /// `locate4` gives `locate`'s cell index, fractions and inside bit for every point,
+    /// including points exactly on the first and last node planes and one ulp either side.
     #[test]
     fn locate4_is_locate_in_every_lane() {
         let g = WaterGridGeometry {
