@@ -81,7 +81,8 @@ enum Command {
         /// Skip frames missing inside the range instead of stopping.
         #[arg(long)]
         skip_missing: bool,
-        /// Worker threads (0: one per core).
+        /// Worker threads of the pipeline (0: one per core); a reader and a writer thread
+        /// overlap the files with it.
         #[arg(long, default_value_t = 0)]
         threads: usize,
         /// Foam file format: bgeo, ply or vtk.
@@ -264,15 +265,13 @@ fn run(config: Option<PathBuf>, opts: &RunOptions, quiet: bool) -> ExitCode {
     match result {
         Ok(r) => {
             println!(
-                "{} foam files and {} pictures in {}; {} particles without a partner in the previous frame; \
-                 read+match {:.2} ms/frame, write {:.2} ms/frame\n\n{}",
+                "{} foam files and {} pictures in {}; {} particles without a partner in the previous frame\n\n{}{}",
                 r.foam_files,
                 r.pictures,
                 opts.out.display(),
                 r.unmatched,
-                r.read_ns as f64 * 1e-6 / r.run.frames.max(1) as f64,
-                r.write_ns as f64 * 1e-6 / r.run.frames.max(1) as f64,
-                r.run.text()
+                r.run.text(),
+                r.io_text()
             );
             ExitCode::SUCCESS
         }

@@ -4,12 +4,16 @@
 
 use crate::config::Config;
 use crate::error::{Error, Result};
-use crate::io::{Fade, FoamFormat, FramePattern, FrameRange, Sequence, write_foam_with};
+use crate::io::{
+    Fade, FoamCopy, FoamFormat, FramePattern, FrameRange, OwnedFrame, Sequence, write_foam_with,
+};
+use crate::picture::Image;
 use crate::render::{self, RenderOptions};
 use crate::report::{RunSummary, StatsCsv};
 use crate::sim::FoamSim;
 use froth_core::FrameStats;
 use std::path::PathBuf;
+use std::sync::mpsc;
 use std::time::Instant;
 
 /// Settings of `froth run` beyond the [`Config`].
@@ -24,7 +28,7 @@ pub struct RunOptions {
     pub range: FrameRange,
     /// A missing frame inside the range is skipped instead of an error.
     pub skip_missing: bool,
-    /// Worker threads (0: one per core).
+    /// Worker threads of the pipeline (0: one per core); [`run`] adds a reader and a writer.
     pub threads: usize,
     /// Write the foam every k-th frame read (0: none).
     pub foam_every: u32,
@@ -57,21 +61,70 @@ pub struct RunReport {
     pub pictures: usize,
     /// Particles without a partner in the previous frame, summed over frames.
     pub unmatched: u64,
-    /// Wall time reading the frames and matching ids, ns.
+    /// Time reading the frames and matching ids, ns, on the reader thread (it reads the
+    /// next frame while the pipeline runs this one).
     pub read_ns: u64,
-    /// Wall time writing foam files and pictures, ns.
+    /// Time writing foam files and pictures, ns, on the writer thread (it writes a frame
+    /// while the pipeline runs the next one).
     pub write_ns: u64,
+    /// Time the pipeline's thread waited for a frame to be read or for the writer to take
+    /// the last frame's files, ns.
+    pub wait_ns: u64,
+    /// Wall time of the whole run, ns.
+    pub wall_ns: u64,
     /// Counts and stage times (also in `summary.txt`).
     pub run: RunSummary,
 }
 
+impl RunReport {
+    /// The I/O lines of `summary.txt` (ms per frame).
+    pub fn io_text(&self) -> String {
+        let per = |ns: u64| ns as f64 * 1e-6 / self.run.frames.max(1) as f64;
+        format!(
+            "\nms per frame outside the pipeline\n  {:<15} {:8.3}   (reader thread)\n  \
+             {:<15} {:8.3}   (writer thread)\n  {:<15} {:8.3}   (the pipeline waiting for them)\n  \
+             {:<15} {:8.3}\n",
+            "read+match",
+            per(self.read_ns),
+            "write",
+            per(self.write_ns),
+            "waited",
+            per(self.wait_ns),
+            "wall",
+            per(self.wall_ns),
+        )
+    }
+}
+
+/// A file for the writer thread.
+enum Output {
+    Picture(PathBuf, Image),
+    Foam(PathBuf, FoamCopy),
+}
+
+/// What the writer thread wrote.
+#[derive(Default)]
+struct Written {
+    foam_files: usize,
+    pictures: usize,
+    ns: u64,
+}
+
 /// Runs `config` over the frames of `opts.input`. Errors name the file (and the byte offset
 /// or line a reader reports) or the setting.
+///
+/// Three threads besides the pipeline's `opts.threads` workers share the work, so that the
+/// files cost the pipeline almost nothing: this one steps the pipeline, a reader reads and
+/// matches the next frame meanwhile, and a writer writes the previous frame's foam (a copy
+/// of the pool) and picture. Output is the same as written in turn; each file is still
+/// written to a temporary name and renamed, and the first error (of any of the three) ends
+/// the run after the files already handed to the writer are written.
 pub fn run(
     config: &Config,
     opts: &RunOptions,
     mut on_frame: impl FnMut(&RunFrame),
 ) -> Result<RunReport> {
+    let started = Instant::now();
     let pattern = FramePattern::parse(&opts.input)
         .map_err(|e| Error::Setting { name: "input", message: format!("{}: {e}", opts.input) })?;
     let mut seq = Sequence::open(pattern, &opts.range, opts.skip_missing, config.run.dt)?;
@@ -88,51 +141,129 @@ pub fn run(
     report.run.workspace_bytes = sim.workspace_bytes();
     report.run.threads = sim.runner().threads();
     let dt = seq.dt();
-    let mut k = 0u32;
-    loop {
-        let t0 = Instant::now();
-        let Some(frame) = seq.next_frame()? else { break };
-        report.read_ns += t0.elapsed().as_nanos() as u64;
-        let every = |n: u32| n > 0 && k.is_multiple_of(n);
-        let view = frame.view()?;
-        let stats = sim.step(&view, dt).map_err(|e| match e {
-            Error::Core(error) => {
-                Error::Frame { path: frame.path.to_owned(), frame: frame.number, error }
+    let (read_ns, written) = std::thread::scope(|s| {
+        // One frame ahead and one behind: a deeper queue would only hold more memory.
+        let (read_tx, read) = mpsc::sync_channel::<Result<OwnedFrame>>(1);
+        let (spent_tx, spent) = mpsc::channel::<OwnedFrame>();
+        let reader = s.spawn(move || {
+            let mut ns = 0;
+            loop {
+                let mut buf = spent.try_recv().unwrap_or_default();
+                let t0 = Instant::now();
+                let next = seq.next_frame_into(&mut buf);
+                ns += t0.elapsed().as_nanos() as u64;
+                let sent = match next {
+                    Ok(false) => break,
+                    Ok(true) => read_tx.send(Ok(buf)),
+                    Err(e) => {
+                        let _ = read_tx.send(Err(e));
+                        break;
+                    }
+                };
+                if sent.is_err() {
+                    break;
+                }
             }
-            e => e,
-        })?;
-        let unmatched = frame.matching.unmatched;
-        let number = frame.number;
-        csv.row_with(&stats, &[number.to_string(), unmatched.to_string()])?;
-        report.run.add(&stats);
-        report.unmatched += unmatched as u64;
-        let ws = sim.workspace();
-        let t0 = Instant::now();
-        if every(opts.picture_every) {
-            let img = render::foam_picture(&camera, &params, &ws.maps(), &ws.foam(), &render_opts)?;
-            let path = opts.out.join(format!("foam_{number:04}.png"));
-            img.write_png(&path).map_err(|e| Error::io(&path, e))?;
-            report.pictures += 1;
-        }
-        if every(opts.foam_every) {
-            let path = opts.out.join(format!("foam_{number:04}.{}", opts.format.extension()));
-            write_foam_with(&path, opts.format, &ws.foam(), fade, opts.sync)?;
-            report.foam_files += 1;
-        }
-        report.write_ns += t0.elapsed().as_nanos() as u64;
-        on_frame(&RunFrame { number, stats, unmatched });
-        k += 1;
-    }
+            ns
+        });
+        let (write_tx, outputs) = mpsc::sync_channel::<Output>(1);
+        let (copies_tx, copies) = mpsc::channel::<FoamCopy>();
+        let writer = s.spawn(move || -> Result<Written> {
+            let mut w = Written::default();
+            for out in outputs {
+                let t0 = Instant::now();
+                match out {
+                    Output::Picture(path, img) => {
+                        img.write_png(&path).map_err(|e| Error::io(&path, e))?;
+                        w.pictures += 1;
+                    }
+                    Output::Foam(path, copy) => {
+                        write_foam_with(&path, opts.format, &copy.view(), fade, opts.sync)?;
+                        w.foam_files += 1;
+                        let _ = copies_tx.send(copy);
+                    }
+                }
+                w.ns += t0.elapsed().as_nanos() as u64;
+            }
+            Ok(w)
+        });
+        let send = |out, wait_ns: &mut u64| {
+            let t0 = Instant::now();
+            let sent = write_tx.send(out).is_ok();
+            *wait_ns += t0.elapsed().as_nanos() as u64;
+            sent
+        };
+        let mut k = 0u32;
+        let stepped = loop {
+            let t0 = Instant::now();
+            let Ok(next) = read.recv() else { break Ok(()) };
+            report.wait_ns += t0.elapsed().as_nanos() as u64;
+            let owned = match next {
+                Ok(owned) => owned,
+                Err(e) => break Err(e),
+            };
+            let frame = owned.frame().expect("the reader sends only frames it read");
+            let every = |n: u32| n > 0 && k.is_multiple_of(n);
+            let stats = match frame.view().map_err(Error::Core).and_then(|v| sim.step(&v, dt)) {
+                Ok(stats) => stats,
+                Err(Error::Core(error)) => {
+                    let path = frame.path.to_owned();
+                    break Err(Error::Frame { path, frame: frame.number, error });
+                }
+                Err(e) => break Err(e),
+            };
+            let (number, unmatched) = (frame.number, frame.matching.unmatched);
+            if let Err(e) = csv.row_with(&stats, &[number.to_string(), unmatched.to_string()]) {
+                break Err(e);
+            }
+            report.run.add(&stats);
+            report.unmatched += unmatched as u64;
+            let ws = sim.workspace();
+            if every(opts.picture_every) {
+                let foam = &ws.foam();
+                let img =
+                    match render::foam_picture(&camera, &params, &ws.maps(), foam, &render_opts) {
+                        Ok(img) => img,
+                        Err(e) => break Err(e),
+                    };
+                let path = opts.out.join(format!("foam_{number:04}.png"));
+                if !send(Output::Picture(path, img), &mut report.wait_ns) {
+                    break Ok(());
+                }
+            }
+            if every(opts.foam_every) {
+                let mut copy = copies.try_recv().unwrap_or_default();
+                copy.copy_from(&ws.foam());
+                let path = opts.out.join(format!("foam_{number:04}.{}", opts.format.extension()));
+                if !send(Output::Foam(path, copy), &mut report.wait_ns) {
+                    break Ok(());
+                }
+            }
+            on_frame(&RunFrame { number, stats, unmatched });
+            let _ = spent_tx.send(owned);
+            k += 1;
+        };
+        // Closing the channels ends both threads: the reader at its next send, the writer
+        // once it has written what it was handed.
+        drop((read, spent_tx));
+        drop(write_tx);
+        let read_ns = joined(reader.join());
+        let written = joined(writer.join());
+        stepped.and(written).map(|w| (read_ns, w))
+    })?;
     csv.finish()?;
-    let per = |ns: u64| ns as f64 * 1e-6 / report.run.frames.max(1) as f64;
-    let io = format!(
-        "\nms per frame outside the pipeline\n  {:<15} {:8.3}\n  {:<15} {:8.3}\n",
-        "read+match",
-        per(report.read_ns),
-        "write",
-        per(report.write_ns)
-    );
+    report.read_ns = read_ns;
+    report.write_ns = written.ns;
+    report.foam_files = written.foam_files;
+    report.pictures = written.pictures;
+    report.wall_ns = started.elapsed().as_nanos() as u64;
     let summary = opts.out.join("summary.txt");
-    std::fs::write(&summary, report.run.text() + &io).map_err(|e| Error::io(&summary, e))?;
+    std::fs::write(&summary, report.run.text() + &report.io_text())
+        .map_err(|e| Error::io(&summary, e))?;
     Ok(report)
+}
+
+/// A thread's result, its panic carried on to this thread.
+fn joined<T>(r: std::thread::Result<T>) -> T {
+    r.unwrap_or_else(|panic| std::panic::resume_unwind(panic))
 }

@@ -103,6 +103,27 @@ fn a_missing_frame_is_an_error_unless_skipped_and_oversized_frames_name_their_fi
     let _ = std::fs::remove_dir_all(&out);
 }
 
+/// A file the writer thread cannot write ends the run with an error naming it: the files
+/// handed over before it are written, none after it, and no temporary file is left behind.
+#[test]
+fn a_failed_write_ends_the_run_naming_the_file() {
+    let Some(dir) = dambreak() else { return };
+    let out = temp("blocked");
+    // A directory in the way of frame 16's foam: the rename onto it fails.
+    std::fs::create_dir_all(out.join("foam_0016.bgeo/x")).unwrap();
+    let input = format!("{}/ParticleData_Fluid_#.bgeo", dir.display());
+    let err = run(&config(), &options(input, &out, 14, 22), |_| {}).unwrap_err();
+    assert!(matches!(err, Error::Io { .. }) && err.to_string().contains("foam_0016.bgeo"), "{err}");
+    assert!(out.join("foam_0014.bgeo").is_file() && out.join("foam_0014.png").is_file());
+    assert!(!out.join("foam_0018.bgeo").exists(), "nothing is written after the failed file");
+    let names: Vec<String> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(names.iter().all(|n| !n.ends_with(".tmp")), "{names:?}");
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
 /// Frames 1–50 with δ = 0.5 m/s per frame, above free fall's g·Δt ≈ 0.2, so foam marks
 /// impacts: new foam near the right wall (x > 1.4; the tank's inside ends at x = 2) is born only
 /// once the water's front reaches the wall, and within a few frames of it. (The front gets

@@ -1,8 +1,8 @@
 //! Frame patterns, frame lists, the sequence reader and |Δv| by id matching (METHOD §1).
 
 use froth::io::{
-    DvMatcher, DvSource, Fade, FoamFormat, FramePattern, FrameRange, ParticleFrame, Sequence,
-    SequenceError, read_frame, write_foam,
+    DvMatcher, DvSource, Fade, FoamFormat, FramePattern, FrameRange, OwnedFrame, ParticleFrame,
+    Sequence, SequenceError, read_frame, write_foam,
 };
 use froth::{Error, core::FoamView};
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -523,6 +523,48 @@ fn a_sequence_reads_in_order_matches_ids_and_restarts_after_a_gap() {
         let e = seq.next_frame().unwrap_err();
         assert!(e.to_string().contains("w_02.bgeo.gz"), "{e}");
     }
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+/// `next_frame_into` gives the frames `next_frame` gives, bit for bit, in buffers that rotate
+/// between the sequence and two caller-owned frames (three allocations of each column in all),
+/// and leaves its frame untouched after the last.
+#[test]
+fn reading_into_owned_frames_gives_the_same_frames_in_reused_buffers() {
+    let d = temp_dir("owned");
+    let p = FramePattern::parse(&format!("{}/w_#.bgeo", d.display())).unwrap();
+    let mut rng = Lcg(5);
+    let ids: Vec<u32> = (0..200).collect();
+    for k in 1..=7 {
+        let mut perm: Vec<usize> = (0..ids.len()).collect();
+        rng.shuffle(&mut perm);
+        write_water(&p.path(k), &permuted(&frame(&ids, &mut rng), &perm));
+    }
+    let mut plain = Sequence::open(p.clone(), &FrameRange::all(), false, 0.02).unwrap();
+    let mut owned = Sequence::open(p, &FrameRange::all(), false, 0.02).unwrap();
+    let mut bufs = [OwnedFrame::default(), OwnedFrame::default()];
+    assert!(bufs[0].frame().is_none(), "an empty OwnedFrame holds no frame");
+    let mut columns = std::collections::HashSet::new();
+    let mut k = 0;
+    while let Some(want) = plain.next_frame().unwrap() {
+        let buf = &mut bufs[k % 2];
+        assert!(owned.next_frame_into(buf).unwrap());
+        let got = buf.frame().unwrap();
+        assert_eq!(
+            (got.number, got.path, got.info, got.matching),
+            (want.number, want.path, want.info, want.matching)
+        );
+        assert_eq!(got.particles, want.particles);
+        let bits = |dv: &[f32]| dv.iter().map(|d| d.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(got.dv), bits(want.dv), "frame {}", want.number);
+        columns.insert((got.particles.x.as_ptr(), got.dv.as_ptr()));
+        k += 1;
+    }
+    assert_eq!(k, 7);
+    assert!(columns.len() <= 3, "{} allocations of the columns", columns.len());
+    let last = bufs[0].frame().unwrap().number;
+    assert!(!owned.next_frame_into(&mut bufs[0]).unwrap());
+    assert_eq!(bufs[0].frame().unwrap().number, last, "after the last frame `out` is unchanged");
     std::fs::remove_dir_all(&d).unwrap();
 }
 

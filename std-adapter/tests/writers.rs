@@ -7,8 +7,8 @@ use froth::core::FoamView;
 use froth::core::lifetime::fade;
 use froth::io::foam::{PLY_RECORD_BYTES, ply_header, write_foam_to};
 use froth::io::{
-    Encoding, Fade, FoamFormat, Format, ParticleFrame, read_frame, write_atomic, write_atomic_with,
-    write_foam, write_foam_with,
+    Encoding, Fade, FoamCopy, FoamFormat, Format, ParticleFrame, read_frame, write_atomic,
+    write_atomic_with, write_foam, write_foam_with,
 };
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
@@ -247,6 +247,28 @@ fn foam_in_every_format_reads_back_with_identical_columns() {
     round_trip(&sample(1), &d);
     round_trip(&Foam::default(), &d);
     std::fs::remove_dir_all(&d).unwrap();
+}
+
+/// A `FoamCopy` holds every column bit for bit, and a smaller pool copied into it later
+/// reuses its allocations.
+#[test]
+fn a_foam_copy_is_the_foam_bit_for_bit_and_reuses_its_columns() {
+    let (big, small) = (sample(1000), sample(37));
+    let mut copy = FoamCopy::default();
+    for foam in [&big, &small] {
+        copy.copy_from(&foam.view());
+        let (v, w) = (copy.view(), foam.view());
+        for (got, want) in [v.x, v.y, v.z, v.vx, v.vy, v.vz, v.life, v.age]
+            .into_iter()
+            .zip([w.x, w.y, w.z, w.vx, w.vy, w.vz, w.life, w.age])
+        {
+            assert_eq!(bits(got), bits(want));
+        }
+        assert_eq!((v.kind, v.id), (w.kind, w.id));
+    }
+    let x = copy.view().x.as_ptr();
+    copy.copy_from(&big.view());
+    assert_eq!(copy.view().x.as_ptr(), x, "the columns grew only for the first copy");
 }
 
 #[test]

@@ -99,6 +99,37 @@ impl Fade {
     }
 }
 
+/// An owned copy of a frame's live foam, so the foam can be written on another thread while
+/// the pipeline runs the next frame. [`FoamCopy::copy_from`] reuses the columns' allocations.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct FoamCopy {
+    f32s: [Vec<f32>; 8],
+    kind: Vec<u8>,
+    id: Vec<u32>,
+}
+
+impl FoamCopy {
+    /// Makes this a copy of `foam` (which must have columns of one length, as a
+    /// [`FoamView`] from a workspace has).
+    pub fn copy_from(&mut self, foam: &FoamView) {
+        let src = [foam.x, foam.y, foam.z, foam.vx, foam.vy, foam.vz, foam.life, foam.age];
+        for (dst, src) in self.f32s.iter_mut().zip(src) {
+            dst.clear();
+            dst.extend_from_slice(src);
+        }
+        self.kind.clear();
+        self.kind.extend_from_slice(foam.kind);
+        self.id.clear();
+        self.id.extend_from_slice(foam.id);
+    }
+
+    /// The copy as a view.
+    pub fn view(&self) -> FoamView<'_> {
+        let [x, y, z, vx, vy, vz, life, age] = &self.f32s;
+        FoamView { x, y, z, vx, vy, vz, life, age, kind: &self.kind, id: &self.id }
+    }
+}
+
 /// Bytes per particle of binary foam PLY: nine floats, a uchar and a uint.
 pub const PLY_RECORD_BYTES: usize = 9 * 4 + 1 + 4;
 

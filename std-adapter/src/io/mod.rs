@@ -54,9 +54,11 @@ pub mod sequence;
 mod source;
 pub mod vtk;
 
-pub use foam::{Fade, FoamFormat, write_atomic, write_atomic_with, write_foam, write_foam_with};
+pub use foam::{
+    Fade, FoamCopy, FoamFormat, write_atomic, write_atomic_with, write_foam, write_foam_with,
+};
 pub use matcher::{DvMatcher, DvSource, MatchStats};
-pub use sequence::{FramePattern, FrameRange, Sequence, SequenceError, SequenceFrame};
+pub use sequence::{FramePattern, FrameRange, OwnedFrame, Sequence, SequenceError, SequenceFrame};
 
 use crate::error::{Error, FormatError, Location, Result};
 use flate2::read::MultiGzDecoder;

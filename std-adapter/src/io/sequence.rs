@@ -350,6 +350,37 @@ impl Sequence {
     /// Reads the next frame, or `None` after the last. A read error names the file and the
     /// byte or line; the sequence then stays at that frame (calling again retries it).
     pub fn next_frame(&mut self) -> Result<Option<SequenceFrame<'_>>> {
+        let Some((number, info, matching)) = self.advance()? else {
+            return Ok(None);
+        };
+        Ok(Some(SequenceFrame {
+            number,
+            path: &self.path,
+            particles: &self.particles,
+            dv: &self.dv,
+            info,
+            matching,
+        }))
+    }
+
+    /// [`Sequence::next_frame`] into buffers the caller owns: on `Ok(true)` `out` holds the
+    /// frame, and the sequence keeps the buffers `out` held before for the next read (their
+    /// allocations are reused, so two or three `OwnedFrame`s passed round between a reader
+    /// thread and the pipeline's thread allocate nothing once the largest frame is read).
+    /// `Ok(false)` after the last frame leaves `out` as it was.
+    pub fn next_frame_into(&mut self, out: &mut OwnedFrame) -> Result<bool> {
+        let Some(meta) = self.advance()? else {
+            return Ok(false);
+        };
+        std::mem::swap(&mut self.particles, &mut out.particles);
+        std::mem::swap(&mut self.dv, &mut out.dv);
+        out.path.clone_from(&self.path);
+        out.meta = Some(meta);
+        Ok(true)
+    }
+
+    /// Reads the next frame into `self.particles` and its |Δv| into `self.dv`.
+    fn advance(&mut self) -> Result<Option<(u32, FrameInfo, MatchStats)>> {
         let Some(&number) = self.frames.get(self.next) else {
             return Ok(None);
         };
@@ -363,13 +394,31 @@ impl Sequence {
         let dt = self.dt();
         let matching = self.matcher.next(&self.particles, info.has_ids, dt, &mut self.dv)?;
         self.next += 1;
-        Ok(Some(SequenceFrame {
+        Ok(Some((number, info, matching)))
+    }
+}
+
+/// A frame of a [`Sequence`] in buffers the caller owns ([`Sequence::next_frame_into`]), so
+/// that it can cross threads; empty until a frame is read into it.
+#[derive(Clone, Debug, Default)]
+pub struct OwnedFrame {
+    path: PathBuf,
+    particles: ParticleFrame,
+    dv: Vec<f32>,
+    meta: Option<(u32, FrameInfo, MatchStats)>,
+}
+
+impl OwnedFrame {
+    /// The frame read into these buffers, or `None` when none has been.
+    pub fn frame(&self) -> Option<SequenceFrame<'_>> {
+        let (number, info, matching) = self.meta?;
+        Some(SequenceFrame {
             number,
             path: &self.path,
             particles: &self.particles,
             dv: &self.dv,
             info,
             matching,
-        }))
+        })
     }
 }
