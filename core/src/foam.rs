@@ -596,6 +596,61 @@ mod tests {
         assert_eq!(FoamKind::from_u8(3), None);
     }
 
+    /// Removal patterns over a few hundred particles: everything kept or removed, removals at
+    /// both ends and at multiples of 64, a removed run, every third removed, each also with
+    /// random removals mixed in. Every column must hold exactly the survivors, in order, and
+    /// no entry may move before its verdict.
+    #[test]
+    fn retain_keeps_the_survivors_in_order_in_every_column() {
+        const CAP: usize = 300;
+        let (mut f, mut k, mut id) = ([0f32; 8 * CAP], [0u8; CAP], [0u32; CAP]);
+        let mut seed = 0x9e37_79b9u32;
+        let patterns: [&dyn Fn(usize) -> bool; 6] = [
+            &|_| true,
+            &|_| false,
+            &|i| i != 0 && i != 63 && i != 64 && i != 299,
+            &|i| !(64..128).contains(&i) && i != 5,
+            &|i| i % 3 != 1,
+            &|i| i < 200 || i % 2 == 0,
+        ];
+        let particle = |i: usize| {
+            let v = i as f32;
+            FoamParticle {
+                pos: [v, v + 0.25, v + 0.5],
+                vel: [-v, v * 2.0, v * 3.0],
+                life: v + 1.0,
+                age: v * 0.5,
+                kind: FoamKind::from_u8((i % 3) as u8).unwrap(),
+                id: 0,
+            }
+        };
+        for n in [0, 1, 63, 64, 65, 130, 300] {
+            for (p, pattern) in patterns.iter().enumerate() {
+                for random in [false, true] {
+                    let cols = FoamColumns::carve(&mut f, &mut k, &mut id).unwrap();
+                    let mut pool = FoamPool::new(cols).unwrap();
+                    let mut keep = [false; CAP];
+                    for (i, kp) in keep.iter_mut().enumerate().take(n) {
+                        pool.push(particle(i)).unwrap();
+                        seed ^= seed << 13;
+                        seed ^= seed >> 17;
+                        seed ^= seed << 5;
+                        *kp = pattern(i) && !(random && seed % 7 == 0);
+                    }
+                    let removed = pool.retain(|c, i| {
+                        assert_eq!(c.id[i], i as u32, "entry {i} moved before its verdict");
+                        keep[i]
+                    });
+                    let survivors = (0..n).filter(|&i| keep[i]);
+                    assert_eq!(removed, n - pool.len(), "n {n} pattern {p}");
+                    let mut got = (0..pool.len()).map(|j| pool.view().get(j));
+                    let want = survivors.map(|i| FoamParticle { id: i as u32, ..particle(i) });
+                    assert!(want.eq(&mut got), "n {n} pattern {p} random {random}");
+                }
+            }
+        }
+    }
+
     #[test]
     fn permute_moves_every_column_together() {
         let (mut f, mut k, mut id) = ([0f32; 32], [0u8; 4], [0u32; 4]);
