@@ -635,7 +635,7 @@ mod tests {
                         seed ^= seed << 13;
                         seed ^= seed >> 17;
                         seed ^= seed << 5;
-                        *kp = pattern(i) && !(random && seed % 7 == 0);
+                        *kp = pattern(i) && !(random && seed.is_multiple_of(7));
                     }
                     let removed = pool.retain(|c, i| {
                         assert_eq!(c.id[i], i as u32, "entry {i} moved before its verdict");

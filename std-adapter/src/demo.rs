@@ -1,12 +1,14 @@
 //! The main job on the built-in scene: `froth demo`.
 
 use crate::error::{Error, Result};
+use crate::io::{Fade, FoamFormat};
 use crate::picture;
 use crate::render::{self, RenderOptions};
 use crate::report::{RunSummary, StatsCsv};
 use crate::scene::{Scene, SceneConfig};
 use crate::sim::FoamSim;
 use crate::water::WaterFrame;
+use crate::writer::{FoamFile, Writer};
 use froth_core::{Capacities, FrameStats, Params};
 use std::path::PathBuf;
 
@@ -96,6 +98,10 @@ pub fn run_demo(opts: &DemoOptions, mut on_frame: impl FnMut(&FrameStats)) -> Re
     let render_opts = RenderOptions::default();
     summary.run.workspace_bytes = sim.workspace_bytes();
     summary.run.threads = sim.runner().threads();
+    // Pictures and foam files are written on their own thread while the next frame runs.
+    let mut writer = Writer::new();
+    let fade = Fade::from_params(&params);
+    let ply = FoamFile { format: FoamFormat::Ply, fade, sync: true };
     for frame in 1..=opts.frames {
         let every = |k: u32| k > 0 && (frame - 1) % k == 0;
         scene.frame(frame, &mut water);
@@ -115,19 +121,16 @@ pub fn run_demo(opts: &DemoOptions, mut on_frame: impl FnMut(&FrameStats)) -> Re
                 ("accel", picture::accel_image(&maps, params.accel_threshold)),
                 ("sources", sources_img),
             ] {
-                let path = opts.out.join(format!("{name}_{frame:04}.png"));
-                img.write_png(&path).map_err(|e| Error::io(&path, e))?;
-                summary.pictures += 1;
+                writer.picture(opts.out.join(format!("{name}_{frame:04}.png")), img)?;
             }
         }
         if every(opts.foam_every) {
-            let path = opts.out.join(format!("foam_{frame:04}.ply"));
-            let fade = crate::io::Fade::from_params(&params);
-            crate::io::write_foam(&path, crate::io::FoamFormat::Ply, &ws.foam(), fade)?;
-            summary.foam_files += 1;
+            writer.foam(opts.out.join(format!("foam_{frame:04}.ply")), &ws.foam(), ply)?;
         }
         on_frame(&stats);
     }
+    let written = writer.finish()?;
+    (summary.pictures, summary.foam_files) = (written.pictures, written.foam_files);
     csv.finish()?;
     summary.run.write(&opts.out.join("summary.txt"))?;
     Ok(summary)

@@ -19,6 +19,7 @@ pub mod run;
 pub mod scene;
 pub mod sim;
 pub mod water;
+pub mod writer;
 
 pub use error::{Error, Result};
 pub use froth_core as core;

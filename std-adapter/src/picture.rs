@@ -39,6 +39,7 @@ impl Image {
             let mut enc = png::Encoder::new(file, self.width as u32, self.height as u32);
             enc.set_color(png::ColorType::Rgb);
             enc.set_depth(png::BitDepth::Eight);
+            enc.set_compression(png::Compression::Fast);
             let mut w = enc.write_header().map_err(io::Error::other)?;
             w.write_image_data(&self.rgb).map_err(io::Error::other)?;
             w.finish().map_err(io::Error::other)?;

@@ -4,13 +4,11 @@
 
 use crate::config::Config;
 use crate::error::{Error, Result};
-use crate::io::{
-    Fade, FoamCopy, FoamFormat, FramePattern, FrameRange, OwnedFrame, Sequence, write_foam_with,
-};
-use crate::picture::Image;
+use crate::io::{Fade, FoamFormat, FramePattern, FrameRange, OwnedFrame, Sequence};
 use crate::render::{self, RenderOptions};
 use crate::report::{RunSummary, StatsCsv};
 use crate::sim::FoamSim;
+use crate::writer::{FoamFile, Writer};
 use froth_core::FrameStats;
 use std::path::PathBuf;
 use std::sync::mpsc;
@@ -96,20 +94,6 @@ impl RunReport {
     }
 }
 
-/// A file for the writer thread.
-enum Output {
-    Picture(PathBuf, Image),
-    Foam(PathBuf, FoamCopy),
-}
-
-/// What the writer thread wrote.
-#[derive(Default)]
-struct Written {
-    foam_files: usize,
-    pictures: usize,
-    ns: u64,
-}
-
 /// Runs `config` over the frames of `opts.input`. Errors name the file (and the byte offset
 /// or line a reader reports) or the setting.
 ///
@@ -141,119 +125,78 @@ pub fn run(
     report.run.workspace_bytes = sim.workspace_bytes();
     report.run.threads = sim.runner().threads();
     let dt = seq.dt();
-    let (read_ns, written) = std::thread::scope(|s| {
-        // One frame ahead and one behind: a deeper queue would only hold more memory.
-        let (read_tx, read) = mpsc::sync_channel::<Result<OwnedFrame>>(1);
-        let (spent_tx, spent) = mpsc::channel::<OwnedFrame>();
-        let reader = s.spawn(move || {
-            let mut ns = 0;
-            loop {
-                let mut buf = spent.try_recv().unwrap_or_default();
-                let t0 = Instant::now();
-                let next = seq.next_frame_into(&mut buf);
-                ns += t0.elapsed().as_nanos() as u64;
-                let sent = match next {
-                    Ok(false) => break,
-                    Ok(true) => read_tx.send(Ok(buf)),
-                    Err(e) => {
-                        let _ = read_tx.send(Err(e));
-                        break;
-                    }
-                };
-                if sent.is_err() {
+    let file = FoamFile { format: opts.format, fade, sync: opts.sync };
+    let mut writer = Writer::new();
+    // One frame read ahead: a deeper queue would only hold more frames in memory.
+    let (read_tx, read) = mpsc::sync_channel::<Result<OwnedFrame>>(1);
+    let (spent_tx, spent) = mpsc::channel::<OwnedFrame>();
+    let reader = std::thread::spawn(move || {
+        let mut ns = 0;
+        loop {
+            let mut buf = spent.try_recv().unwrap_or_default();
+            let t0 = Instant::now();
+            let next = seq.next_frame_into(&mut buf);
+            ns += t0.elapsed().as_nanos() as u64;
+            let sent = match next {
+                Ok(false) => break,
+                Ok(true) => read_tx.send(Ok(buf)),
+                Err(e) => {
+                    let _ = read_tx.send(Err(e));
                     break;
                 }
-            }
-            ns
-        });
-        let (write_tx, outputs) = mpsc::sync_channel::<Output>(1);
-        let (copies_tx, copies) = mpsc::channel::<FoamCopy>();
-        let writer = s.spawn(move || -> Result<Written> {
-            let mut w = Written::default();
-            for out in outputs {
-                let t0 = Instant::now();
-                match out {
-                    Output::Picture(path, img) => {
-                        img.write_png(&path).map_err(|e| Error::io(&path, e))?;
-                        w.pictures += 1;
-                    }
-                    Output::Foam(path, copy) => {
-                        write_foam_with(&path, opts.format, &copy.view(), fade, opts.sync)?;
-                        w.foam_files += 1;
-                        let _ = copies_tx.send(copy);
-                    }
-                }
-                w.ns += t0.elapsed().as_nanos() as u64;
-            }
-            Ok(w)
-        });
-        let send = |out, wait_ns: &mut u64| {
-            let t0 = Instant::now();
-            let sent = write_tx.send(out).is_ok();
-            *wait_ns += t0.elapsed().as_nanos() as u64;
-            sent
-        };
-        let mut k = 0u32;
-        let stepped = loop {
-            let t0 = Instant::now();
-            let Ok(next) = read.recv() else { break Ok(()) };
-            report.wait_ns += t0.elapsed().as_nanos() as u64;
-            let owned = match next {
-                Ok(owned) => owned,
-                Err(e) => break Err(e),
             };
+            // The pipeline's thread has stopped.
+            if sent.is_err() {
+                break;
+            }
+        }
+        ns
+    });
+    let mut k = 0u32;
+    let stepped = (|| -> Result<()> {
+        loop {
+            let t0 = Instant::now();
+            let Ok(next) = read.recv() else { return Ok(()) };
+            report.wait_ns += t0.elapsed().as_nanos() as u64;
+            let owned = next?;
             let frame = owned.frame().expect("the reader sends only frames it read");
             let every = |n: u32| n > 0 && k.is_multiple_of(n);
-            let stats = match frame.view().map_err(Error::Core).and_then(|v| sim.step(&v, dt)) {
-                Ok(stats) => stats,
-                Err(Error::Core(error)) => {
-                    let path = frame.path.to_owned();
-                    break Err(Error::Frame { path, frame: frame.number, error });
+            let stats = frame.view().map_err(Error::Core).and_then(|v| sim.step(&v, dt));
+            let stats = stats.map_err(|e| match e {
+                Error::Core(error) => {
+                    Error::Frame { path: frame.path.to_owned(), frame: frame.number, error }
                 }
-                Err(e) => break Err(e),
-            };
+                e => e,
+            })?;
             let (number, unmatched) = (frame.number, frame.matching.unmatched);
-            if let Err(e) = csv.row_with(&stats, &[number.to_string(), unmatched.to_string()]) {
-                break Err(e);
-            }
+            csv.row_with(&stats, &[number.to_string(), unmatched.to_string()])?;
             report.run.add(&stats);
             report.unmatched += unmatched as u64;
             let ws = sim.workspace();
             if every(opts.picture_every) {
-                let foam = &ws.foam();
                 let img =
-                    match render::foam_picture(&camera, &params, &ws.maps(), foam, &render_opts) {
-                        Ok(img) => img,
-                        Err(e) => break Err(e),
-                    };
-                let path = opts.out.join(format!("foam_{number:04}.png"));
-                if !send(Output::Picture(path, img), &mut report.wait_ns) {
-                    break Ok(());
-                }
+                    render::foam_picture(&camera, &params, &ws.maps(), &ws.foam(), &render_opts)?;
+                writer.picture(opts.out.join(format!("foam_{number:04}.png")), img)?;
             }
             if every(opts.foam_every) {
-                let mut copy = copies.try_recv().unwrap_or_default();
-                copy.copy_from(&ws.foam());
                 let path = opts.out.join(format!("foam_{number:04}.{}", opts.format.extension()));
-                if !send(Output::Foam(path, copy), &mut report.wait_ns) {
-                    break Ok(());
-                }
+                writer.foam(path, &ws.foam(), file)?;
             }
             on_frame(&RunFrame { number, stats, unmatched });
             let _ = spent_tx.send(owned);
             k += 1;
-        };
-        // Closing the channels ends both threads: the reader at its next send, the writer
-        // once it has written what it was handed.
-        drop((read, spent_tx));
-        drop(write_tx);
-        let read_ns = joined(reader.join());
-        let written = joined(writer.join());
-        stepped.and(written).map(|w| (read_ns, w))
-    })?;
+        }
+    })();
+    // Closing the queue ends the reader at its next hand-over.
+    drop(read);
+    let read_ns = reader.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+    let written = writer.finish();
+    stepped?;
+    let written = written?;
     csv.finish()?;
     report.read_ns = read_ns;
-    report.write_ns = written.ns;
+    report.write_ns = written.write_ns;
+    report.wait_ns += written.wait_ns;
     report.foam_files = written.foam_files;
     report.pictures = written.pictures;
     report.wall_ns = started.elapsed().as_nanos() as u64;
@@ -261,9 +204,4 @@ pub fn run(
     std::fs::write(&summary, report.run.text() + &report.io_text())
         .map_err(|e| Error::io(&summary, e))?;
     Ok(report)
-}
-
-/// A thread's result, its panic carried on to this thread.
-fn joined<T>(r: std::thread::Result<T>) -> T {
-    r.unwrap_or_else(|panic| std::panic::resume_unwind(panic))
 }

@@ -10,6 +10,8 @@ use froth::io::{
     Encoding, Fade, FoamCopy, FoamFormat, Format, ParticleFrame, read_frame, write_atomic,
     write_atomic_with, write_foam, write_foam_with,
 };
+use froth::picture::Image;
+use froth::writer::{FoamFile, Writer};
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 
@@ -469,4 +471,50 @@ fn the_binary_ply_record_layout_is_as_documented() {
     assert_eq!(rec[36], 0);
     assert_eq!(u32::from_le_bytes(rec[37..41].try_into().unwrap()), 9);
     assert_eq!(rec.len(), PLY_RECORD_BYTES);
+}
+
+/// The writer thread writes what it is handed, in order and byte for byte as a direct write
+/// would; after a file it cannot write, the error (naming the file) comes back at the next
+/// hand-over or at `finish`, and nothing handed over after it is written.
+#[test]
+fn the_writer_thread_writes_in_order_and_stops_at_the_first_error() {
+    let d = temp_dir("thread");
+    let (a, b) = (sample(3000), sample(40));
+    let file = FoamFile { format: FoamFormat::Bgeo, fade: FADE, sync: false };
+    let img = Image { width: 3, height: 2, rgb: (0..18).collect() };
+    let mut w = Writer::new();
+    w.foam(d.join("a.bgeo"), &a.view(), file).unwrap();
+    w.picture(d.join("p.png"), img.clone()).unwrap();
+    w.foam(d.join("b.bgeo"), &b.view(), FoamFile { format: FoamFormat::Vtk, ..file }).unwrap();
+    let written = w.finish().unwrap();
+    assert_eq!((written.foam_files, written.pictures), (2, 1));
+    assert!(written.write_ns > 0);
+    write_foam_with(&d.join("direct.bgeo"), FoamFormat::Bgeo, &a.view(), FADE, false).unwrap();
+    assert_eq!(contents(&d.join("a.bgeo")), contents(&d.join("direct.bgeo")));
+    let mut vtk = ParticleFrame::default();
+    read_frame(&d.join("b.bgeo"), &mut vtk).unwrap();
+    assert_eq!(bits(&vtk.x), bits(&b.f[0]), "the second copy holds the second pool");
+    assert!(d.join("p.png").is_file());
+
+    // A directory where the second file should go: its rename fails.
+    std::fs::create_dir_all(d.join("blocked.bgeo/x")).unwrap();
+    let mut w = Writer::new();
+    w.foam(d.join("first.bgeo"), &b.view(), file).unwrap();
+    w.foam(d.join("blocked.bgeo"), &b.view(), file).unwrap();
+    let mut err = None;
+    for k in 0..50 {
+        if let Err(e) = w.foam(d.join(format!("later_{k}.bgeo")), &b.view(), file) {
+            err = Some(e);
+            break;
+        }
+    }
+    let err = match err {
+        Some(e) => e,
+        None => w.finish().unwrap_err(),
+    };
+    assert!(err.to_string().contains("blocked.bgeo"), "{err}");
+    let names = names(&d);
+    assert!(names.contains(&"first.bgeo".to_string()), "{names:?}");
+    assert!(names.iter().all(|n| !n.starts_with("later_") && !n.ends_with(".tmp")), "{names:?}");
+    std::fs::remove_dir_all(&d).unwrap();
 }
