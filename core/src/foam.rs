@@ -119,6 +119,42 @@ impl<'a> FoamColumns<'a> {
     }
 
     /// Every column cut at `k` (≤ the length): entries `..k` and `k..`.
+    /// The stable compaction of [`FoamPool::retain`] over entries `0..n`: the kept ones end
+    /// up in order at `0..kept`, and `kept` is returned; entries from `kept` to `n` are stale.
+    pub(crate) fn retain_prefix(
+        &mut self,
+        n: usize,
+        mut keep: impl FnMut(&FoamColumns, usize) -> bool,
+    ) -> usize {
+        // Kept particles move in runs (one memmove per column between two removed ones), so
+        // the rare deaths of a frame cost a few block copies, not a rewrite of the pool.
+        let (mut w, mut run) = (0, 0);
+        for r in 0..n {
+            if !keep(self, r) {
+                self.move_run(run..r, w);
+                w += r - run;
+                run = r + 1;
+            }
+        }
+        self.move_run(run..n, w);
+        w + n - run
+    }
+
+    /// Moves the entries `from` to start at `to` (≤ from.start) in every column.
+    fn move_run(&mut self, from: core::ops::Range<usize>, to: usize) {
+        if from.start == to || from.is_empty() {
+            return;
+        }
+        for col in [&mut self.x, &mut self.y, &mut self.z, &mut self.vx, &mut self.vy, &mut self.vz]
+        {
+            col.copy_within(from.clone(), to);
+        }
+        self.life.copy_within(from.clone(), to);
+        self.age.copy_within(from.clone(), to);
+        self.kind.copy_within(from.clone(), to);
+        self.id.copy_within(from, to);
+    }
+
     pub(crate) fn split_at(self, k: usize) -> (Self, Self) {
         let (x, x2) = self.x.split_at_mut(k);
         let (y, y2) = self.y.split_at_mut(k);
@@ -427,12 +463,7 @@ impl<'a> FoamPool<'a> {
     /// have given them one at a time.
     pub(crate) fn adopt(&mut self, segments: impl Iterator<Item = (usize, usize)>) {
         let start = self.len;
-        let mut to = start;
-        for (at, len) in segments {
-            debug_assert!(start + at >= to && start + at + len <= self.capacity());
-            self.move_run(start + at..start + at + len, to);
-            to += len;
-        }
+        let to = self.close_gaps(start, segments);
         for id in &mut self.cols.id[start..to] {
             *id = self.next_id;
             self.next_id = self.next_id.wrapping_add(1);
@@ -464,38 +495,31 @@ impl<'a> FoamPool<'a> {
     /// Keeps the particles i for which `keep(columns, i)` is true (the columns as they were
     /// before the call: entries from i on have not moved yet), in order (a stable compaction);
     /// returns how many were removed. Ids are kept.
-    pub fn retain(&mut self, mut keep: impl FnMut(&FoamColumns, usize) -> bool) -> usize {
-        // Kept particles move in runs (one memmove per column between two removed ones), so
-        // the rare deaths of a frame cost a few block copies, not a rewrite of the pool.
-        let (mut w, mut run) = (0, 0);
-        for r in 0..self.len {
-            if !keep(&self.cols, r) {
-                self.move_run(run..r, w);
-                w += r - run;
-                run = r + 1;
-            }
-        }
-        let len = self.len;
-        self.move_run(run..len, w);
-        w += len - run;
-        let removed = self.len - w;
-        self.len = w;
+    pub fn retain(&mut self, keep: impl FnMut(&FoamColumns, usize) -> bool) -> usize {
+        let kept = self.cols.retain_prefix(self.len, keep);
+        let removed = self.len - kept;
+        self.len = kept;
         removed
     }
 
-    /// Moves the entries `from` to start at `to` (≤ from.start) in every column.
-    fn move_run(&mut self, from: core::ops::Range<usize>, to: usize) {
-        if from.start == to || from.is_empty() {
-            return;
+    /// Joins the survivors of chunks compacted each on its own
+    /// ([`FoamColumns::retain_prefix`] on consecutive ranges of the live particles): chunk c
+    /// starts at `chunks[c].0` and kept its first `chunks[c].1` entries. The survivors move
+    /// down in order, so the result is that of one [`FoamPool::retain`] over the whole pool.
+    pub(crate) fn join_chunks(&mut self, chunks: impl Iterator<Item = (usize, usize)>) {
+        self.len = self.close_gaps(0, chunks);
+    }
+
+    /// Moves the runs (start, length) of `segments` (relative to `base`, increasing and
+    /// disjoint) down to follow each other from `base`; returns where the last one ends.
+    fn close_gaps(&mut self, base: usize, segments: impl Iterator<Item = (usize, usize)>) -> usize {
+        let mut to = base;
+        for (at, len) in segments {
+            debug_assert!(base + at >= to && base + at + len <= self.capacity());
+            self.cols.move_run(base + at..base + at + len, to);
+            to += len;
         }
-        let c = &mut self.cols;
-        for col in [&mut c.x, &mut c.y, &mut c.z, &mut c.vx, &mut c.vy, &mut c.vz] {
-            col.copy_within(from.clone(), to);
-        }
-        c.life.copy_within(from.clone(), to);
-        c.age.copy_within(from.clone(), to);
-        c.kind.copy_within(from.clone(), to);
-        c.id.copy_within(from, to);
+        to
     }
 
     /// Reorders the live particles so that entry i becomes the old entry `order[i]` (`order`

@@ -11,7 +11,7 @@
 //! the set of deleted particles.
 
 use crate::error::{Error, Result};
-use crate::foam::{FoamKind, FoamPool};
+use crate::foam::{FoamColumns, FoamKind, FoamPool};
 use crate::lane::{Lane, Wide};
 use crate::params::Params;
 use crate::real::Real;
@@ -80,20 +80,41 @@ pub fn age(
     pool: &mut FoamPool,
 ) -> Result<LifetimeStats> {
     let k = AgeConsts::<f32>::new(params, dt)?;
-    {
-        let c = pool.live_mut();
-        let n = c.id.len();
-        let mut i = 0;
-        while i + <Wide as Lane>::WIDTH <= n {
-            age_lanes::<Wide>(&k, c.kind, c.life, c.age, i);
-            i += <Wide as Lane>::WIDTH;
-        }
-        while i < n {
-            age_lanes::<f32>(&k, c.kind, c.life, c.age, i);
-            i += 1;
-        }
+    let stats = age_chunk(&k, domain, &mut pool.live_mut());
+    pool.join_chunks([(0, stats.alive)].into_iter());
+    Ok(stats)
+}
+
+/// [`age`] over one chunk of live particles: ages them and compacts the survivors to the
+/// chunk's front (`alive` of them; [`FoamPool::join_chunks`] then joins the chunks).
+pub(crate) fn age_chunk(k: &AgeConsts<f32>, domain: &Domain, c: &mut FoamColumns) -> LifetimeStats {
+    let n = c.id.len();
+    let mut i = 0;
+    while i + <Wide as Lane>::WIDTH <= n {
+        age_lanes::<Wide>(k, c.kind, c.life, c.age, i);
+        i += <Wide as Lane>::WIDTH;
     }
-    Ok(remove(domain, pool))
+    while i < n {
+        age_lanes::<f32>(k, c.kind, c.life, c.age, i);
+        i += 1;
+    }
+    let mut stats = LifetimeStats::default();
+    stats.alive = c.retain_prefix(n, |c, i| keep(domain, &mut stats, c, i));
+    stats
+}
+
+/// Whether particle `i` survives: alive and inside `domain`; counts the others in `stats`.
+#[inline(always)]
+fn keep(domain: &Domain, stats: &mut LifetimeStats, c: &FoamColumns, i: usize) -> bool {
+    if !(c.life[i] > 0.0) {
+        stats.died[(c.kind[i] as usize).min(FoamKind::COUNT - 1)] += 1;
+        false
+    } else if !domain.contains([c.x[i], c.y[i], c.z[i]]) {
+        stats.left_domain += 1;
+        false
+    } else {
+        true
+    }
 }
 
 #[inline(always)]
@@ -115,17 +136,7 @@ fn age_lanes<L: Lane>(
 /// Deletes dead and out-of-domain particles by stable compaction and counts them.
 pub(crate) fn remove(domain: &Domain, pool: &mut FoamPool) -> LifetimeStats {
     let mut stats = LifetimeStats::default();
-    pool.retain(|c, i| {
-        if !(c.life[i] > 0.0) {
-            stats.died[(c.kind[i] as usize).min(FoamKind::COUNT - 1)] += 1;
-            false
-        } else if !domain.contains([c.x[i], c.y[i], c.z[i]]) {
-            stats.left_domain += 1;
-            false
-        } else {
-            true
-        }
-    });
+    pool.retain(|c, i| keep(domain, &mut stats, c, i));
     stats.alive = pool.len();
     stats
 }

@@ -495,7 +495,7 @@ impl Pipeline {
         } else if ws.foam().is_empty() {
             st.skipped = st.skipped.with(Stages::LIFETIME);
         } else {
-            st.lifetime = Some(ws.age(params, dt, &self.domain)?);
+            st.lifetime = Some(lifetime(runner, ws, params, dt, &self.domain)?);
             st.ran = st.ran.with(Stages::LIFETIME);
             timer.lap(runner, &mut st, Timed::Lifetime);
         }
@@ -918,6 +918,41 @@ fn run_jobs<R: Runner, T: Send, S: Send + Default>(
     runner.for_each(jobs, |j| j.out = Some(f(&mut j.input)));
     jobs.iter_mut()
         .try_fold(S::default(), |acc, j| Ok(merge(acc, j.out.take().expect("every job ran")?)))
+}
+
+/// Ageing and deletion (METHOD §11) in particle chunks through `runner`: each chunk ages and
+/// compacts its own particles, then the survivors of the later chunks move down behind the
+/// earlier ones, which is the order one compaction of the whole pool gives.
+fn lifetime<R: Runner>(
+    runner: &mut R,
+    ws: &mut Workspace,
+    params: &Params,
+    dt: f32,
+    domain: &Domain,
+) -> Result<LifetimeStats> {
+    let k = crate::lifetime::AgeConsts::<f32>::new(params, dt)?;
+    let pool = ws.dynamics_parts().foam;
+    let chunks = Chunks::new(pool.len(), runner.chunks());
+    let mut kept = [(0, 0); MAX_CHUNKS];
+    let mut stats = LifetimeStats::default();
+    {
+        let mut cols = split_foam(pool.live_mut(), &chunks);
+        let mut jobs: [(FoamColumns, LifetimeStats); MAX_CHUNKS] =
+            core::array::from_fn(|_| (take(&mut cols), LifetimeStats::default()));
+        let jobs = &mut jobs[..chunks.used];
+        runner.for_each(jobs, |(c, s)| *s = crate::lifetime::age_chunk(&k, domain, c));
+        for (c, (_, s)) in jobs.iter().enumerate() {
+            kept[c] = (c * chunks.per, s.alive);
+            for (d, n) in stats.died.iter_mut().zip(s.died) {
+                *d += n;
+            }
+            stats.left_domain += s.left_domain;
+        }
+    }
+    pool.join_chunks(kept[..chunks.used].iter().copied());
+    stats.alive = pool.len();
+    ws.sync_foam_len();
+    Ok(stats)
 }
 
 /// |ω_j| of the sorted water particles into `out` (one entry each), those outside the cells
