@@ -148,6 +148,7 @@ pub fn fade(age: f32, life: f32, fade_in: f32, fade_out: f32) -> f32 {
     smoothstep(age, fade_in) * smoothstep(life, fade_out)
 }
 
+#[inline]
 fn smoothstep(x: f32, edge: f32) -> f32 {
     if !(edge > 0.0) {
         return if x > 0.0 { 1.0 } else { 0.0 };

@@ -94,6 +94,7 @@ impl Fade {
     }
 
     /// The alpha of a particle of this `age` and remaining `life` (METHOD §11).
+    #[inline]
     pub fn alpha(self, age: f32, life: f32) -> f32 {
         fade(age, life, self.fade_in, self.fade_out)
     }
@@ -286,8 +287,7 @@ fn bgeo(w: &mut impl Write, f: &FoamView, fade: Fade) -> io::Result<()> {
     ] {
         bgeo_attr(w, name, comps, ty)?;
     }
-    for i in 0..f.len() {
-        let mut rec = [0u8; 48];
+    write_records(w, f.len(), |i, rec: &mut [u8; 48]| {
         let words = [
             f.x[i].to_bits(),
             f.y[i].to_bits(),
@@ -302,12 +302,41 @@ fn bgeo(w: &mut impl Write, f: &FoamView, fade: Fade) -> io::Result<()> {
             f.age[i].to_bits(),
             fade.alpha(f.age[i], f.life[i]).to_bits(),
         ];
-        for (b, v) in rec.chunks_exact_mut(4).zip(words) {
-            b.copy_from_slice(&v.to_be_bytes());
-        }
-        w.write_all(&rec)?;
-    }
+        put_be(rec, words);
+    })?;
     w.write_all(&[0x00, 0xff])
+}
+
+/// Writes `n` records of `N` bytes, `record(i)` for i in 0..n, through a stack buffer: a few
+/// large writes instead of a call and a copy per record (which took half of the BGEO
+/// writer's time at 10⁶ particles).
+fn write_records<const N: usize>(
+    w: &mut impl Write,
+    n: usize,
+    mut record: impl FnMut(usize, &mut [u8; N]),
+) -> io::Result<()> {
+    const BYTES: usize = 1 << 16;
+    let mut buf = [0u8; BYTES];
+    let per = BYTES / N;
+    for start in (0..n).step_by(per) {
+        let end = (start + per).min(n);
+        // Filled in place: a record built aside and copied in is read back by wide loads
+        // from narrow stores, which stalled store forwarding.
+        let (slots, _) = buf.as_chunks_mut::<N>();
+        for (slot, i) in slots.iter_mut().zip(start..end) {
+            record(i, slot);
+        }
+        w.write_all(&buf[..(end - start) * N])?;
+    }
+    Ok(())
+}
+
+/// Writes the words `v` big-endian into `rec`.
+#[inline(always)]
+fn put_be<const N: usize>(rec: &mut [u8], v: [u32; N]) {
+    for (b, v) in rec.chunks_exact_mut(4).zip(v) {
+        b.copy_from_slice(&v.to_be_bytes());
+    }
 }
 
 /// The nine float properties of particle `i`, in PLY order.
@@ -318,16 +347,13 @@ fn ply_floats(f: &FoamView, fade: Fade, i: usize) -> [f32; 9] {
 
 fn ply_binary(w: &mut impl Write, f: &FoamView, fade: Fade) -> io::Result<()> {
     w.write_all(ply_header(f.len(), false).as_bytes())?;
-    for i in 0..f.len() {
-        let mut rec = [0u8; PLY_RECORD_BYTES];
+    write_records(w, f.len(), |i, rec: &mut [u8; PLY_RECORD_BYTES]| {
         for (b, v) in rec.chunks_exact_mut(4).zip(ply_floats(f, fade, i)) {
             b.copy_from_slice(&v.to_le_bytes());
         }
         rec[36] = f.kind[i];
         rec[37..].copy_from_slice(&f.id[i].to_le_bytes());
-        w.write_all(&rec)?;
-    }
-    Ok(())
+    })
 }
 
 fn ply_ascii(w: &mut impl Write, f: &FoamView, fade: Fade) -> io::Result<()> {
@@ -342,11 +368,15 @@ fn ply_ascii(w: &mut impl Write, f: &FoamView, fade: Fade) -> io::Result<()> {
     Ok(())
 }
 
-/// Writes one big-endian f32 column.
-fn vtk_floats(w: &mut impl Write, col: impl Iterator<Item = f32>) -> io::Result<()> {
-    for v in col {
-        w.write_all(&v.to_be_bytes())?;
-    }
+/// Writes one big-endian f32 column of `n` values, `value(i)`.
+fn vtk_floats(w: &mut impl Write, n: usize, value: impl Fn(usize) -> f32) -> io::Result<()> {
+    write_records(w, n, |i, rec: &mut [u8; 4]| *rec = value(i).to_be_bytes())?;
+    w.write_all(b"\n")
+}
+
+/// Writes one big-endian 3-vector column of `n` values, `value(i)`.
+fn vtk_vectors(w: &mut impl Write, n: usize, value: impl Fn(usize) -> [f32; 3]) -> io::Result<()> {
+    write_records(w, n, |i, rec: &mut [u8; 12]| put_be(rec, value(i).map(f32::to_bits)))?;
     w.write_all(b"\n")
 }
 
@@ -360,38 +390,23 @@ fn vtk(w: &mut impl Write, f: &FoamView, fade: Fade) -> io::Result<()> {
     }
     write!(w, "# vtk DataFile Version 3.0\nfroth foam\nBINARY\nDATASET POLYDATA\n")?;
     writeln!(w, "POINTS {n} float")?;
-    for i in 0..n {
-        for v in [f.x[i], f.y[i], f.z[i]] {
-            w.write_all(&v.to_be_bytes())?;
-        }
-    }
-    writeln!(w)?;
+    vtk_vectors(w, n, |i| [f.x[i], f.y[i], f.z[i]])?;
     writeln!(w, "VERTICES {n} {}", 2 * n)?;
-    for i in 0..n as u32 {
-        w.write_all(&1u32.to_be_bytes())?;
-        w.write_all(&i.to_be_bytes())?;
-    }
+    write_records(w, n, |i, rec: &mut [u8; 8]| put_be(rec, [1, i as u32]))?;
     writeln!(w)?;
     writeln!(w, "POINT_DATA {n}")?;
     writeln!(w, "SCALARS id unsigned_int 1\nLOOKUP_TABLE default")?;
-    for &id in f.id {
-        w.write_all(&id.to_be_bytes())?;
-    }
+    write_records(w, n, |i, rec: &mut [u8; 4]| *rec = f.id[i].to_be_bytes())?;
     writeln!(w)?;
     writeln!(w, "SCALARS kind unsigned_char 1\nLOOKUP_TABLE default")?;
     w.write_all(f.kind)?;
     writeln!(w)?;
     writeln!(w, "VECTORS velocity float")?;
-    for i in 0..n {
-        for v in [f.vx[i], f.vy[i], f.vz[i]] {
-            w.write_all(&v.to_be_bytes())?;
-        }
-    }
-    writeln!(w)?;
+    vtk_vectors(w, n, |i| [f.vx[i], f.vy[i], f.vz[i]])?;
     writeln!(w, "SCALARS life float 1\nLOOKUP_TABLE default")?;
-    vtk_floats(w, f.life.iter().copied())?;
+    vtk_floats(w, n, |i| f.life[i])?;
     writeln!(w, "SCALARS age float 1\nLOOKUP_TABLE default")?;
-    vtk_floats(w, f.age.iter().copied())?;
+    vtk_floats(w, n, |i| f.age[i])?;
     writeln!(w, "SCALARS alpha float 1\nLOOKUP_TABLE default")?;
-    vtk_floats(w, f.age.iter().zip(f.life).map(|(&a, &l)| fade.alpha(a, l)))
+    vtk_floats(w, n, |i| fade.alpha(f.age[i], f.life[i]))
 }
