@@ -159,6 +159,8 @@ pub struct RunSummary {
     pub emitted: u64,
     /// Foam that did not fit or was not finite.
     pub dropped: u64,
+    /// Frames that dropped emitted foam.
+    pub dropping_frames: u64,
     /// Foam deleted by the lifetime stage.
     pub died: u64,
     /// Foam the density stage deleted at once.
@@ -186,6 +188,7 @@ impl RunSummary {
         self.water += s.project.input as u64;
         self.emitted += s.emitted() as u64;
         self.dropped += s.dropped() as u64;
+        self.dropping_frames += (s.dropped() > 0) as u64;
         self.died += s.died() as u64;
         self.removed += s.removed() as u64;
         self.thinned += s.density.map_or(0, |d| d.faded) as u64;
@@ -199,12 +202,24 @@ impl RunSummary {
         }
     }
 
+    /// Why foam was dropped, when it was: on a frame with a full pool the sources lose what
+    /// does not fit, which a larger foam capacity (or stronger thinning) would keep.
+    fn dropping_text(&self) -> String {
+        match self.dropping_frames {
+            0 => String::new(),
+            k => format!(
+                " (on {k} of {} frames the pool was full: a larger foam capacity keeps it)",
+                self.frames
+            ),
+        }
+    }
+
     /// The summary as text: totals, then ms per frame per stage.
     pub fn text(&self) -> String {
         let per = |ns: u64| ms(ns) / self.frames.max(1) as f64;
         let mut t = format!(
             "frames            {}\nthreads           {}\nworkspace         {:.1} MiB\n\
-             water per frame   {}\nfoam emitted      {}\nfoam dropped      {}\nfoam died         {}\n\
+             water per frame   {}\nfoam emitted      {}\nfoam dropped      {}{}\nfoam died         {}\n\
              foam removed      {}\nfoam thinned      {}\n\
              peak foam         {} (frame {})\nfinal foam        {}\n\nms per frame\n",
             self.frames,
@@ -213,6 +228,7 @@ impl RunSummary {
             self.water / self.frames.max(1),
             self.emitted,
             self.dropped,
+            self.dropping_text(),
             self.died,
             self.removed,
             self.thinned,

@@ -103,6 +103,26 @@ fn a_missing_frame_is_an_error_unless_skipped_and_oversized_frames_name_their_fi
     let _ = std::fs::remove_dir_all(&out);
 }
 
+/// A pool too small for the splash drops emitted foam, and the summary says on how many
+/// frames and what would keep it.
+#[test]
+fn the_summary_names_the_frames_whose_pool_was_full() {
+    let Some(dir) = dambreak() else { return };
+    let out = temp("full");
+    let input = format!("{}/ParticleData_Fluid_#.bgeo", dir.display());
+    let mut small = config();
+    small.capacities.foam = 500;
+    let opts = RunOptions { foam_every: 0, picture_every: 0, ..options(input, &out, 14, 18) };
+    let mut dropping = 0;
+    let report = run(&small, &opts, |f| dropping += (f.stats.dropped() > 0) as u64).unwrap();
+    assert!(dropping > 0, "500 slots cannot hold the splash's foam");
+    assert_eq!(report.run.dropping_frames, dropping);
+    let summary = std::fs::read_to_string(out.join("summary.txt")).unwrap();
+    let line = format!("(on {dropping} of 5 frames the pool was full: a larger foam capacity");
+    assert!(summary.contains(&line), "{summary}");
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
 /// A file the writer thread cannot write ends the run with an error naming it: the files
 /// handed over before it are written, none after it, and no temporary file is left behind.
 #[test]
