@@ -4,14 +4,13 @@
 
 use crate::config::Config;
 use crate::error::{Error, Result};
-use crate::io::{Fade, FoamFormat, FramePattern, FrameRange, OwnedFrame, Sequence};
+use crate::io::{Fade, FoamFormat, FramePattern, FrameRange, Sequence};
 use crate::render::{self, RenderOptions};
 use crate::report::{RunSummary, StatsCsv};
 use crate::sim::FoamSim;
 use crate::writer::{FoamFile, Writer};
 use froth_core::FrameStats;
 use std::path::PathBuf;
-use std::sync::mpsc;
 use std::time::Instant;
 
 /// Settings of `froth run` beyond the [`Config`].
@@ -111,7 +110,7 @@ pub fn run(
     let started = Instant::now();
     let pattern = FramePattern::parse(&opts.input)
         .map_err(|e| Error::Setting { name: "input", message: format!("{}: {e}", opts.input) })?;
-    let mut seq = Sequence::open(pattern, &opts.range, opts.skip_missing, config.run.dt)?;
+    let seq = Sequence::open(pattern, &opts.range, opts.skip_missing, config.run.dt)?;
     std::fs::create_dir_all(&opts.out).map_err(|e| Error::io(&opts.out, e))?;
     let camera = config.camera()?;
     let params = config.params();
@@ -127,38 +126,11 @@ pub fn run(
     let dt = seq.dt();
     let file = FoamFile { format: opts.format, fade, sync: opts.sync };
     let mut writer = Writer::new();
-    // One frame read ahead: a deeper queue would only hold more frames in memory.
-    let (read_tx, read) = mpsc::sync_channel::<Result<OwnedFrame>>(1);
-    let (spent_tx, spent) = mpsc::channel::<OwnedFrame>();
-    let reader = std::thread::spawn(move || {
-        let mut ns = 0;
-        loop {
-            let mut buf = spent.try_recv().unwrap_or_default();
-            let t0 = Instant::now();
-            let next = seq.next_frame_into(&mut buf);
-            ns += t0.elapsed().as_nanos() as u64;
-            let sent = match next {
-                Ok(false) => break,
-                Ok(true) => read_tx.send(Ok(buf)),
-                Err(e) => {
-                    let _ = read_tx.send(Err(e));
-                    break;
-                }
-            };
-            // The pipeline's thread has stopped.
-            if sent.is_err() {
-                break;
-            }
-        }
-        ns
-    });
+    let mut frames = seq.read_ahead();
     let mut k = 0u32;
     let stepped = (|| -> Result<()> {
         loop {
-            let t0 = Instant::now();
-            let Ok(next) = read.recv() else { return Ok(()) };
-            report.wait_ns += t0.elapsed().as_nanos() as u64;
-            let owned = next?;
+            let Some(owned) = frames.next_frame()? else { return Ok(()) };
             let frame = owned.frame().expect("the reader sends only frames it read");
             let every = |n: u32| n > 0 && k.is_multiple_of(n);
             let stats = frame.view().map_err(Error::Core).and_then(|v| sim.step(&v, dt));
@@ -183,20 +155,18 @@ pub fn run(
                 writer.foam(path, &ws.foam(), file)?;
             }
             on_frame(&RunFrame { number, stats, unmatched });
-            let _ = spent_tx.send(owned);
+            frames.recycle(owned);
             k += 1;
         }
     })();
-    // Closing the queue ends the reader at its next hand-over.
-    drop(read);
-    let read_ns = reader.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+    let (read_ns, read_wait_ns) = frames.finish();
     let written = writer.finish();
     stepped?;
     let written = written?;
     csv.finish()?;
     report.read_ns = read_ns;
     report.write_ns = written.write_ns;
-    report.wait_ns += written.wait_ns;
+    report.wait_ns = read_wait_ns + written.wait_ns;
     report.foam_files = written.foam_files;
     report.pictures = written.pictures;
     report.wall_ns = started.elapsed().as_nanos() as u64;

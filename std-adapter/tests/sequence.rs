@@ -526,20 +526,27 @@ fn a_sequence_reads_in_order_matches_ids_and_restarts_after_a_gap() {
     std::fs::remove_dir_all(&d).unwrap();
 }
 
+/// Frames 1..=`frames` of `n` particles with ids 0..n, each shuffled anew, as `w_#.bgeo` in
+/// a fresh directory: the directory and the pattern.
+fn shuffled_sequence(name: &str, seed: u64, n: u32, frames: u32) -> (PathBuf, FramePattern) {
+    let d = temp_dir(name);
+    let p = FramePattern::parse(&format!("{}/w_#.bgeo", d.display())).unwrap();
+    let mut rng = Lcg(seed);
+    let ids: Vec<u32> = (0..n).collect();
+    for k in 1..=frames {
+        let mut perm: Vec<usize> = (0..ids.len()).collect();
+        rng.shuffle(&mut perm);
+        write_water(&p.path(k), &permuted(&frame(&ids, &mut rng), &perm));
+    }
+    (d, p)
+}
+
 /// `next_frame_into` gives the frames `next_frame` gives, bit for bit, in buffers that rotate
 /// between the sequence and two caller-owned frames (three allocations of each column in all),
 /// and leaves its frame untouched after the last.
 #[test]
 fn reading_into_owned_frames_gives_the_same_frames_in_reused_buffers() {
-    let d = temp_dir("owned");
-    let p = FramePattern::parse(&format!("{}/w_#.bgeo", d.display())).unwrap();
-    let mut rng = Lcg(5);
-    let ids: Vec<u32> = (0..200).collect();
-    for k in 1..=7 {
-        let mut perm: Vec<usize> = (0..ids.len()).collect();
-        rng.shuffle(&mut perm);
-        write_water(&p.path(k), &permuted(&frame(&ids, &mut rng), &perm));
-    }
+    let (d, p) = shuffled_sequence("owned", 5, 200, 7);
     let mut plain = Sequence::open(p.clone(), &FrameRange::all(), false, 0.02).unwrap();
     let mut owned = Sequence::open(p, &FrameRange::all(), false, 0.02).unwrap();
     let mut bufs = [OwnedFrame::default(), OwnedFrame::default()];
@@ -565,6 +572,50 @@ fn reading_into_owned_frames_gives_the_same_frames_in_reused_buffers() {
     let last = bufs[0].frame().unwrap().number;
     assert!(!owned.next_frame_into(&mut bufs[0]).unwrap());
     assert_eq!(bufs[0].frame().unwrap().number, last, "after the last frame `out` is unchanged");
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+/// A sequence read ahead on its own thread gives the frames `next_frame` gives, in order and
+/// bit for bit, whether or not the caller recycles them; a frame that vanished after opening
+/// comes as its error in its place, and nothing after it.
+#[test]
+fn reading_ahead_gives_the_same_frames_and_the_error_in_its_place() {
+    let (d, p) = shuffled_sequence("ahead", 17, 150, 6);
+    for recycle in [false, true] {
+        let mut plain = Sequence::open(p.clone(), &FrameRange::all(), false, 0.02).unwrap();
+        let mut ahead =
+            Sequence::open(p.clone(), &FrameRange::all(), false, 0.02).unwrap().read_ahead();
+        while let Some(want) = plain.next_frame().unwrap() {
+            let owned = ahead.next_frame().unwrap().expect("as many frames");
+            let got = owned.frame().unwrap();
+            assert_eq!(
+                (got.number, got.matching, got.particles),
+                (want.number, want.matching, want.particles)
+            );
+            let bits = |dv: &[f32]| dv.iter().map(|d| d.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(got.dv), bits(want.dv), "frame {}", want.number);
+            if recycle {
+                ahead.recycle(owned);
+            }
+        }
+        assert!(ahead.next_frame().unwrap().is_none());
+        let (read_ns, _) = ahead.finish();
+        assert!(read_ns > 0);
+    }
+    let ahead = Sequence::open(p.clone(), &FrameRange::all(), false, 0.02).unwrap();
+    std::fs::remove_file(p.path(3)).unwrap();
+    let mut ahead = ahead.read_ahead();
+    assert_eq!(ahead.next_frame().unwrap().unwrap().frame().unwrap().number, 1);
+    assert_eq!(ahead.next_frame().unwrap().unwrap().frame().unwrap().number, 2);
+    let e = ahead.next_frame().unwrap_err();
+    assert!(e.to_string().contains("w_3.bgeo"), "{e}");
+    assert!(ahead.next_frame().unwrap().is_none(), "nothing after the error");
+    // Dropped early, the reader stops without being drained.
+    drop(
+        Sequence::open(p, &FrameRange::new(Some(1), Some(2), 1).unwrap(), false, 0.02)
+            .unwrap()
+            .read_ahead(),
+    );
     std::fs::remove_dir_all(&d).unwrap();
 }
 

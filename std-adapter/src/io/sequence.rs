@@ -11,6 +11,9 @@ use crate::error::{Error, Result};
 use froth_core::WaterView;
 use std::fmt;
 use std::path::{Path, PathBuf};
+use std::sync::mpsc::{self, Receiver, Sender};
+use std::thread::JoinHandle;
+use std::time::Instant;
 
 /// A bad pattern or frame range.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -379,6 +382,32 @@ impl Sequence {
         Ok(true)
     }
 
+    /// Reads the rest of the sequence on a thread of its own, one frame ahead
+    /// ([`ReadAhead`]); two or three frames' buffers circulate between it and the caller.
+    pub fn read_ahead(mut self) -> ReadAhead {
+        let (tx, frames) = mpsc::sync_channel::<Result<OwnedFrame>>(1);
+        let (spent, recycled) = mpsc::channel::<OwnedFrame>();
+        let thread = std::thread::spawn(move || {
+            let mut ns = 0;
+            loop {
+                let mut buf = recycled.try_recv().unwrap_or_default();
+                let t0 = Instant::now();
+                let next = self.next_frame_into(&mut buf);
+                ns += t0.elapsed().as_nanos() as u64;
+                match next {
+                    Ok(true) if tx.send(Ok(buf)).is_ok() => {}
+                    // The last frame was read, or the caller has stopped.
+                    Ok(_) => return ns,
+                    Err(e) => {
+                        let _ = tx.send(Err(e));
+                        return ns;
+                    }
+                }
+            }
+        });
+        ReadAhead { frames, spent, thread: Some(thread), wait_ns: 0 }
+    }
+
     /// Reads the next frame into `self.particles` and its |Δv| into `self.dv`.
     fn advance(&mut self) -> Result<Option<(u32, FrameInfo, MatchStats)>> {
         let Some(&number) = self.frames.get(self.next) else {
@@ -395,6 +424,55 @@ impl Sequence {
         let matching = self.matcher.next(&self.particles, info.has_ids, dt, &mut self.dv)?;
         self.next += 1;
         Ok(Some((number, info, matching)))
+    }
+}
+
+/// A [`Sequence`] read on a thread of its own, one frame ahead of its caller
+/// ([`Sequence::read_ahead`]): the next frame is read and matched while the caller works on
+/// this one. Frames come in order; a read error comes in the place of its frame and ends the
+/// sequence.
+#[derive(Debug)]
+pub struct ReadAhead {
+    frames: Receiver<Result<OwnedFrame>>,
+    spent: Sender<OwnedFrame>,
+    thread: Option<JoinHandle<u64>>,
+    wait_ns: u64,
+}
+
+impl ReadAhead {
+    /// The next frame, waiting for it if it is still being read; `None` after the last (or
+    /// after an error was returned).
+    pub fn next_frame(&mut self) -> Result<Option<OwnedFrame>> {
+        let t0 = Instant::now();
+        let next = self.frames.recv();
+        self.wait_ns += t0.elapsed().as_nanos() as u64;
+        next.ok().transpose()
+    }
+
+    /// Gives a frame's buffers back for a later frame to be read into.
+    pub fn recycle(&self, frame: OwnedFrame) {
+        // Gone once the reader has read the last frame.
+        let _ = self.spent.send(frame);
+    }
+
+    /// Stops reading (a frame being read is finished first) and returns the time the reader
+    /// thread spent reading and matching and the time the caller waited in
+    /// [`ReadAhead::next_frame`], both in ns.
+    pub fn finish(mut self) -> (u64, u64) {
+        (self.stop(), self.wait_ns)
+    }
+
+    fn stop(&mut self) -> u64 {
+        // The reader ends at its next hand-over once nobody receives.
+        let (_, closed) = mpsc::sync_channel(0);
+        drop(std::mem::replace(&mut self.frames, closed));
+        self.thread.take().map_or(0, |t| t.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
+    }
+}
+
+impl Drop for ReadAhead {
+    fn drop(&mut self) {
+        self.stop();
     }
 }
 
