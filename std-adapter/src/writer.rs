@@ -47,7 +47,8 @@ enum Output {
 }
 
 /// The writer thread and its queue of one file: a deeper queue would only hold more copies
-/// of the foam in memory.
+/// of the foam in memory. At most three copies exist at once (one being filled, one queued,
+/// one being written), 37 bytes per foam particle each, beside the workspace.
 pub struct Writer {
     queue: Option<SyncSender<Output>>,
     copies: Receiver<Box<FoamCopy>>,
