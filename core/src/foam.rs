@@ -118,7 +118,6 @@ impl<'a> FoamColumns<'a> {
         Ok(Self { x, y, z, vx, vy, vz, life, age, kind: &mut kind[..cap], id })
     }
 
-    /// Every column cut at `k` (≤ the length): entries `..k` and `k..`.
     /// The stable compaction of [`FoamPool::retain`] over entries `0..n`: the kept ones end
     /// up in order at `0..kept`, and `kept` is returned; entries from `kept` to `n` are stale.
     pub(crate) fn retain_prefix(
@@ -155,6 +154,7 @@ impl<'a> FoamColumns<'a> {
         self.id.copy_within(from, to);
     }
 
+    /// Every column cut at `k` (≤ the length): entries `..k` and `k..`.
     pub(crate) fn split_at(self, k: usize) -> (Self, Self) {
         let (x, x2) = self.x.split_at_mut(k);
         let (y, y2) = self.y.split_at_mut(k);

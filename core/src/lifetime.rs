@@ -47,6 +47,15 @@ pub struct LifetimeStats {
     pub alive: usize,
 }
 
+impl LifetimeStats {
+    /// Sums the counts of disjoint particle ranges.
+    pub fn merge(self, o: Self) -> Self {
+        let mut died = self.died;
+        died.iter_mut().zip(o.died).for_each(|(d, n)| *d += n);
+        Self { died, left_domain: self.left_domain + o.left_domain, alive: self.alive + o.alive }
+    }
+}
+
 /// The ageing rates of one frame: (dt for age, dt for surface/spray life, λ_w·dt for wave life).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AgeConsts<R> {

@@ -943,14 +943,10 @@ fn lifetime<R: Runner>(
         runner.for_each(jobs, |(c, s)| *s = crate::lifetime::age_chunk(&k, domain, c));
         for (c, (_, s)) in jobs.iter().enumerate() {
             kept[c] = (c * chunks.per, s.alive);
-            for (d, n) in stats.died.iter_mut().zip(s.died) {
-                *d += n;
-            }
-            stats.left_domain += s.left_domain;
+            stats = stats.merge(*s);
         }
     }
     pool.join_chunks(kept[..chunks.used].iter().copied());
-    stats.alive = pool.len();
     ws.sync_foam_len();
     Ok(stats)
 }

@@ -137,7 +137,7 @@ fn any_chunking_and_order_give_bit_identical_foam() {
     assert!(kinds.iter().all(|&k| k > 0), "every kind appears: {kinds:?}");
     let faded: usize = s_stats.iter().filter_map(|s| s.density).map(|d| d.faded).sum();
     assert!(faded > 0, "the density stage thins the foam");
-    // The lifetime stage compacts each chunk and joins them: deaths in every chunk.
+    // Foam dies, so the lifetime stage's per-chunk compactions and their join are exercised.
     assert!(s_stats.iter().map(|s| s.died()).sum::<usize>() > 1000, "foam dies");
     // Deleting at once (compaction) and keeping the longest-lived per node: the same.
     for removal in [DensityRemoval::Random, DensityRemoval::KeepLongest { per_node: 2 }] {

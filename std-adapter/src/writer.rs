@@ -5,6 +5,10 @@
 //! [`Image::write_png`]), so a failed or killed run leaves no half file. The first error stops
 //! the thread: files handed over after the failed one are not written, and the next hand-over
 //! (or [`Writer::finish`]) returns the error.
+//!
+//! The writer is a plain std thread for I/O, beside the rayon pool that runs the stages
+//! (DESIGN.md "Threads" covers the latter); it only ever sees owned copies, so the output does
+//! not depend on when it runs.
 
 use crate::error::{Error, Result};
 use crate::io::{Fade, FoamCopy, FoamFormat, write_foam_with};

@@ -275,10 +275,9 @@ pub struct Sequence {
     step: u32,
     frame_dt: f32,
     next: usize,
-    particles: ParticleFrame,
-    dv: Vec<f32>,
+    /// The frame last read, in buffers [`Sequence::next_frame_into`] swaps out.
+    current: OwnedFrame,
     matcher: DvMatcher,
-    path: PathBuf,
 }
 
 /// One frame of a [`Sequence`], borrowed until the next one is read.
@@ -328,10 +327,8 @@ impl Sequence {
             step: range.step,
             frame_dt,
             next: 0,
-            particles: ParticleFrame::default(),
-            dv: Vec::new(),
+            current: OwnedFrame::default(),
             matcher: DvMatcher::new(),
-            path: PathBuf::new(),
         })
     }
 
@@ -353,17 +350,10 @@ impl Sequence {
     /// Reads the next frame, or `None` after the last. A read error names the file and the
     /// byte or line; the sequence then stays at that frame (calling again retries it).
     pub fn next_frame(&mut self) -> Result<Option<SequenceFrame<'_>>> {
-        let Some((number, info, matching)) = self.advance()? else {
+        if !self.advance()? {
             return Ok(None);
-        };
-        Ok(Some(SequenceFrame {
-            number,
-            path: &self.path,
-            particles: &self.particles,
-            dv: &self.dv,
-            info,
-            matching,
-        }))
+        }
+        Ok(self.current.frame())
     }
 
     /// [`Sequence::next_frame`] into buffers the caller owns: on `Ok(true)` `out` holds the
@@ -372,14 +362,11 @@ impl Sequence {
     /// thread and the pipeline's thread allocate nothing once the largest frame is read).
     /// `Ok(false)` after the last frame leaves `out` as it was.
     pub fn next_frame_into(&mut self, out: &mut OwnedFrame) -> Result<bool> {
-        let Some(meta) = self.advance()? else {
-            return Ok(false);
-        };
-        std::mem::swap(&mut self.particles, &mut out.particles);
-        std::mem::swap(&mut self.dv, &mut out.dv);
-        out.path.clone_from(&self.path);
-        out.meta = Some(meta);
-        Ok(true)
+        let read = self.advance()?;
+        if read {
+            std::mem::swap(&mut self.current, out);
+        }
+        Ok(read)
     }
 
     /// Reads the rest of the sequence on a thread of its own, one frame ahead
@@ -405,35 +392,40 @@ impl Sequence {
                 }
             }
         });
-        ReadAhead { frames, spent, thread: Some(thread), wait_ns: 0 }
+        ReadAhead { frames: Some(frames), spent, thread: Some(thread), wait_ns: 0 }
     }
 
-    /// Reads the next frame into `self.particles` and its |Δv| into `self.dv`.
-    fn advance(&mut self) -> Result<Option<(u32, FrameInfo, MatchStats)>> {
+    /// Reads the next frame and its |Δv| into `self.current`; false after the last.
+    fn advance(&mut self) -> Result<bool> {
         let Some(&number) = self.frames.get(self.next) else {
-            return Ok(None);
+            return Ok(false);
         };
-        self.path = self.pattern.path(number);
-        let info = read_frame(&self.path, &mut self.particles)?;
+        let dt = self.dt();
+        let c = &mut self.current;
+        c.meta = None;
+        c.path = self.pattern.path(number);
+        let info = read_frame(&c.path, &mut c.particles)?;
         let follows =
             self.next > 0 && self.frames[self.next - 1].checked_add(self.step) == Some(number);
         if !follows {
             self.matcher.reset();
         }
-        let dt = self.dt();
-        let matching = self.matcher.next(&self.particles, info.has_ids, dt, &mut self.dv)?;
+        let matching = self.matcher.next(&c.particles, info.has_ids, dt, &mut c.dv)?;
+        c.meta = Some((number, info, matching));
         self.next += 1;
-        Ok(Some((number, info, matching)))
+        Ok(true)
     }
 }
 
 /// A [`Sequence`] read on a thread of its own, one frame ahead of its caller
 /// ([`Sequence::read_ahead`]): the next frame is read and matched while the caller works on
 /// this one. Frames come in order; a read error comes in the place of its frame and ends the
-/// sequence.
+/// sequence. The reader is a plain std thread for I/O, beside the rayon pool that runs the
+/// stages (DESIGN.md "Threads" covers the latter).
 #[derive(Debug)]
 pub struct ReadAhead {
-    frames: Receiver<Result<OwnedFrame>>,
+    /// `None` once stopped: dropping the receiver ends the reader at its next hand-over.
+    frames: Option<Receiver<Result<OwnedFrame>>>,
     spent: Sender<OwnedFrame>,
     thread: Option<JoinHandle<u64>>,
     wait_ns: u64,
@@ -443,8 +435,9 @@ impl ReadAhead {
     /// The next frame, waiting for it if it is still being read; `None` after the last (or
     /// after an error was returned).
     pub fn next_frame(&mut self) -> Result<Option<OwnedFrame>> {
+        let Some(frames) = &self.frames else { return Ok(None) };
         let t0 = Instant::now();
-        let next = self.frames.recv();
+        let next = frames.recv();
         self.wait_ns += t0.elapsed().as_nanos() as u64;
         next.ok().transpose()
     }
@@ -463,9 +456,7 @@ impl ReadAhead {
     }
 
     fn stop(&mut self) -> u64 {
-        // The reader ends at its next hand-over once nobody receives.
-        let (_, closed) = mpsc::sync_channel(0);
-        drop(std::mem::replace(&mut self.frames, closed));
+        self.frames = None;
         self.thread.take().map_or(0, |t| t.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
     }
 }
