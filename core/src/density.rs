@@ -23,7 +23,10 @@
 //!    `KeepLongest { per_node: N }` keeps, among the counted particles whose nearest node is
 //!    the same, the N with the longest remaining life (ties: lower id) and removes the rest.
 //!    "Remove" fades (life ← min(life, T_out), counted as `faded`) when `removal_fade`, else
-//!    deletes the particle from the pool by stable compaction (`removed`).
+//!    deletes the particle from the pool by stable compaction (`removed`). A removed particle
+//!    of age 0 (emitted this frame) does not fade: no picture or file has shown it, its
+//!    fade-in alpha is 0, and a fade of T_out would only make it appear as its fade-in
+//!    rises. Its life is set to 0 (`unseen`) and the lifetime stage deletes it.
 //! 5. **Spreading** of counted particles: Δs = −λ_ρ·h·∇ρ/(ρ_f + 1) in pixels, ∇ρ per pixel
 //!    by central differences of the bilinear field one node spacing either side; the world
 //!    displacement is Δx = Q(xp + Δsx, yp + Δsy, zp) − Q(xp, yp, zp) (eq. 7–8, the difference
@@ -111,6 +114,9 @@ pub struct DensityStats {
     pub counted: usize,
     /// Removed particles that were set to fade out (life ← T_out).
     pub faded: usize,
+    /// Removed particles no frame had shown yet (age 0), set to life 0 instead of fading
+    /// (`removal_fade` on): the lifetime stage deletes them and counts them among the dead.
+    pub unseen: usize,
     /// Removed particles deleted from the pool (`removal_fade` off).
     pub removed: usize,
     /// Counted particles moved by the spreading (Δs ≠ 0).
@@ -131,11 +137,19 @@ impl DensityStats {
             fading: self.fading + o.fading,
             counted: self.counted + o.counted,
             faded: self.faded + o.faded,
+            unseen: self.unseen + o.unseen,
             removed: self.removed + o.removed,
             spread: self.spread + o.spread,
             guarded: self.guarded + o.guarded,
             max_density: self.max_density.max(o.max_density),
         }
+    }
+
+    /// Counts one particle's [`LifeChange`].
+    #[inline]
+    pub fn count(&mut self, change: LifeChange) {
+        self.faded += (change == LifeChange::Faded) as usize;
+        self.unseen += (change == LifeChange::Unseen) as usize;
     }
 }
 
@@ -437,18 +451,34 @@ impl<R: Real> DensityConsts<R> {
     }
 
     /// Step 1's hidden ageing, or step 4's fade of a removed particle: the new life of a
-    /// particle of state `st` and life `life`, and whether it was faded.
+    /// particle of state `st`, life `life` and age `age`, and what was done to it.
     #[inline]
-    pub fn age_or_fade(&self, st: u32, life: R) -> (R, bool) {
+    pub fn age_or_fade(&self, st: u32, life: R, age: R) -> (R, LifeChange) {
         if st == STATE_HIDDEN && self.hidden_extra > R::ZERO {
             let l = life - self.hidden_extra;
-            (if l > R::ZERO { l } else { R::ZERO }, false)
+            (if l > R::ZERO { l } else { R::ZERO }, LifeChange::Kept)
         } else if is_counted(st) && st & STATE_REMOVE != 0 && self.removal_fade {
-            (if life < self.fade_out { life } else { self.fade_out }, true)
+            if age > R::ZERO {
+                (if life < self.fade_out { life } else { self.fade_out }, LifeChange::Faded)
+            } else {
+                (R::ZERO, LifeChange::Unseen)
+            }
         } else {
-            (life, false)
+            (life, LifeChange::Kept)
         }
     }
+}
+
+/// What [`DensityConsts::age_or_fade`] did to a particle's life.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LifeChange {
+    /// Nothing, or the faster ageing of hidden foam.
+    Kept,
+    /// Removed, and set to fade out: life ← min(life, T_out).
+    Faded,
+    /// Removed before any frame showed it (age 0, where the fade-in alpha is 0): life ← 0,
+    /// so the lifetime stage deletes it. A fade could only make it appear.
+    Unseen,
 }
 
 /// Errors unless `maps` and `bufs` fit `camera` and `bufs` holds `len` particles.
@@ -949,9 +979,9 @@ fn adjust_lanes<L: Lane>(
     }
     for lane in 0..L::WIDTH {
         let j = i + lane;
-        let (life, faded) = k.age_or_fade(cols.state[j], foam.life[j]);
+        let (life, change) = k.age_or_fade(cols.state[j], foam.life[j], foam.age[j]);
         foam.life[j] = life;
-        stats.faded += faded as usize;
+        stats.count(change);
     }
 }
 

@@ -159,8 +159,9 @@ pub struct Params {
     pub density_max: f32,
     /// How redundant foam is removed (METHOD §10 step 4). Default [`DensityRemoval::Random`].
     pub density_removal: DensityRemoval,
-    /// Removed foam fades out over T_out instead of vanishing (METHOD §11 anti-popping).
-    /// Default true.
+    /// Removed foam fades out over T_out instead of vanishing (METHOD §11 anti-popping),
+    /// except foam removed in the frame it was emitted, which no frame has shown: that is
+    /// deleted (see [`crate::density`] step 4). Default true.
     pub removal_fade: bool,
     /// λ_ρ, the clump-spreading step along −∇ρ in nodes (METHOD §10 step 5). Default 0.1.
     pub density_spread: f32,

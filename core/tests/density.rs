@@ -199,8 +199,11 @@ fn scene(max: usize) -> impl Strategy<Value = (TestCamera, Vec<FoamParticle>, u6
     let clump = (-1.1f64..1.1, -1.1f64..1.1, 0.0f64..1.0, 1usize..24, any::<u64>());
     let clumps = prop::collection::vec(clump, 0..4);
     let singles = prop::collection::vec((place(true), life()), 0..max);
-    (camera_bounded(4096), clumps, singles, prop::collection::vec(life(), 96), any::<u64>())
-        .prop_map(|(cam, clumps, singles, lives, depth_seed)| {
+    // Age 0 (emitted this frame) often: a removed particle of age 0 is deleted, not faded.
+    let age = prop_oneof![1 => Just(0.0f32), 2 => 0.0f32..3.0];
+    let ages = prop::collection::vec(age, 96);
+    (camera_bounded(4096), clumps, singles, prop::collection::vec(life(), 96), ages, any::<u64>())
+        .prop_map(|(cam, clumps, singles, lives, ages, depth_seed)| {
             let params = Params::for_radius(0.05);
             let mut parts = vec![];
             for (u, v, depth, n, seed) in clumps {
@@ -212,11 +215,17 @@ fn scene(max: usize) -> impl Strategy<Value = (TestCamera, Vec<FoamParticle>, u6
                     };
                     let place = Place::Frustum { u: u + j(1), v: v + j(7), depth };
                     let p = world_position(&cam, &params, &place);
-                    parts.push(foam(p, lives[(k + parts.len()) % lives.len()]));
+                    let at = k + parts.len();
+                    let age = ages[at % ages.len()];
+                    parts.push(FoamParticle { age, ..foam(p, lives[at % lives.len()]) });
                 }
             }
             for (place, life) in singles {
-                parts.push(foam(world_position(&cam, &params, &place), life));
+                let age = ages[parts.len() % ages.len()];
+                parts.push(FoamParticle {
+                    age,
+                    ..foam(world_position(&cam, &params, &place), life)
+                });
             }
             (cam, parts, depth_seed)
         })
@@ -376,6 +385,39 @@ fn random_removal_leaves_about_rho_max_visible() {
     assert_eq!(f.len, 50 - s.removed);
     assert!(s.removed > 30 && s.faded == 0, "{s:?}");
     assert!(f.live().windows(2).all(|w| w[0].id < w[1].id));
+}
+
+#[test]
+fn removed_foam_no_frame_has_shown_is_deleted_not_faded() {
+    // 64 particles on one node, every other one emitted this frame (age 0, alpha 0): of the
+    // removed ones, those of age 0 get life 0 (the lifetime stage deletes them), the others
+    // fade from T_out. A fade of an age-0 particle would only show it as its fade-in rose.
+    let cam = pixel_camera(64, 64, 2.0);
+    let params = Params::for_radius(0.05);
+    let parts: Vec<_> = spot(64, [32.0, 32.0], |_| 3.0)
+        .into_iter()
+        .enumerate()
+        .map(|(k, p)| FoamParticle { age: (k % 2) as f32, ..p })
+        .collect();
+    let mut f = Frame::new(&cam, &parts);
+    let s = f.fast(&cam, &params, 3, 0.0);
+    let live = f.live();
+    assert_eq!(live.len(), 64, "the density stage itself deletes nothing");
+    let unseen = live.iter().filter(|p| p.life == 0.0).collect::<Vec<_>>();
+    let faded = live.iter().filter(|p| p.life == params.fade_out).collect::<Vec<_>>();
+    assert!(unseen.iter().all(|p| p.age == 0.0) && faded.iter().all(|p| p.age == 1.0));
+    assert_eq!((s.unseen, s.faded), (unseen.len(), faded.len()), "{s:?}");
+    // About 60 of 64 are removed, half of each age.
+    assert!(s.unseen > 20 && s.faded > 20, "{s:?}");
+    let kept = live.iter().filter(|p| p.life == 3.0).count();
+    assert_eq!(kept + s.unseen + s.faded, 64);
+    let mut g = Frame::new(&cam, &parts);
+    assert_eq!(g.reference::<f32>(&cam, &params, 3, 0.0), s);
+    assert_eq!(g.live_bits(), f.live_bits());
+    // Without the fade both kinds leave the pool at once.
+    let mut f = Frame::new(&cam, &parts);
+    let s = f.fast(&cam, &Params { removal_fade: false, ..params }, 3, 0.0);
+    assert_eq!((s.unseen, s.faded, f.len), (0, 0, 64 - s.removed), "{s:?}");
 }
 
 #[test]

@@ -329,10 +329,10 @@ fn a_workspace_for_another_sampler_is_refused() {
 /// recorded on x86-64; other targets run the test only when asked (`--ignored`), since their
 /// SIMD backends need not sum in the same order.
 const FOAM_AFTER_40_FRAMES: [(WaterSampler, u64); 2] = [
-    (WaterSampler::Grid, 0x5ecf_875a_0374_4874),
+    (WaterSampler::Grid, 0x8154_f1cc_eb8d_c5cd),
     (
         WaterSampler::Particles,
-        if cfg!(feature = "force-scalar") { 0xbdae_0b94_e8e0_56f3 } else { 0x4d19_fbcf_bf3d_3421 },
+        if cfg!(feature = "force-scalar") { 0xbb4e_98ad_aadf_581e } else { 0x0b98_aed2_4371_bf3c },
     ),
 ];
 

@@ -857,7 +857,7 @@ section! {
         density_radius: f32, "§10 step 2", "nodes", "r_s/h, the radius of the foam-density kernel.";
         density_max: f32, "§10 step 4", "particles per node", "ρ_max, the screen density above which visible foam is redundant.";
         density_removal: DensityRemovalFile, "§10 step 4", "none", "How redundant foam is removed: \"off\", \"random\" or { keep_longest = { per_node = N } }.";
-        removal_fade: bool, "§11", "none", "Removed foam fades out over fade_out instead of vanishing.";
+        removal_fade: bool, "§11", "none", "Removed foam fades out over fade_out instead of vanishing (foam removed in the frame it was emitted, never shown, is deleted).";
         density_spread: f32, "§10 step 5", "nodes", "λ_ρ, the clump-spreading step along −∇ρ.";
         density_velocity: f32, "§10 step 5", "1", "k_v, the share of the spreading displacement added to the velocity.";
         hidden_ageing: f32, "§10 step 1", "1", "λ_hidden ≥ 1: foam hidden under the surface ages this many times faster (1 = off).";

@@ -31,7 +31,7 @@ impl StatsCsv {
         node_hits,node_writes,tiles_occupied,candidates,triangles,triangles_rejected,\
         triangles_overflowed,foam_requested,foam_emitted,foam_dropped,foam_before,foam_alive,wave,\
         surface,spray,died,left_domain,density_visible,density_hidden,density_counted,density_faded,\
-        density_removed,density_max,speed_scale,ran,skipped";
+        density_unseen,density_removed,density_max,speed_scale,ran,skipped";
 
     /// Creates `path` and writes the header: `extra` columns (filled by
     /// [`StatsCsv::row_with`]), [`StatsCsv::COLUMNS`], then `<stage>_ms` for every [`Timed`]
@@ -68,7 +68,7 @@ impl StatsCsv {
         let mut row: String = extra.iter().map(|c| format!("{c},")).collect();
         let _ = write!(
             row,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             s.frame,
             s.dt,
             p.input,
@@ -98,6 +98,7 @@ impl StatsCsv {
             d.hidden,
             d.counted,
             d.faded,
+            d.unseen,
             d.removed,
             d.max_density,
             s.speed_scale,
@@ -122,7 +123,7 @@ pub fn frame_line(s: &FrameStats) -> String {
     let k = &s.foam_by_kind;
     let mut line = format!(
         "frame {:4}: {} water ({} culled), {} nodes, {} triangles, +{} foam ({} dropped) -{} died \
-         -{} removed, {} thinned, {} alive ({} wave, {} surface, {} spray);",
+         -{} removed, {} thinned ({} unseen), {} alive ({} wave, {} surface, {} spray);",
         s.frame,
         s.project.input,
         s.project.culled(),
@@ -133,6 +134,7 @@ pub fn frame_line(s: &FrameStats) -> String {
         s.died(),
         s.removed(),
         s.density.map_or(0, |d| d.faded),
+        s.density.map_or(0, |d| d.unseen),
         s.foam_after(),
         k[FoamKind::Wave as usize],
         k[FoamKind::Surface as usize],
@@ -167,6 +169,9 @@ pub struct RunSummary {
     pub removed: u64,
     /// Foam the density stage set to fade out.
     pub thinned: u64,
+    /// Foam the density stage removed before any frame showed it (deleted by the lifetime
+    /// stage, so also in `died`).
+    pub unseen: u64,
     /// Most foam alive at the end of a frame, and that frame.
     pub peak_foam: (usize, u64),
     /// Foam alive at the end.
@@ -192,6 +197,7 @@ impl RunSummary {
         self.died += s.died() as u64;
         self.removed += s.removed() as u64;
         self.thinned += s.density.map_or(0, |d| d.faded) as u64;
+        self.unseen += s.density.map_or(0, |d| d.unseen) as u64;
         if s.foam_after() > self.peak_foam.0 || self.frames == 1 {
             self.peak_foam = (s.foam_after(), s.frame);
         }
@@ -214,12 +220,20 @@ impl RunSummary {
         }
     }
 
+    /// How many of the dead the density stage removed before any frame showed them.
+    fn unseen_text(&self) -> String {
+        match self.unseen {
+            0 => String::new(),
+            k => format!(" ({k} of them thinned in the frame they were emitted, never shown)"),
+        }
+    }
+
     /// The summary as text: totals, then ms per frame per stage.
     pub fn text(&self) -> String {
         let per = |ns: u64| ms(ns) / self.frames.max(1) as f64;
         let mut t = format!(
             "frames            {}\nthreads           {}\nworkspace         {:.1} MiB\n\
-             water per frame   {}\nfoam emitted      {}\nfoam dropped      {}{}\nfoam died         {}\n\
+             water per frame   {}\nfoam emitted      {}\nfoam dropped      {}{}\nfoam died         {}{}\n\
              foam removed      {}\nfoam thinned      {}\n\
              peak foam         {} (frame {})\nfinal foam        {}\n\nms per frame\n",
             self.frames,
@@ -230,6 +244,7 @@ impl RunSummary {
             self.dropped,
             self.dropping_text(),
             self.died,
+            self.unseen_text(),
             self.removed,
             self.thinned,
             self.peak_foam.0,

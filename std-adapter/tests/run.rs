@@ -123,6 +123,28 @@ fn the_summary_names_the_frames_whose_pool_was_full() {
     std::fs::remove_dir_all(&out).unwrap();
 }
 
+/// Foam the density stage removes in the frame it was emitted is deleted by the lifetime
+/// stage, so the summary counts it among the dead and says how many of them it was.
+#[test]
+fn the_summary_counts_the_foam_thinned_before_any_frame_showed_it() {
+    let Some(dir) = dambreak() else { return };
+    let out = temp("unseen");
+    let input = format!("{}/ParticleData_Fluid_#.bgeo", dir.display());
+    let opts = RunOptions { foam_every: 0, picture_every: 0, ..options(input, &out, 14, 18) };
+    let (mut unseen, mut died) = (0, 0);
+    let report = run(&config(), &opts, |f| {
+        unseen += f.stats.density.map_or(0, |d| d.unseen) as u64;
+        died += f.stats.died() as u64;
+    })
+    .unwrap();
+    assert!(unseen > 0 && unseen <= died, "the splash emits into saturated foam: {unseen}");
+    assert_eq!((report.run.unseen, report.run.died), (unseen, died));
+    let summary = std::fs::read_to_string(out.join("summary.txt")).unwrap();
+    let line = format!("foam died         {died} ({unseen} of them thinned in the frame");
+    assert!(summary.contains(&line), "{summary}");
+    std::fs::remove_dir_all(&out).unwrap();
+}
+
 /// A file the writer thread cannot write ends the run with an error naming it: the files
 /// handed over before it are written, none after it, and no temporary file is left behind.
 #[test]

@@ -123,9 +123,9 @@ pub fn density<R: Real>(
                 }
             }
         }
-        let (life, faded) = k.age_or_fade(c.state[i], f(foam.life[i]));
+        let (life, change) = k.age_or_fade(c.state[i], f(foam.life[i]), f(foam.age[i]));
         foam.life[i] = life.to_f32();
-        stats.faded += faded as usize;
+        stats.count(change);
     }
 
     // Deletion of the removed particles when they do not fade.
