@@ -3,14 +3,15 @@
 //!
 //! Measured (10,000 water particles, 320×180, h = 2, the grid sampler of the water):
 //!
-//! - at METHOD's ρ_max = 4 and λ_ρ = 0.1 (the defaults) removal keeps 82.4 % fewer particles
-//!   alive over frames 51–100, and the pictures differ by 20.5 dB at frame 25 falling to
+//! - at METHOD's ρ_max = 4 and λ_ρ = 0.1 (the defaults) removal keeps 92.5 % fewer particles
+//!   alive over frames 51–100 (82.4 % while foam removed in the frame it was emitted still
+//!   faded out), and the pictures differ by 20.3 dB at frame 25 falling to
 //!   12.6 dB at frame 100: the 35 dB is not met there. Inside the saturated foam the
 //!   pictures agree; the difference is at the edges of the foam (fewer overlapping splats), in
 //!   sparse foam that later drifts away from the dense regions removal thinned, and in the
 //!   spreading, which moves the remaining foam by a ρ that removal changed;
-//! - at ρ_max = 128 without spreading (λ_ρ = 0) removal keeps 53.7 % fewer particles alive and
-//!   the pictures differ by 41.7 dB at worst (52.6, 64.7, 50.4, 41.7 dB): the target
+//! - at ρ_max = 128 without spreading (λ_ρ = 0) removal keeps 54.7 % fewer particles alive and
+//!   the pictures differ by 41.7 dB at worst (52.6, 64.7, 50.3, 41.7 dB): the target
 //!   (≥ 40 % fewer at ≥ 35 dB) is met.
 //!
 //! The bounds asserted below are these measurements, so a change that makes the removal
@@ -77,7 +78,7 @@ fn scene() -> Scene {
 fn density_removal_at_the_defaults_cuts_foam_at_a_stated_visual_cost() {
     let scene = scene();
     let (cut, db) = removal_cost(&scene, Params::for_radius(scene.config().particle_radius()));
-    assert!(cut >= 0.40, "removal cuts {:.1} % of the foam", 100.0 * cut);
+    assert!(cut >= 0.90, "removal cuts {:.1} % of the foam", 100.0 * cut);
     assert!(db[0] >= 20.0, "frame 25: {:.1} dB", db[0]);
     let worst = db.iter().copied().fold(f64::INFINITY, f64::min);
     assert!(worst >= 11.0, "foam pictures differ by {worst:.1} dB");
