@@ -20,6 +20,11 @@
 //!    grid).
 //! 4. **Removal** of counted particles ([`DensityRemoval`]): `Random` removes f with
 //!    probability 1 − ρ_max/ρ_f (when ρ_f > ρ_max) from the hash of (seed, frame, id);
+//!    `RandomNewFirst` splats the counted particles of age 0 (no frame has shown them) into a
+//!    second grid ρ_new as well and reads it back bilinearly (ρ_shown = ρ_f − ρ_new): a new
+//!    particle is removed with probability 1 − max(ρ_max − ρ_shown, 0)/ρ_new, a shown one with
+//!    1 − ρ_max/ρ_shown (when ρ_shown > ρ_max), from the same hash, so the expected density
+//!    left is ρ_max as with `Random` but foam that has appeared keeps its place;
 //!    `KeepLongest { per_node: N }` keeps, among the counted particles whose nearest node is
 //!    the same, the N with the longest remaining life (ties: lower id) and removes the rest.
 //!    "Remove" fades (life ← min(life, T_out), counted as `faded`) when `removal_fade`, else
@@ -88,8 +93,11 @@ pub const STATE_HIDDEN: u32 = u32::MAX - 1;
 pub const STATE_FADING: u32 = u32::MAX - 2;
 /// Bit set in the state of a counted particle chosen for removal.
 pub const STATE_REMOVE: u32 = 1 << 30;
+/// Bit set, under [`DensityRemoval::RandomNewFirst`] only, in the state of a counted particle
+/// no frame has shown yet (age 0): it is splatted into ρ_new as well.
+pub const STATE_NEW: u32 = 1 << 29;
 /// A state below this is a counted particle: its nearest node index (< [`crate::MAX_NODES`]),
-/// possibly with [`STATE_REMOVE`].
+/// possibly with [`STATE_REMOVE`] and [`STATE_NEW`].
 pub const STATE_COUNTED_BELOW: u32 = 1 << 31;
 
 /// Whether `state` is that of a counted particle.
@@ -237,6 +245,8 @@ pub struct DensityBuffers<'a> {
     pub grid: ScreenGrid,
     /// ρ per node, row-major nx × ny.
     pub rho: &'a mut [f32],
+    /// `RandomNewFirst`: ρ_new, the part of ρ from foam no frame has shown yet, per node.
+    pub rho_new: &'a mut [f32],
     /// Per-particle columns, each of the foam capacity.
     pub cols: DensityColumnsMut<'a>,
     /// KeepLongest: per-node counters of the counting sort, one per node.
@@ -248,7 +258,7 @@ pub struct DensityBuffers<'a> {
 impl<'a> DensityBuffers<'a> {
     /// Carves the buffers for `grid` and `foam_capacity` particles: `f32_block` holds
     /// [`DENSITY_F32_COLUMNS`]·capacity entries, `u32_block` [`DENSITY_U32_COLUMNS`]·capacity,
-    /// `rho` and `cell_start` one entry per node. Longer slices are cut. Errors with
+    /// `rho` two entries per node (ρ and ρ_new), `cell_start` one. Longer slices are cut. Errors with
     /// [`Error::BufferTooSmall`] naming the short buffer.
     pub fn carve(
         grid: &ScreenGrid,
@@ -263,7 +273,7 @@ impl<'a> DensityBuffers<'a> {
         for (buffer, needed, got) in [
             ("density.f32", DENSITY_F32_COLUMNS * cap, f32_block.len()),
             ("density.u32", DENSITY_U32_COLUMNS * cap, u32_block.len()),
-            ("density.rho", nodes, rho.len()),
+            ("density.rho", 2 * nodes, rho.len()),
             ("density.cell_start", nodes, cell_start.len()),
         ] {
             if got < needed {
@@ -276,9 +286,11 @@ impl<'a> DensityBuffers<'a> {
         let rho_f = &mut r[..cap];
         let (state, r) = u32_block.split_at_mut(cap);
         let order = &mut r[..cap];
+        let (rho, rho_new) = rho[..2 * nodes].split_at_mut(nodes);
         Ok(Self {
             grid: *grid,
-            rho: &mut rho[..nodes],
+            rho,
+            rho_new,
             cols: DensityColumnsMut { xp, yp, zp, rho_f, state },
             cell_start: &mut cell_start[..nodes],
             order,
@@ -359,25 +371,28 @@ impl<R: Real> DensityConsts<R> {
         })
     }
 
-    /// Steps 1–2: the state of a particle of remaining life `life` projected to `s` (`None`
-    /// behind the camera).
+    /// Steps 1–2: the state of a particle of remaining life `life` and age `age` projected to
+    /// `s` (`None` behind the camera).
     #[inline]
-    pub fn classify(&self, maps: &Maps, s: Option<[R; 3]>, life: R) -> u32 {
+    pub fn classify(&self, maps: &Maps, s: Option<[R; 3]>, life: R, age: R) -> u32 {
         let Some([xp, yp, zp]) = s else { return STATE_OUTSIDE };
         if !(xp.is_finite() && yp.is_finite() && zp.is_finite()) {
             return STATE_OUTSIDE;
         }
         let Some(n) = self.geom.node(xp, yp) else { return STATE_OUTSIDE };
-        self.state_at(maps, n, zp, life)
+        self.state_at(maps, n, zp, life, age)
     }
 
-    /// Step 1–2's state of a particle at depth `zp` whose nearest node is `n`.
+    /// Step 1–2's state of a particle at depth `zp`, of life `life` and age `age`, whose
+    /// nearest node is `n`.
     #[inline]
-    pub fn state_at(&self, maps: &Maps, n: usize, zp: R, life: R) -> u32 {
+    pub fn state_at(&self, maps: &Maps, n: usize, zp: R, life: R, age: R) -> u32 {
         if !(zp <= R::from_f32(maps.depth[n]) + self.geom.tolerance) {
             STATE_HIDDEN
         } else if life <= self.fade_out {
             STATE_FADING
+        } else if self.removal == DensityRemoval::RandomNewFirst && !(age > R::ZERO) {
+            n as u32 | STATE_NEW
         } else {
             n as u32
         }
@@ -440,6 +455,28 @@ impl<R: Real> DensityConsts<R> {
             return false;
         }
         let p = R::ONE - self.max / rho_f;
+        let u = R::from_f32(rng::unit(rng::stream_key(self.frame_key, id as u64), 0));
+        u < p
+    }
+
+    /// Step 4, `RandomNewFirst`: whether particle `id` is removed, at density `rho_f` of which
+    /// `rho_new` comes from new foam; `new` when the particle itself is new (see
+    /// [`DensityRemoval::RandomNewFirst`]).
+    #[inline]
+    pub fn new_first_remove(&self, id: u32, rho_f: R, rho_new: R, new: bool) -> bool {
+        let shown = rho_f - rho_new;
+        let p = if new {
+            let room = if self.max > shown { self.max - shown } else { R::ZERO };
+            if !(rho_new > room) {
+                return false;
+            }
+            R::ONE - room / rho_new
+        } else {
+            if !(shown > self.max) {
+                return false;
+            }
+            R::ONE - self.max / shown
+        };
         let u = R::from_f32(rng::unit(rng::stream_key(self.frame_key, id as u64), 0));
         u < p
     }
@@ -522,12 +559,13 @@ pub fn density(
     let k = DensityConsts::<f32>::new(camera, params, frame, dt)?;
     let mut cols = bufs.cols.prefix(n);
     let mut stats = project_range(&k, maps, &pool.view(), &mut cols);
-    splat_rows(&k, &cols.view(), 0, bufs.rho, 0..n);
+    splat_rows(&k, &cols.view(), 0, bufs.rho, bufs.rho_new, 0..n);
     if let DensityRemoval::KeepLongest { per_node } = k.removal {
         let v = pool.view();
         keep_longest(per_node, v.life, v.id, cols.state, bufs.cell_start, bufs.order);
     }
-    stats = stats.merge(adjust_range(&k, bufs.rho, &mut cols, &mut pool.live_mut()));
+    let rho = [&*bufs.rho, &*bufs.rho_new];
+    stats = stats.merge(adjust_range(&k, rho, &mut cols, &mut pool.live_mut()));
     stats.removed = compact(&k, cols.state, pool);
     Ok(stats)
 }
@@ -585,7 +623,7 @@ fn project_lanes<L: Lane>(
         let st = if n == NO_NODE {
             STATE_OUTSIDE
         } else {
-            k.state_at(maps, n as usize, out.zp[j], foam.life[j])
+            k.state_at(maps, n as usize, out.zp[j], foam.life[j], foam.age[j])
         };
         out.state[j] = st;
         count_state(st, stats);
@@ -612,7 +650,8 @@ pub(crate) fn count_state(st: u32, stats: &mut DensityStats) {
 /// Phase 2: ρ over node rows `row0 .. row0 + rho.len()/nx` (`rho` holds exactly those rows),
 /// from the counted particles of `cols` among `particles` (indices in increasing order; every
 /// counted particle whose kernel reaches these rows must be among them, e.g. `0..n`, or the
-/// lists of [`bin_bands`]). Per particle, the rows of its footprint that the kernel reaches,
+/// lists of [`bin_bands`]), and under `RandomNewFirst` ρ_new over the same rows into
+/// `rho_new` from the particles with [`STATE_NEW`] (left alone otherwise). Per particle, the rows of its footprint that the kernel reaches,
 /// each in lanes of consecutive nodes (2.3× fewer instructions than a scalar loop over the
 /// footprint at r_s = 2h).
 pub fn splat_rows(
@@ -620,11 +659,16 @@ pub fn splat_rows(
     cols: &DensityColumns,
     row0: usize,
     rho: &mut [f32],
+    rho_new: &mut [f32],
     particles: impl Iterator<Item = usize>,
 ) {
     let nx = k.geom.nodes.0;
     let rows = rho.len() / nx;
     rho.fill(0.0);
+    let new_first = k.removal == DensityRemoval::RandomNewFirst;
+    if new_first {
+        rho_new[..rho.len()].fill(0.0);
+    }
     if rows == 0 {
         return;
     }
@@ -638,6 +682,7 @@ pub fn splat_rows(
             continue;
         };
         let Some((i0, i1)) = k.span.node_span(xp, k.radius, 0, nx - 1) else { continue };
+        let new = new_first && cols.state[f] & STATE_NEW != 0;
         for j in j0..=j1 {
             let dy = j as f32 * h - yp;
             // Every q² of the row is at least fl(fl(dy²)·(1/r_s²)) (rounding is monotonic),
@@ -645,17 +690,27 @@ pub fn splat_rows(
             if !(dy * dy * k.inv_radius2 < 1.0) {
                 continue;
             }
-            let line = &mut rho[(j - row0) * nx..][..nx];
-            let mut i = i0;
-            while i <= i1 {
-                if i + <Wide as Lane>::WIDTH <= nx {
-                    splat_lanes::<Wide>(k, line, i, xp, dy);
-                    i += <Wide as Lane>::WIDTH;
-                } else {
-                    splat_lanes::<f32>(k, line, i, xp, dy);
-                    i += 1;
-                }
+            let at = (j - row0) * nx;
+            splat_line(k, &mut rho[at..][..nx], i0, i1, xp, dy);
+            if new {
+                splat_line(k, &mut rho_new[at..][..nx], i0, i1, xp, dy);
             }
+        }
+    }
+}
+
+/// One row of a particle's kernel, nodes `i0..=i1` of `line`, in lanes where they fit.
+#[inline(always)]
+fn splat_line(k: &DensityConsts<f32>, line: &mut [f32], i0: usize, i1: usize, xp: f32, dy: f32) {
+    let nx = line.len();
+    let mut i = i0;
+    while i <= i1 {
+        if i + <Wide as Lane>::WIDTH <= nx {
+            splat_lanes::<Wide>(k, line, i, xp, dy);
+            i += <Wide as Lane>::WIDTH;
+        } else {
+            splat_lanes::<f32>(k, line, i, xp, dy);
+            i += 1;
         }
     }
 }
@@ -821,12 +876,13 @@ pub fn keep_longest(
     marked
 }
 
-/// Phase 4 over a particle range: ρ_f, the `Random` removal decision, the spreading, hidden
-/// ageing and the fade of removed particles (`rho` is the whole grid, `cols` and `foam` the
-/// same particles). Counts `faded`, `spread`, `guarded` and `max_density`.
+/// Phase 4 over a particle range: ρ_f, the `Random` and `RandomNewFirst` removal decisions,
+/// the spreading, hidden ageing and the fade of removed particles (`rho` is the whole ρ and
+/// ρ_new grids, `cols` and `foam` the same particles). Counts `faded`, `unseen`, `spread`,
+/// `guarded` and `max_density`.
 pub fn adjust_range(
     k: &DensityConsts<f32>,
-    rho: &[f32],
+    rho: [&[f32]; 2],
     cols: &mut DensityColumnsMut,
     foam: &mut FoamColumns,
 ) -> DensityStats {
@@ -910,7 +966,7 @@ fn unproject_lanes<L: Lane>(k: &AdvectConsts<f32>, s: [L; 3]) -> [L; 3] {
 #[inline(always)]
 fn adjust_lanes<L: Lane>(
     k: &DensityConsts<f32>,
-    rho: &[f32],
+    [rho, rho_new]: [&[f32]; 2],
     cols: &mut DensityColumnsMut,
     foam: &mut FoamColumns,
     i: usize,
@@ -940,7 +996,15 @@ fn adjust_lanes<L: Lane>(
         let r = sampled[0][lane];
         cols.rho_f[j] = r;
         stats.max_density = stats.max_density.max(r);
-        if k.removal == DensityRemoval::Random && k.random_remove(foam.id[j], r) {
+        let remove = match k.removal {
+            DensityRemoval::Random => k.random_remove(foam.id[j], r),
+            DensityRemoval::RandomNewFirst => {
+                let r_new = k.bilinear(rho_new, cols.xp[j], cols.yp[j]);
+                k.new_first_remove(foam.id[j], r, r_new, cols.state[j] & STATE_NEW != 0)
+            }
+            _ => false,
+        };
+        if remove {
             cols.state[j] |= STATE_REMOVE;
         }
         counted[lane] = 1.0;

@@ -39,7 +39,7 @@
 //! let params = Params::for_radius(0.1);
 //! let layout = Layout::new(camera.grid(), Capacities { water: 2, triangles: 256, foam: 256 });
 //! // Any memory will do: a static, an engine arena, a GPU readback buffer.
-//! let mut block = [0u64; 40 * 1024];
+//! let mut block = [0u64; 48 * 1024];
 //! let mut ws = Workspace::from_pod(layout, &mut block[..layout.bytes().div_ceil(8)])?;
 //!
 //! let (x, y, z) = ([0.0f32, 0.1], [0.9f32, 0.9], [0.0f32, 0.0]);

@@ -25,6 +25,13 @@ pub enum DensityRemoval {
     /// stable id and the frame (default).
     #[default]
     Random,
+    /// [`DensityRemoval::Random`] with the foam no frame has shown yet (age 0) removed first:
+    /// with ρ_new the density of that foam and ρ_shown = ρ_f − ρ_new the rest's, foam already
+    /// shown is removed with probability 1 − ρ_max/ρ_shown (only where it alone exceeds
+    /// ρ_max) and new foam with 1 − max(ρ_max − ρ_shown, 0)/ρ_new, so the expected density
+    /// left is ρ_max, as with `Random`, but foam that has appeared stays and new foam fills
+    /// the gaps. Fewer shown particles fade out, so the pool holds less fading foam.
+    RandomNewFirst,
     /// Keep the `per_node` longest-lived visible particles nearest each grid node and remove the
     /// rest (deterministic without random numbers).
     KeepLongest {

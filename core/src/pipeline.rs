@@ -551,16 +551,18 @@ impl Pipeline {
             let bands = d::bin_bands(&k, &view, per, &mut band_start, bufs.order)?;
             let band_chunks = Chunks { per: per * nx, used: bands };
             let mut rho = band_chunks.split(&mut *bufs.rho).into_iter();
-            let mut jobs: [Job<(usize, &mut [f32]), ()>; MAX_CHUNKS] =
-                core::array::from_fn(|b| Job::new((b, take(&mut rho))));
+            let mut rho_new = band_chunks.split(&mut *bufs.rho_new).into_iter();
+            let mut jobs: [Job<BandRho, ()>; MAX_CHUNKS] =
+                core::array::from_fn(|b| Job::new((b, take(&mut rho), take(&mut rho_new))));
             let (k, order, band_start) = (&k, &*bufs.order, &band_start);
             let list = |b: usize| &order[band_start[b] as usize..band_start[b + 1] as usize];
             run_jobs(
                 runner,
                 &mut jobs[..bands],
-                |(b, band)| {
+                |(b, band, band_new)| {
                     let previous = if *b > 0 { list(*b - 1) } else { &[] };
-                    d::splat_rows(k, &view, *b * per, band, d::merged(previous, list(*b)));
+                    let particles = d::merged(previous, list(*b));
+                    d::splat_rows(k, &view, *b * per, band, band_new, particles);
                     Ok(())
                 },
                 |_, _| (),
@@ -571,7 +573,7 @@ impl Pipeline {
             d::keep_longest(per_node, v.life, v.id, cols.state, bufs.cell_start, bufs.order);
         }
         let adjusted = {
-            let rho = &*bufs.rho;
+            let rho = [&*bufs.rho, &*bufs.rho_new];
             let mut parts = split_density(cols.prefix(n), &chunks);
             let mut foam = split_foam(pool.live_mut(), &chunks);
             let mut jobs: [Job<(d::DensityColumnsMut, FoamColumns), DensityStats>; MAX_CHUNKS] =
@@ -1158,6 +1160,9 @@ impl Chunks {
         })
     }
 }
+
+/// A density band's index and its node rows of ρ and ρ_new.
+type BandRho<'a> = (usize, &'a mut [f32], &'a mut [f32]);
 
 /// The density scratch columns cut into `chunks`.
 fn split_density<'a>(

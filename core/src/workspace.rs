@@ -125,7 +125,7 @@ const REGIONS: [(&str, Count, usize, usize); 36] = [
     ("samples.count", Count::Foam, 1, 4),
     ("density.f32", Count::Foam, DENSITY_F32_COLUMNS, 4),
     ("density.u32", Count::Foam, DENSITY_U32_COLUMNS, 4),
-    ("density.rho", Count::FoamNodes, 1, 4),
+    ("density.rho", Count::FoamNodes, 2, 4),
     ("density.cell_start", Count::FoamNodes, 1, 4),
     ("end", Count::Header, 0, 1),
 ];

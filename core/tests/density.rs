@@ -8,7 +8,8 @@ mod common;
 use common::*;
 use froth_core::density::{
     DENSITY_F32_COLUMNS, DENSITY_U32_COLUMNS, DensityBuffers, DensityConsts, DensityStats,
-    STATE_HIDDEN, band_rows_min, bin_bands, density, is_counted, merged, project_range, splat_rows,
+    STATE_HIDDEN, STATE_NEW, band_rows_min, bin_bands, density, is_counted, merged, project_range,
+    splat_rows,
 };
 use froth_core::{
     Camera, DensityRemoval, Error, FoamColumns, FoamKind, FoamParticle, FoamPool, Maps, Params,
@@ -48,7 +49,7 @@ impl Frame {
             next_id: 0,
             f32s: vec![0.0; DENSITY_F32_COLUMNS * cap],
             u32s: vec![0; DENSITY_U32_COLUMNS * cap],
-            rho: vec![0.0; grid.nodes()],
+            rho: vec![0.0; 2 * grid.nodes()],
             cells: vec![0; grid.nodes()],
             depth: vec![f32::INFINITY; grid.nodes()],
         };
@@ -162,6 +163,7 @@ fn density_params() -> impl Strategy<Value = Params> {
     let removal = prop_oneof![
         1 => Just(DensityRemoval::Off),
         2 => Just(DensityRemoval::Random),
+        2 => Just(DensityRemoval::RandomNewFirst),
         1 => (1u32..5).prop_map(|per_node| DensityRemoval::KeepLongest { per_node }),
     ];
     (
@@ -270,6 +272,7 @@ proptest! {
         prop_assert_eq!(sa, sb);
         prop_assert_eq!(a.live_bits(), b.live_bits());
         prop_assert_eq!(a.state(), b.state());
+        // ρ and, under RandomNewFirst, ρ_new.
         prop_assert_eq!(bits(&a.rho), bits(&b.rho));
         prop_assert!(a.live().iter().all(|p| p.is_finite()));
         let n = parts.iter().filter(|p| p.is_finite()).count();
@@ -312,17 +315,22 @@ proptest! {
         let s1 = project_range(&k, &maps, &half(mid, f.len), &mut c1);
         prop_assert_eq!(s0.merge(s1).visible + s0.hidden + s1.hidden + s0.outside + s1.outside, f.len);
         let cols = bufs.cols.view();
-        let mut whole = vec![f32::NAN; g.nodes()];
-        splat_rows(&k, &cols, 0, &mut whole, 0..cols.state.len());
+        let mut whole = vec![f32::NAN; 2 * g.nodes()];
+        let (w_all, w_new) = whole.split_at_mut(g.nodes());
+        splat_rows(&k, &cols, 0, w_all, w_new, 0..cols.state.len());
         let mut rows: Vec<usize> = cuts.iter().map(|c| c % (g.ny + 1)).collect();
         rows.push(0);
         rows.push(g.ny);
         rows.sort_unstable();
-        let mut banded = vec![f32::NAN; g.nodes()];
+        let mut banded = vec![f32::NAN; 2 * g.nodes()];
+        let (b_all, b_new) = banded.split_at_mut(g.nodes());
         for w in rows.windows(2) {
-            splat_rows(&k, &cols, w[0], &mut banded[w[0] * g.nx..w[1] * g.nx], 0..cols.state.len());
+            let r = w[0] * g.nx..w[1] * g.nx;
+            splat_rows(&k, &cols, w[0], &mut b_all[r.clone()], &mut b_new[r], 0..cols.state.len());
         }
-        prop_assert_eq!(bits(&whole), bits(&banded));
+        let new_first = params.density_removal == DensityRemoval::RandomNewFirst;
+        let used = if new_first { 2 * g.nodes() } else { g.nodes() };
+        prop_assert_eq!(bits(&whole[..used]), bits(&banded[..used]));
         // Bands of at least band_rows_min rows fed their own and the previous band's bins.
         let per = band_rows_min(&k) + cuts.len() % 3;
         let (mut band_start, mut order) = (vec![0u32; g.ny + 1], vec![0u32; cols.state.len()]);
@@ -332,20 +340,26 @@ proptest! {
             let e = bin_bands(&k, &cols, thin, &mut band_start, &mut order);
             prop_assert!(matches!(e, Err(Error::InvalidParam { name: "band_rows", .. })), "{:?}", e);
         }
-        let mut binned = vec![f32::NAN; g.nodes()];
+        let mut binned = vec![f32::NAN; 2 * g.nodes()];
+        let (n_all, n_new) = binned.split_at_mut(g.nodes());
         for b in 0..bands {
             let list = |b: usize| &order[band_start[b] as usize..band_start[b + 1] as usize];
             let prev = if b > 0 { list(b - 1) } else { &[] };
-            let hi = ((b + 1) * per).min(g.ny);
-            splat_rows(&k, &cols, b * per, &mut binned[b * per * g.nx..hi * g.nx], merged(prev, list(b)));
+            let r = b * per * g.nx..((b + 1) * per).min(g.ny) * g.nx;
+            splat_rows(&k, &cols, b * per, &mut n_all[r.clone()], &mut n_new[r], merged(prev, list(b)));
         }
-        prop_assert_eq!(bits(&whole), bits(&binned));
+        prop_assert_eq!(bits(&whole[..used]), bits(&binned[..used]));
         // A counted particle well inside r_s of its nearest node puts density there.
         let r_s = params.density_radius as f64 * g.spacing as f64;
         for (f, &st) in cols.state.iter().enumerate().filter(|(_, s)| is_counted(**s)) {
-            let (x, y) = node_xy(&g, st as usize);
+            let node = (st & (STATE_NEW - 1)) as usize;
+            let (x, y) = node_xy(&g, node);
             let d = (x - cols.xp[f] as f64).hypot(y - cols.yp[f] as f64);
-            prop_assert!(d >= 0.9 * r_s || whole[st as usize] > 0.0, "particle {}", f);
+            prop_assert!(d >= 0.9 * r_s || whole[node] > 0.0, "particle {}", f);
+            // New foam puts density into ρ_new too, and only new foam does.
+            if st & STATE_NEW != 0 {
+                prop_assert!(d >= 0.9 * r_s || whole[g.nodes() + node] > 0.0, "particle {}", f);
+            }
         }
     }
 }
@@ -385,6 +399,52 @@ fn random_removal_leaves_about_rho_max_visible() {
     assert_eq!(f.len, 50 - s.removed);
     assert!(s.removed > 30 && s.faded == 0, "{s:?}");
     assert!(f.live().windows(2).all(|w| w[0].id < w[1].id));
+}
+
+#[test]
+fn random_new_first_keeps_shown_foam_and_fills_up_to_rho_max_with_new() {
+    // On one node: S shown particles (age 1) and N new ones (age 0). Below ρ_max the shown
+    // ones all stay and the new survive with probability (ρ_max − S)/N each; above it the new
+    // all go and the shown survive with probability ρ_max/S. Either way the mean survivors
+    // are ρ_max = 4, as with Random: over 100 seeds each count is binomial with variance
+    // below 4, so the mean's standard deviation is below 0.2 and |mean − 4| < 1 is 5σ.
+    let cam = pixel_camera(64, 64, 2.0);
+    for (shown, new) in [(2usize, 30usize), (0, 40), (8, 20), (4, 12)] {
+        let mut parts = spot(shown + new, [32.0, 32.0], |_| 3.0);
+        for p in &mut parts[..shown] {
+            p.age = 1.0;
+        }
+        for p in &mut parts[shown..] {
+            p.age = 0.0;
+        }
+        let (mut kept_shown, mut kept_new) = (0, 0);
+        for seed in 0..100u64 {
+            let params = Params {
+                seed,
+                density_removal: DensityRemoval::RandomNewFirst,
+                ..Params::for_radius(0.05)
+            };
+            let mut f = Frame::new(&cam, &parts);
+            let s = f.fast(&cam, &params, 5, 0.0);
+            assert_eq!(s.counted, shown + new);
+            let live = f.live();
+            let alive = |age: f32| live.iter().filter(|p| p.age == age && p.life == 3.0).count();
+            let (ks, kn) = (alive(1.0), alive(0.0));
+            // Removed new foam is deleted unseen, removed shown foam fades.
+            assert_eq!((s.unseen, s.faded), (new - kn, shown - ks), "{s:?}");
+            if shown <= 4 {
+                assert_eq!(ks, shown, "seed {seed}: shown foam below ρ_max stays");
+            } else {
+                assert_eq!(kn, 0, "seed {seed}: no room for new foam above ρ_max");
+            }
+            let mut g = Frame::new(&cam, &parts);
+            assert_eq!(g.reference::<f32>(&cam, &params, 5, 0.0), s);
+            assert_eq!(g.live_bits(), f.live_bits());
+            (kept_shown, kept_new) = (kept_shown + ks, kept_new + kn);
+        }
+        let mean = (kept_shown + kept_new) as f64 / 100.0;
+        assert!((mean - 4.0).abs() < 1.0, "{shown} shown + {new} new: mean survivors {mean}");
+    }
 }
 
 #[test]
@@ -673,7 +733,7 @@ fn short_buffers_and_bad_settings_are_typed_errors() {
     let cam = pixel_camera(16, 8, 2.0);
     let g = cam.grid();
     let (mut f, mut u, mut rho, mut cells) =
-        (vec![0.0; 4 * 3], vec![0; 2 * 3], vec![0.0; g.nodes()], vec![0; g.nodes()]);
+        (vec![0.0; 4 * 3], vec![0; 2 * 3], vec![0.0; 2 * g.nodes()], vec![0; g.nodes()]);
     let short = |r: Result<DensityBuffers, Error>, name: &str| {
         assert!(matches!(r, Err(Error::BufferTooSmall { buffer, .. }) if buffer == name), "{name}");
     };
@@ -700,7 +760,7 @@ fn short_buffers_and_bad_settings_are_typed_errors() {
     let mut fr = Frame::new(&cam, &spot(3, [4.0, 4.0], |_| 1.0));
     let other = pixel_camera(32, 8, 2.0);
     let (mut f2, mut u2) = (vec![0.0; 4 * 2], vec![0; 2 * 2]);
-    let (mut rho2, mut cells2) = (vec![0.0; g.nodes()], vec![0; g.nodes()]);
+    let (mut rho2, mut cells2) = (vec![0.0; 2 * g.nodes()], vec![0; g.nodes()]);
     fr.run(|m, b, pool| {
         let e = density(&other, &p, 0, 0.1, m, b, pool);
         assert!(matches!(e, Err(Error::WorkspaceMismatch { .. })), "{e:?}");

@@ -697,12 +697,14 @@ impl ToToml for WaterSampler {
     }
 }
 
-/// `density_removal` in a file: "off", "random" or `{ keep_longest = { per_node = N } }`.
+/// `density_removal` in a file: "off", "random", "random_new_first" or
+/// `{ keep_longest = { per_node = N } }`.
 #[derive(Clone, Copy, Deserialize)]
 #[serde(rename_all = "snake_case", deny_unknown_fields)]
 enum DensityRemovalFile {
     Off,
     Random,
+    RandomNewFirst,
     KeepLongest { per_node: u32 },
 }
 
@@ -711,6 +713,7 @@ impl From<DensityRemovalFile> for DensityRemoval {
         match d {
             DensityRemovalFile::Off => DensityRemoval::Off,
             DensityRemovalFile::Random => DensityRemoval::Random,
+            DensityRemovalFile::RandomNewFirst => DensityRemoval::RandomNewFirst,
             DensityRemovalFile::KeepLongest { per_node } => {
                 DensityRemoval::KeepLongest { per_node }
             }
@@ -723,6 +726,7 @@ impl ToToml for DensityRemoval {
         match self {
             DensityRemoval::Off => "\"off\"".to_string(),
             DensityRemoval::Random => "\"random\"".to_string(),
+            DensityRemoval::RandomNewFirst => "\"random_new_first\"".to_string(),
             DensityRemoval::KeepLongest { per_node } => {
                 format!("{{ keep_longest = {{ per_node = {per_node} }} }}")
             }
@@ -856,7 +860,7 @@ section! {
         gravity: [f32; 3], "§7, §8", "world length/s²", "Gravity for spray and buoyancy, [x, y, z].";
         density_radius: f32, "§10 step 2", "nodes", "r_s/h, the radius of the foam-density kernel.";
         density_max: f32, "§10 step 4", "particles per node", "ρ_max, the screen density above which visible foam is redundant.";
-        density_removal: DensityRemovalFile, "§10 step 4", "none", "How redundant foam is removed: \"off\", \"random\" or { keep_longest = { per_node = N } }.";
+        density_removal: DensityRemovalFile, "§10 step 4", "none", "How redundant foam is removed: \"off\", \"random\", \"random_new_first\" (foam not shown yet goes first) or { keep_longest = { per_node = N } }.";
         removal_fade: bool, "§11", "none", "Removed foam fades out over fade_out instead of vanishing (foam removed in the frame it was emitted, never shown, is deleted).";
         density_spread: f32, "§10 step 5", "nodes", "λ_ρ, the clump-spreading step along −∇ρ.";
         density_velocity: f32, "§10 step 5", "1", "k_v, the share of the spreading displacement added to the velocity.";

@@ -123,6 +123,10 @@ fn left_out_params_follow_the_file_radius() {
         parse("[params]\ndensity_removal = \"off\"\n").unwrap().params.density_removal,
         DensityRemoval::Off
     );
+    assert_eq!(
+        parse("[params]\ndensity_removal = \"random_new_first\"\n").unwrap().params.density_removal,
+        DensityRemoval::RandomNewFirst
+    );
     let c =
         parse("[capacities]\nfoam = 10\n[screen]\nwidth = 640\nheight = 360\n[run]\ndt = 0.02\n")
             .unwrap();

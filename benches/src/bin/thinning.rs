@@ -1,7 +1,8 @@
 //! The visual cost of the density removal (METHOD §10 steps 4–6, issue 5 "No visible loss")
-//! across its two knobs: the built-in scene with removal on and off, for each ρ_max
-//! (`density_max`), clump-spreading step λ_ρ (`density_spread`) and screen size asked for,
-//! everything else at its default. Per point: how many fewer foam particles are alive over the
+//! across its knobs: the built-in scene with removal on and off, for each removal rule
+//! (`density_removal`: `random`, the default, or `random_new_first`), ρ_max (`density_max`),
+//! clump-spreading step λ_ρ (`density_spread`) and screen size asked for, everything else at
+//! its default. Per point: how many fewer foam particles are alive over the
 //! second half of the run, and the PSNR of the foam-only pictures (on against off) every
 //! quarter of it. `std-adapter/tests/visual_loss.rs` is the default point of this sweep.
 //! Prints a Markdown table.
@@ -19,6 +20,9 @@ use froth_core::{Capacities, DensityRemoval, Params};
 
 #[derive(Parser)]
 struct Args {
+    /// Removal rules, comma-separated: `random` or `random_new_first`.
+    #[arg(long, value_delimiter = ',', default_value = "random", value_parser = removal)]
+    removal: Vec<DensityRemoval>,
     /// ρ_max values, comma-separated.
     #[arg(long, value_delimiter = ',', default_value = "4,16,64,128")]
     rho_max: Vec<f32>,
@@ -38,6 +42,15 @@ struct Args {
     /// (`WxH_rho<ρ_max>_spread<λ_ρ>_f<frame>_{on,off}.png`), to see where they differ.
     #[arg(long)]
     pictures: Option<std::path::PathBuf>,
+}
+
+/// A `--removal` value.
+fn removal(s: &str) -> Result<DensityRemoval, String> {
+    match s {
+        "random" => Ok(DensityRemoval::Random),
+        "random_new_first" => Ok(DensityRemoval::RandomNewFirst),
+        _ => Err(format!("`{s}` is not `random` or `random_new_first`")),
+    }
 }
 
 /// Mean live foam over the second half and the foam-only pictures of each quarter.
@@ -87,8 +100,10 @@ fn main() -> froth::Result<()> {
     let scene =
         Scene::try_new(SceneConfig { particles: args.particles, ..SceneConfig::default() })?;
     println!("build: {}", froth_benches::build_name());
-    println!("| screen | ρ_max | λ_ρ | fewer foam alive | PSNR per quarter (dB) | worst dB |");
-    println!("| --- | --- | --- | --- | --- | --- |");
+    println!(
+        "| screen | removal | ρ_max | λ_ρ | fewer foam alive | PSNR per quarter (dB) | worst dB |"
+    );
+    println!("| --- | --- | --- | --- | --- | --- | --- |");
     for screen in &args.screen {
         let (w, h) = screen
             .split_once('x')
@@ -100,41 +115,49 @@ fn main() -> froth::Result<()> {
         let camera = scene.default_camera(w, h, 2.0)?;
         for &spread in &args.spread {
             for &rho in &args.rho_max {
-                let params = Params {
+                let base = Params {
                     density_max: rho,
                     density_spread: spread,
                     ..Params::for_radius(scene.config().particle_radius())
                 };
-                let on = run(&scene, camera, params, args.frames)?;
-                let off_params = Params { density_removal: DensityRemoval::Off, ..params };
+                let off_params = Params { density_removal: DensityRemoval::Off, ..base };
                 let off = run(&scene, camera, off_params, args.frames)?;
-                let db: Vec<f64> = on
-                    .pictures
-                    .iter()
-                    .zip(&off.pictures)
-                    .map(|(a, b)| psnr(a, b).expect("one camera, one picture size"))
-                    .collect();
-                if let Some(dir) = &args.pictures {
-                    std::fs::create_dir_all(dir).map_err(|e| froth::Error::io(dir, e))?;
-                    let quarter = (args.frames / 4).max(1);
-                    for (q, (a, b)) in on.pictures.iter().zip(&off.pictures).enumerate() {
-                        let stem = format!(
-                            "{w}x{h}_rho{rho}_spread{spread}_f{}",
-                            quarter * (q as u32 + 1)
-                        );
-                        let path = dir.join(format!("{stem}_on.png"));
-                        a.write_png(&path).map_err(|e| froth::Error::io(&path, e))?;
-                        let path = dir.join(format!("{stem}_off.png"));
-                        b.write_png(&path).map_err(|e| froth::Error::io(&path, e))?;
+                for &density_removal in &args.removal {
+                    let params = Params { density_removal, ..base };
+                    let on = run(&scene, camera, params, args.frames)?;
+                    let rule = if density_removal == DensityRemoval::Random {
+                        "random"
+                    } else {
+                        "random_new_first"
+                    };
+                    let db: Vec<f64> = on
+                        .pictures
+                        .iter()
+                        .zip(&off.pictures)
+                        .map(|(a, b)| psnr(a, b).expect("one camera, one picture size"))
+                        .collect();
+                    if let Some(dir) = &args.pictures {
+                        std::fs::create_dir_all(dir).map_err(|e| froth::Error::io(dir, e))?;
+                        let quarter = (args.frames / 4).max(1);
+                        for (q, (a, b)) in on.pictures.iter().zip(&off.pictures).enumerate() {
+                            let stem = format!(
+                                "{w}x{h}_{rule}_rho{rho}_spread{spread}_f{}",
+                                quarter * (q as u32 + 1)
+                            );
+                            let path = dir.join(format!("{stem}_on.png"));
+                            a.write_png(&path).map_err(|e| froth::Error::io(&path, e))?;
+                            let path = dir.join(format!("{stem}_off.png"));
+                            b.write_png(&path).map_err(|e| froth::Error::io(&path, e))?;
+                        }
                     }
+                    let worst = db.iter().copied().fold(f64::INFINITY, f64::min);
+                    let quarters: Vec<String> = db.iter().map(|d| format!("{d:.1}")).collect();
+                    println!(
+                        "| {w}×{h} | {rule} | {rho} | {spread} | {:.1} % | {} | {worst:.1} |",
+                        100.0 * (1.0 - on.mean_alive / off.mean_alive),
+                        quarters.join(" / ")
+                    );
                 }
-                let worst = db.iter().copied().fold(f64::INFINITY, f64::min);
-                let quarters: Vec<String> = db.iter().map(|d| format!("{d:.1}")).collect();
-                println!(
-                    "| {w}×{h} | {rho} | {spread} | {:.1} % | {} | {worst:.1} |",
-                    100.0 * (1.0 - on.mean_alive / off.mean_alive),
-                    quarters.join(" / ")
-                );
             }
         }
     }

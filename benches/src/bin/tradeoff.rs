@@ -5,8 +5,8 @@
 //! Knobs, one at a time around the default (h = 2 px, the base screen, fast path, 1 sub-step,
 //! 2 threads): node spacing h; screen size; fast path vs `reference::<f32>` vs
 //! `reference::<f64>` (projection, splat and the source stages: the stages with a reference
-//! driver here); density removal (METHOD §10) off or ρ_max, and removed foam deleted at once
-//! instead of faded out over T_out (METHOD §11); advection sub-steps (the pipeline
+//! driver here); density removal (METHOD §10) off or ρ_max, removed foam deleted at once
+//! instead of faded out over T_out (METHOD §11), and the `RandomNewFirst` rule; advection sub-steps (the pipeline
 //! has none: a frame of k sub-steps calls `step` k times with Δt/k on the same water, the
 //! sources only in the first); threads. The build is the one this binary was compiled in
 //! (`build_name()`); CSVs of several builds concatenate (same header, a `build` column).
@@ -38,7 +38,8 @@ use froth_core::reference::RefTriangle;
 use froth_core::reference::{self, RefCurvatureMut, RefFoam, RefMaps, RefPool, RefProjected};
 use froth_core::source::SourceInput;
 use froth_core::{
-    Camera, Capacities, FoamKind, Maps, Params, Real, ScreenGrid, Stages, TILE, Timed, WaterSampler,
+    Camera, Capacities, DensityRemoval, FoamKind, Maps, Params, Real, ScreenGrid, Stages, TILE,
+    Timed, WaterSampler,
 };
 use std::collections::HashMap;
 use std::fmt::Write as _;
@@ -174,6 +175,8 @@ struct Setting {
     density: Option<f32>,
     /// Removed foam fades out over T_out (METHOD §11, the default) instead of being deleted.
     removal_fade: bool,
+    /// The removal rule with the density stage on.
+    removal: DensityRemoval,
     substeps: u32,
     threads: usize,
     sampler: WaterSampler,
@@ -192,10 +195,17 @@ impl Setting {
             Knob::Spacing => format!("h={}", self.spacing),
             Knob::Screen => format!("{}x{}", self.screen.0, self.screen.1),
             Knob::Path => format!("{} h={}", self.path.name(), self.spacing),
-            Knob::Density => match (self.density, self.removal_fade) {
-                (None, _) => "off".into(),
-                (Some(r), true) => format!("rho_max={r}"),
-                (Some(r), false) => format!("rho_max={r} delete"),
+            Knob::Density => match self.density {
+                None => "off".into(),
+                Some(r) => {
+                    let rule = match self.removal {
+                        _ if self.removal == Params::default().density_removal => "",
+                        DensityRemoval::RandomNewFirst => " new_first",
+                        _ => " random",
+                    };
+                    let delete = if self.removal_fade { "" } else { " delete" };
+                    format!("rho_max={r}{rule}{delete}")
+                }
             },
             Knob::SubSteps => format!("k={}", self.substeps),
             Knob::Threads => format!("{}t", self.threads),
@@ -391,6 +401,7 @@ fn run_fast(
         Some(rho) => {
             params.density_max = rho;
             params.removal_fade = s.removal_fade;
+            params.density_removal = s.removal;
             Stages::ALL
         }
         None => Stages::ALL.without(Stages::DENSITY),
@@ -615,6 +626,7 @@ fn settings(plan: &Plan, threads: usize) -> Vec<Setting> {
         path: Engine::Fast,
         density: Some(Params::default().density_max),
         removal_fade: Params::default().removal_fade,
+        removal: Params::default().density_removal,
         substeps: 1,
         threads,
         sampler: Params::default().water_sampler,
@@ -639,6 +651,11 @@ fn settings(plan: &Plan, threads: usize) -> Vec<Setting> {
         ..d
     }));
     v.push(Setting { knob: Knob::Density, removal_fade: !d.removal_fade, ..d });
+    let other = match d.removal {
+        DensityRemoval::RandomNewFirst => DensityRemoval::Random,
+        _ => DensityRemoval::RandomNewFirst,
+    };
+    v.push(Setting { knob: Knob::Density, removal: other, ..d });
     v.extend(plan.substeps.iter().filter(|&&k| k != 1).map(|&substeps| Setting {
         knob: Knob::SubSteps,
         substeps,
@@ -723,7 +740,7 @@ fn sweep(
     Ok(points)
 }
 
-const CSV_HEADER: &str = "build,input,knob,value,path,spacing,width,height,density_max,removal_fade,substeps,dt_step,threads,water,frames,timed,frame_ms_median,frame_ms_min,frame_ms_max";
+const CSV_HEADER: &str = "build,input,knob,value,path,spacing,width,height,density_max,density_removal,removal_fade,substeps,dt_step,threads,water,frames,timed,frame_ms_median,frame_ms_min,frame_ms_max";
 
 fn opt(v: Option<f64>) -> String {
     v.map_or(String::new(), |x| format!("{x:.6e}"))
@@ -740,7 +757,7 @@ fn csv(points: &[Point], dts: &HashMap<&str, f32>) -> String {
         let st = &p.setting;
         let _ = write!(
             s,
-            "{build},{},{},{},{},{},{},{},{},{},{},{:.6},{},{},{},{},{:.4},{:.4},{:.4}",
+            "{build},{},{},{},{},{},{},{},{},{:?},{},{},{:.6},{},{},{},{},{:.4},{:.4},{:.4}",
             p.input,
             st.knob.name(),
             st.value(),
@@ -749,6 +766,7 @@ fn csv(points: &[Point], dts: &HashMap<&str, f32>) -> String {
             st.screen.0,
             st.screen.1,
             st.density.map_or("off".into(), |r| r.to_string()),
+            st.removal,
             st.removal_fade,
             st.substeps,
             dts[p.input] / st.substeps as f32,

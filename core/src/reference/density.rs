@@ -4,8 +4,8 @@
 
 use crate::camera::Camera;
 use crate::density::{
-    DensityBuffers, DensityConsts, DensityStats, STATE_REMOVE, check, compact, count_state,
-    is_counted,
+    DensityBuffers, DensityConsts, DensityStats, STATE_NEW, STATE_REMOVE, check, compact,
+    count_state, is_counted,
 };
 use crate::error::Result;
 use crate::foam::FoamPool;
@@ -38,14 +38,20 @@ pub fn density<R: Real>(
         if let Some(s) = s {
             [c.xp[i], c.yp[i], c.zp[i]] = s.map(R::to_f32);
         }
-        c.state[i] = k.classify(maps, s.map(|s| s.map(|v| f(v.to_f32()))), f(v.life[i]));
+        let s = s.map(|s| s.map(|v| f(v.to_f32())));
+        c.state[i] = k.classify(maps, s, f(v.life[i]), f(v.age[i]));
         count_state(c.state[i], &mut stats);
     }
 
-    // Step 3: ρ_ij = Σ K(q) over the counted particles.
+    // Step 3: ρ_ij = Σ K(q) over the counted particles, and RandomNewFirst's ρ_new over the
+    // new ones.
     let (nx, ny) = k.geom.nodes;
     let h = k.span.spacing;
+    let new_first = k.removal == DensityRemoval::RandomNewFirst;
     bufs.rho.fill(0.0);
+    if new_first {
+        bufs.rho_new.fill(0.0);
+    }
     for i in (0..n).filter(|&i| is_counted(c.state[i])) {
         let (xp, yp) = (f(c.xp[i]), f(c.yp[i]));
         let (Some((i0, i1)), Some((j0, j1))) =
@@ -58,6 +64,10 @@ pub fn density<R: Real>(
                 let w = k.kernel(R::from_usize(col) * h - xp, R::from_usize(row) * h - yp);
                 let r = &mut bufs.rho[row * nx + col];
                 *r = (f(*r) + w).to_f32();
+                if new_first && c.state[i] & STATE_NEW != 0 {
+                    let r = &mut bufs.rho_new[row * nx + col];
+                    *r = (f(*r) + w).to_f32();
+                }
             }
         }
     }
@@ -97,7 +107,15 @@ pub fn density<R: Real>(
             let [r, gx, gy] = k.sample(bufs.rho, xp, yp);
             c.rho_f[i] = r.to_f32();
             stats.max_density = stats.max_density.max(r.to_f32());
-            if k.removal == DensityRemoval::Random && k.random_remove(foam.id[i], r) {
+            let remove = match k.removal {
+                DensityRemoval::Random => k.random_remove(foam.id[i], r),
+                DensityRemoval::RandomNewFirst => {
+                    let r_new = k.bilinear(bufs.rho_new, xp, yp);
+                    k.new_first_remove(foam.id[i], r, r_new, st & STATE_NEW != 0)
+                }
+                _ => false,
+            };
+            if remove {
                 c.state[i] = st | STATE_REMOVE;
             }
             // Δs = −λ_ρ·h·∇ρ/(ρ_f + 1); Δx = Q(s + Δs) − Q(s).
