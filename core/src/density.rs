@@ -258,8 +258,8 @@ pub struct DensityBuffers<'a> {
 impl<'a> DensityBuffers<'a> {
     /// Carves the buffers for `grid` and `foam_capacity` particles: `f32_block` holds
     /// [`DENSITY_F32_COLUMNS`]·capacity entries, `u32_block` [`DENSITY_U32_COLUMNS`]·capacity,
-    /// `rho` two entries per node (ρ and ρ_new), `cell_start` one. Longer slices are cut. Errors with
-    /// [`Error::BufferTooSmall`] naming the short buffer.
+    /// `rho` two entries per node (ρ and ρ_new), `cell_start` one. Longer slices are cut.
+    /// Errors with [`Error::BufferTooSmall`] naming the short buffer.
     pub fn carve(
         grid: &ScreenGrid,
         foam_capacity: usize,
@@ -651,9 +651,9 @@ pub(crate) fn count_state(st: u32, stats: &mut DensityStats) {
 /// from the counted particles of `cols` among `particles` (indices in increasing order; every
 /// counted particle whose kernel reaches these rows must be among them, e.g. `0..n`, or the
 /// lists of [`bin_bands`]), and under `RandomNewFirst` ρ_new over the same rows into
-/// `rho_new` from the particles with [`STATE_NEW`] (left alone otherwise). Per particle, the rows of its footprint that the kernel reaches,
-/// each in lanes of consecutive nodes (2.3× fewer instructions than a scalar loop over the
-/// footprint at r_s = 2h).
+/// `rho_new` from the particles with [`STATE_NEW`] (left alone otherwise). Per particle, the
+/// rows of its footprint that the kernel reaches, each in lanes of consecutive nodes (2.3×
+/// fewer instructions than a scalar loop over the footprint at r_s = 2h).
 pub fn splat_rows(
     k: &DensityConsts<f32>,
     cols: &DensityColumns,

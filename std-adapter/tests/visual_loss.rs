@@ -12,7 +12,10 @@
 //!   spreading, which moves the remaining foam by a ρ that removal changed;
 //! - at ρ_max = 128 without spreading (λ_ρ = 0) removal keeps 54.7 % fewer particles alive and
 //!   the pictures differ by 41.7 dB at worst (52.6, 64.7, 50.3, 41.7 dB): the issue's target
-//!   (≥ 40 % fewer at ≥ 35 dB) is met.
+//!   (≥ 40 % fewer at ≥ 35 dB) is met;
+//! - `RandomNewFirst` at the other defaults keeps 97.9 % fewer particles alive, and its
+//!   pictures are closer to the unthinned ones than `Random`'s at every quarter (21.4, 17.7,
+//!   14.7, 13.0 dB).
 //!
 //! The bounds asserted below are these measurements, so a change that makes the removal
 //! lossier fails. `benches/src/bin/thinning.rs` runs this comparison for other ρ_max,
@@ -26,7 +29,7 @@ use froth_core::{Capacities, DensityRemoval, Params};
 
 const FRAMES: u32 = 100;
 
-/// Removal on against off with `params` otherwise: the fraction of live foam it cuts over
+/// Removal by `params.density_removal` against off, with `params` otherwise: the fraction of live foam it cuts over
 /// frames 51–100, and the PSNR of the foam pictures at frames 25, 50, 75 and 100.
 fn removal_cost(scene: &Scene, params: Params) -> (f64, Vec<f64>) {
     let camera = scene.default_camera(320, 180, 2.0).unwrap();
@@ -55,14 +58,15 @@ fn removal_cost(scene: &Scene, params: Params) -> (f64, Vec<f64>) {
         assert_eq!(dropped, 0, "{removal:?}: the pool never fills");
         (alive_sum as f64 / f64::from(FRAMES / 2), pictures)
     };
-    let (with, with_pictures) = run(DensityRemoval::Random);
+    let (with, with_pictures) = run(params.density_removal);
     let (without, without_pictures) = run(DensityRemoval::Off);
     let db: Vec<f64> =
         with_pictures.iter().zip(&without_pictures).map(|(a, b)| psnr(a, b).unwrap()).collect();
     println!(
-        "ρ_max {}, λ_ρ {}: mean live foam over frames 51-100: {with:.0} with removal, \
+        "{:?}, ρ_max {}, λ_ρ {}: mean live foam over frames 51-100: {with:.0} with removal, \
          {without:.0} without ({:.1} % fewer); foam-picture PSNR at frames 25, 50, 75, 100: \
          {db:.1?} dB",
+        params.density_removal,
         params.density_max,
         params.density_spread,
         100.0 * (1.0 - with / without)
@@ -93,4 +97,16 @@ fn density_removal_without_visible_loss_at_rho_max_128_without_spreading() {
     assert!(cut >= 0.40, "removal cuts {:.1} % of the foam", 100.0 * cut);
     let worst = db.iter().copied().fold(f64::INFINITY, f64::min);
     assert!(worst >= 35.0, "foam pictures differ by {worst:.1} dB");
+}
+
+#[test]
+fn removing_new_foam_first_cuts_more_foam_and_stays_closer_to_the_unthinned_pictures() {
+    let scene = scene();
+    let base = Params::for_radius(scene.config().particle_radius());
+    let params = Params { density_removal: DensityRemoval::RandomNewFirst, ..base };
+    let (cut, db) = removal_cost(&scene, params);
+    assert!(cut >= 0.97, "removal cuts {:.1} % of the foam", 100.0 * cut);
+    // `Random` at the same settings: 20.3, 16.8, 14.3, 12.6 dB (the first test).
+    let random = [20.3, 16.8, 14.3, 12.6];
+    assert!(db.iter().zip(random).all(|(d, r)| *d >= r), "{db:.1?} dB against {random:?}");
 }
