@@ -6,9 +6,9 @@
 //! 2 threads): node spacing h; screen size; fast path vs `reference::<f32>` vs
 //! `reference::<f64>` (projection, splat and the source stages: the stages with a reference
 //! driver here); density removal (METHOD §10) off or ρ_max, removed foam deleted at once
-//! instead of faded out over T_out (METHOD §11), and the `RandomNewFirst` rule; advection sub-steps (the pipeline
-//! has none: a frame of k sub-steps calls `step` k times with Δt/k on the same water, the
-//! sources only in the first); threads. The build is the one this binary was compiled in
+//! instead of faded out over T_out (METHOD §11), and the other removal rule (`Random` or
+//! `RandomNewFirst`); advection sub-steps (the pipeline has none: a frame of k sub-steps calls
+//! `step` k times with Δt/k on the same water, the sources only in the first); threads. The build is the one this binary was compiled in
 //! (`build_name()`); CSVs of several builds concatenate (same header, a `build` column).
 //!
 //! Errors are against the most accurate setting, `reference::<f64>` at h = 1 on the same screen:
