@@ -448,35 +448,38 @@ impl<R: Real> DensityConsts<R> {
         [b(xp, yp), gx, gy]
     }
 
-    /// Step 4, `Random`: whether particle `id` of density `rho_f` is removed.
+    /// Step 4's random rules: whether the counted particle of state `st`, id `id` and density
+    /// `rho_f` is removed. `Random` removes it with probability 1 − ρ_max/ρ_f; `RandomNewFirst`
+    /// reads ρ_new (`rho_new`, only then) and removes new foam with probability
+    /// 1 − max(ρ_max − ρ_shown, 0)/ρ_new and shown foam with 1 − ρ_max/ρ_shown,
+    /// ρ_shown = ρ_f − ρ_new (see [`DensityRemoval::RandomNewFirst`]). The other rules remove
+    /// nothing here.
     #[inline]
-    pub fn random_remove(&self, id: u32, rho_f: R) -> bool {
-        if !(rho_f > self.max) {
-            return false;
+    pub fn random_remove(&self, st: u32, id: u32, rho_f: R, rho_new: impl FnOnce() -> R) -> bool {
+        match self.removal {
+            DensityRemoval::Random => self.thin(id, self.max, rho_f),
+            DensityRemoval::RandomNewFirst => {
+                let rho_new = rho_new();
+                let shown = rho_f - rho_new;
+                if st & STATE_NEW != 0 {
+                    let room = if self.max > shown { self.max - shown } else { R::ZERO };
+                    self.thin(id, room, rho_new)
+                } else {
+                    self.thin(id, self.max, shown)
+                }
+            }
+            _ => false,
         }
-        let p = R::ONE - self.max / rho_f;
-        let u = R::from_f32(rng::unit(rng::stream_key(self.frame_key, id as u64), 0));
-        u < p
     }
 
-    /// Step 4, `RandomNewFirst`: whether particle `id` is removed, at density `rho_f` of which
-    /// `rho_new` comes from new foam; `new` when the particle itself is new (see
-    /// [`DensityRemoval::RandomNewFirst`]).
+    /// Whether particle `id` goes when `keep` of a density `of` may stay: with probability
+    /// 1 − keep/of from the hash of (seed, frame, id), never when `of` ≤ `keep`.
     #[inline]
-    pub fn new_first_remove(&self, id: u32, rho_f: R, rho_new: R, new: bool) -> bool {
-        let shown = rho_f - rho_new;
-        let p = if new {
-            let room = if self.max > shown { self.max - shown } else { R::ZERO };
-            if !(rho_new > room) {
-                return false;
-            }
-            R::ONE - room / rho_new
-        } else {
-            if !(shown > self.max) {
-                return false;
-            }
-            R::ONE - self.max / shown
-        };
+    fn thin(&self, id: u32, keep: R, of: R) -> bool {
+        if !(of > keep) {
+            return false;
+        }
+        let p = R::ONE - keep / of;
         let u = R::from_f32(rng::unit(rng::stream_key(self.frame_key, id as u64), 0));
         u < p
     }
@@ -665,8 +668,7 @@ pub fn splat_rows(
     let nx = k.geom.nodes.0;
     let rows = rho.len() / nx;
     rho.fill(0.0);
-    let new_first = k.removal == DensityRemoval::RandomNewFirst;
-    if new_first {
+    if k.removal == DensityRemoval::RandomNewFirst {
         rho_new[..rho.len()].fill(0.0);
     }
     if rows == 0 {
@@ -682,7 +684,8 @@ pub fn splat_rows(
             continue;
         };
         let Some((i0, i1)) = k.span.node_span(xp, k.radius, 0, nx - 1) else { continue };
-        let new = new_first && cols.state[f] & STATE_NEW != 0;
+        // STATE_NEW is set under RandomNewFirst only, whose ρ_new was cleared above.
+        let new = cols.state[f] & STATE_NEW != 0;
         for j in j0..=j1 {
             let dy = j as f32 * h - yp;
             // Every q² of the row is at least fl(fl(dy²)·(1/r_s²)) (rounding is monotonic),
@@ -996,15 +999,8 @@ fn adjust_lanes<L: Lane>(
         let r = sampled[0][lane];
         cols.rho_f[j] = r;
         stats.max_density = stats.max_density.max(r);
-        let remove = match k.removal {
-            DensityRemoval::Random => k.random_remove(foam.id[j], r),
-            DensityRemoval::RandomNewFirst => {
-                let r_new = k.bilinear(rho_new, cols.xp[j], cols.yp[j]);
-                k.new_first_remove(foam.id[j], r, r_new, cols.state[j] & STATE_NEW != 0)
-            }
-            _ => false,
-        };
-        if remove {
+        let rho_new = || k.bilinear(rho_new, cols.xp[j], cols.yp[j]);
+        if k.random_remove(cols.state[j], foam.id[j], r, rho_new) {
             cols.state[j] |= STATE_REMOVE;
         }
         counted[lane] = 1.0;

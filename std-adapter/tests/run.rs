@@ -5,7 +5,7 @@
 use froth::Error;
 use froth::config::Config;
 use froth::io::{FoamFormat, FrameRange, ParticleFrame, read_frame};
-use froth::run::{RunOptions, run};
+use froth::run::{RunFrame, RunOptions, RunReport, run};
 use std::path::{Path, PathBuf};
 
 fn dambreak() -> Option<PathBuf> {
@@ -103,46 +103,52 @@ fn a_missing_frame_is_an_error_unless_skipped_and_oversized_frames_name_their_fi
     let _ = std::fs::remove_dir_all(&out);
 }
 
+/// Frames 14–18 of the dam break with `config`, writing no foam or pictures, and the text of
+/// its summary; `frame` sees each frame.
+fn summary_of(config: &Config, name: &str, frame: impl FnMut(&RunFrame)) -> (RunReport, String) {
+    let out = temp(name);
+    let input = format!("{}/ParticleData_Fluid_#.bgeo", dambreak().unwrap().display());
+    let opts = RunOptions { foam_every: 0, picture_every: 0, ..options(input, &out, 14, 18) };
+    let report = run(config, &opts, frame).unwrap();
+    let summary = std::fs::read_to_string(out.join("summary.txt")).unwrap();
+    std::fs::remove_dir_all(&out).unwrap();
+    (report, summary)
+}
+
 /// A pool too small for the splash drops emitted foam, and the summary says on how many
 /// frames and what would keep it.
 #[test]
 fn the_summary_names_the_frames_whose_pool_was_full() {
-    let Some(dir) = dambreak() else { return };
-    let out = temp("full");
-    let input = format!("{}/ParticleData_Fluid_#.bgeo", dir.display());
+    if dambreak().is_none() {
+        return;
+    }
     let mut small = config();
     small.capacities.foam = 500;
-    let opts = RunOptions { foam_every: 0, picture_every: 0, ..options(input, &out, 14, 18) };
     let mut dropping = 0;
-    let report = run(&small, &opts, |f| dropping += (f.stats.dropped() > 0) as u64).unwrap();
+    let (report, summary) =
+        summary_of(&small, "full", |f| dropping += (f.stats.dropped() > 0) as u64);
     assert!(dropping > 0, "500 slots cannot hold the splash's foam");
     assert_eq!(report.run.dropping_frames, dropping);
-    let summary = std::fs::read_to_string(out.join("summary.txt")).unwrap();
     let line = format!("(on {dropping} of 5 frames the pool was full: a larger foam capacity");
     assert!(summary.contains(&line), "{summary}");
-    std::fs::remove_dir_all(&out).unwrap();
 }
 
 /// Foam the density stage removes in the frame it was emitted is deleted by the lifetime
 /// stage, so the summary counts it among the dead and says how many of them it was.
 #[test]
 fn the_summary_counts_the_foam_thinned_before_any_frame_showed_it() {
-    let Some(dir) = dambreak() else { return };
-    let out = temp("unseen");
-    let input = format!("{}/ParticleData_Fluid_#.bgeo", dir.display());
-    let opts = RunOptions { foam_every: 0, picture_every: 0, ..options(input, &out, 14, 18) };
+    if dambreak().is_none() {
+        return;
+    }
     let (mut unseen, mut died) = (0, 0);
-    let report = run(&config(), &opts, |f| {
+    let (report, summary) = summary_of(&config(), "unseen", |f| {
         unseen += f.stats.density.map_or(0, |d| d.unseen) as u64;
         died += f.stats.died() as u64;
-    })
-    .unwrap();
+    });
     assert!(unseen > 0 && unseen <= died, "the splash emits into saturated foam: {unseen}");
     assert_eq!((report.run.unseen, report.run.died), (unseen, died));
-    let summary = std::fs::read_to_string(out.join("summary.txt")).unwrap();
     let line = format!("foam died         {died} ({unseen} of them thinned in the frame");
     assert!(summary.contains(&line), "{summary}");
-    std::fs::remove_dir_all(&out).unwrap();
 }
 
 /// A file the writer thread cannot write ends the run with an error naming it: the files

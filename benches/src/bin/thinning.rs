@@ -44,13 +44,14 @@ struct Args {
     pictures: Option<std::path::PathBuf>,
 }
 
+/// The removal rules `--removal` takes, by their config names.
+const RULES: [(&str, DensityRemoval); 2] =
+    [("random", DensityRemoval::Random), ("random_new_first", DensityRemoval::RandomNewFirst)];
+
 /// A `--removal` value.
 fn removal(s: &str) -> Result<DensityRemoval, String> {
-    match s {
-        "random" => Ok(DensityRemoval::Random),
-        "random_new_first" => Ok(DensityRemoval::RandomNewFirst),
-        _ => Err(format!("`{s}` is not `random` or `random_new_first`")),
-    }
+    let rule = RULES.iter().find(|(name, _)| *name == s);
+    rule.map(|&(_, r)| r).ok_or_else(|| format!("`{s}` is not `random` or `random_new_first`"))
 }
 
 /// Mean live foam over the second half and the foam-only pictures of each quarter.
@@ -125,11 +126,7 @@ fn main() -> froth::Result<()> {
                 for &density_removal in &args.removal {
                     let params = Params { density_removal, ..base };
                     let on = run(&scene, camera, params, args.frames)?;
-                    let rule = if density_removal == DensityRemoval::Random {
-                        "random"
-                    } else {
-                        "random_new_first"
-                    };
+                    let rule = RULES.iter().find(|(_, r)| *r == density_removal).expect("parsed").0;
                     let db: Vec<f64> = on
                         .pictures
                         .iter()

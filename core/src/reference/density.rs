@@ -47,9 +47,8 @@ pub fn density<R: Real>(
     // new ones.
     let (nx, ny) = k.geom.nodes;
     let h = k.span.spacing;
-    let new_first = k.removal == DensityRemoval::RandomNewFirst;
     bufs.rho.fill(0.0);
-    if new_first {
+    if k.removal == DensityRemoval::RandomNewFirst {
         bufs.rho_new.fill(0.0);
     }
     for i in (0..n).filter(|&i| is_counted(c.state[i])) {
@@ -59,12 +58,14 @@ pub fn density<R: Real>(
         else {
             continue;
         };
+        // STATE_NEW is set under RandomNewFirst only.
+        let new = c.state[i] & STATE_NEW != 0;
         for row in j0..=j1 {
             for col in i0..=i1 {
                 let w = k.kernel(R::from_usize(col) * h - xp, R::from_usize(row) * h - yp);
                 let r = &mut bufs.rho[row * nx + col];
                 *r = (f(*r) + w).to_f32();
-                if new_first && c.state[i] & STATE_NEW != 0 {
+                if new {
                     let r = &mut bufs.rho_new[row * nx + col];
                     *r = (f(*r) + w).to_f32();
                 }
@@ -107,15 +108,7 @@ pub fn density<R: Real>(
             let [r, gx, gy] = k.sample(bufs.rho, xp, yp);
             c.rho_f[i] = r.to_f32();
             stats.max_density = stats.max_density.max(r.to_f32());
-            let remove = match k.removal {
-                DensityRemoval::Random => k.random_remove(foam.id[i], r),
-                DensityRemoval::RandomNewFirst => {
-                    let r_new = k.bilinear(bufs.rho_new, xp, yp);
-                    k.new_first_remove(foam.id[i], r, r_new, st & STATE_NEW != 0)
-                }
-                _ => false,
-            };
-            if remove {
+            if k.random_remove(st, foam.id[i], r, || k.bilinear(bufs.rho_new, xp, yp)) {
                 c.state[i] = st | STATE_REMOVE;
             }
             // Δs = −λ_ρ·h·∇ρ/(ρ_f + 1); Δx = Q(s + Δs) − Q(s).
