@@ -40,6 +40,19 @@ pub enum DensityRemoval {
     },
 }
 
+impl DensityRemoval {
+    /// The rule's name in a config file (`density_removal`): "off", "random",
+    /// "random_new_first" or "keep_longest".
+    pub fn name(&self) -> &'static str {
+        match self {
+            DensityRemoval::Off => "off",
+            DensityRemoval::Random => "random",
+            DensityRemoval::RandomNewFirst => "random_new_first",
+            DensityRemoval::KeepLongest { .. } => "keep_longest",
+        }
+    }
+}
+
 /// How the water is sampled at the foam (METHOD §8 velocity, §7 neighbour count, §9a ω and η).
 /// The workspace is carved for one of them ([`crate::Layout::for_sampler`]).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]

@@ -724,12 +724,10 @@ impl From<DensityRemovalFile> for DensityRemoval {
 impl ToToml for DensityRemoval {
     fn to_toml(&self) -> String {
         match self {
-            DensityRemoval::Off => "\"off\"".to_string(),
-            DensityRemoval::Random => "\"random\"".to_string(),
-            DensityRemoval::RandomNewFirst => "\"random_new_first\"".to_string(),
             DensityRemoval::KeepLongest { per_node } => {
                 format!("{{ keep_longest = {{ per_node = {per_node} }} }}")
             }
+            rule => format!("\"{}\"", rule.name()),
         }
     }
 }

@@ -10,7 +10,7 @@
 use clap::Parser;
 use froth::scene::{Scene, SceneConfig};
 use froth::{FoamSim, WaterFrame};
-use froth_core::{Capacities, Params, Stages, Timed, WaterSampler};
+use froth_core::{Capacities, DensityRemoval, Params, Stages, Timed, WaterSampler};
 
 #[derive(Parser)]
 struct Args {
@@ -41,6 +41,10 @@ struct Args {
     /// particle).
     #[arg(long, default_value = "grid", value_parser = ["grid", "particles"])]
     sampler: String,
+    /// The density removal rule (`density_removal`): `random` or `random_new_first`; the
+    /// default of `Params` when not given.
+    #[arg(long, value_parser = froth_benches::removal_rule)]
+    removal: Option<DensityRemoval>,
 }
 
 /// Peak resident set of this process in MiB (Linux; 0 elsewhere).
@@ -73,7 +77,13 @@ fn main() -> froth::Result<()> {
         "particles" => WaterSampler::Particles,
         _ => WaterSampler::Grid,
     };
-    println!("build: {}; water sampler: {}", froth_benches::build_name(), args.sampler);
+    let removal = args.removal.unwrap_or(Params::default().density_removal);
+    println!(
+        "build: {}; water sampler: {}; density removal: {}",
+        froth_benches::build_name(),
+        args.sampler,
+        removal.name()
+    );
     if !args.without.is_empty() {
         println!("without: {}", args.without.join(", "));
     }
@@ -88,6 +98,7 @@ fn main() -> froth::Result<()> {
         let camera = scene.default_camera(args.width, args.height, 2.0)?;
         let params = Params {
             water_sampler: sampler,
+            density_removal: removal,
             ..Params::for_radius(scene.config().particle_radius())
         };
         let total = args.warm_up + args.frames;

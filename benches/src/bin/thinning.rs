@@ -21,7 +21,12 @@ use froth_core::{Capacities, DensityRemoval, Params};
 #[derive(Parser)]
 struct Args {
     /// Removal rules, comma-separated: `random` or `random_new_first`.
-    #[arg(long, value_delimiter = ',', default_value = "random", value_parser = removal)]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "random",
+        value_parser = froth_benches::removal_rule
+    )]
     removal: Vec<DensityRemoval>,
     /// ρ_max values, comma-separated.
     #[arg(long, value_delimiter = ',', default_value = "4,16,64,128")]
@@ -42,16 +47,6 @@ struct Args {
     /// (`WxH_rho<ρ_max>_spread<λ_ρ>_f<frame>_{on,off}.png`), to see where they differ.
     #[arg(long)]
     pictures: Option<std::path::PathBuf>,
-}
-
-/// The removal rules `--removal` takes, by their config names.
-const RULES: [(&str, DensityRemoval); 2] =
-    [("random", DensityRemoval::Random), ("random_new_first", DensityRemoval::RandomNewFirst)];
-
-/// A `--removal` value.
-fn removal(s: &str) -> Result<DensityRemoval, String> {
-    let rule = RULES.iter().find(|(name, _)| *name == s);
-    rule.map(|&(_, r)| r).ok_or_else(|| format!("`{s}` is not `random` or `random_new_first`"))
 }
 
 /// Mean live foam over the second half and the foam-only pictures of each quarter.
@@ -126,7 +121,7 @@ fn main() -> froth::Result<()> {
                 for &density_removal in &args.removal {
                     let params = Params { density_removal, ..base };
                     let on = run(&scene, camera, params, args.frames)?;
-                    let rule = RULES.iter().find(|(_, r)| *r == density_removal).expect("parsed").0;
+                    let rule = density_removal.name();
                     let db: Vec<f64> = on
                         .pictures
                         .iter()

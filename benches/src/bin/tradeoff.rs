@@ -757,7 +757,7 @@ fn csv(points: &[Point], dts: &HashMap<&str, f32>) -> String {
         let st = &p.setting;
         let _ = write!(
             s,
-            "{build},{},{},{},{},{},{},{},{},{:?},{},{},{:.6},{},{},{},{},{:.4},{:.4},{:.4}",
+            "{build},{},{},{},{},{},{},{},{},{},{},{},{:.6},{},{},{},{},{:.4},{:.4},{:.4}",
             p.input,
             st.knob.name(),
             st.value(),
@@ -766,7 +766,7 @@ fn csv(points: &[Point], dts: &HashMap<&str, f32>) -> String {
             st.screen.0,
             st.screen.1,
             st.density.map_or("off".into(), |r| r.to_string()),
-            st.removal,
+            st.removal.name(),
             st.removal_fade,
             st.substeps,
             dts[p.input] / st.substeps as f32,
