@@ -22,8 +22,7 @@ pub enum DensityRemoval {
     /// No removal; the density stage only spreads clumps and ages hidden foam.
     Off,
     /// Remove a visible particle with probability 1 − ρ_max/ρ_f, drawn from the hash of its
-    /// stable id and the frame (default).
-    #[default]
+    /// stable id and the frame (METHOD §10 step 4 as written).
     Random,
     /// [`DensityRemoval::Random`] with the foam no frame has shown yet (age 0) removed first:
     /// with ρ_new the density of that foam and ρ_shown = ρ_f − ρ_new the rest's, foam already
@@ -31,6 +30,15 @@ pub enum DensityRemoval {
     /// ρ_max) and new foam with 1 − max(ρ_max − ρ_shown, 0)/ρ_new, so the expected density
     /// left is ρ_max, as with `Random`, but foam that has appeared stays and new foam fills
     /// the gaps. Fewer shown particles fade out, so the pool holds less fading foam.
+    ///
+    /// *Decision* (default): METHOD §10 leaves the rule open beyond its intent, "without
+    /// visible loss", and §11 asks for little popping. Against the unthinned pictures (§10
+    /// step 6, `std-adapter/tests/visual_loss.rs`) this rule is closer than `Random` at every
+    /// quarter of the run while keeping 3.6× less foam alive, and the foam it removes is
+    /// mostly foam no frame has shown, so less of what is on screen pops. On the dam break
+    /// it keeps half the foam alive and the frame is faster; on the built-in scene more of
+    /// its foam is visible, so the density stage costs more (benches/RESULTS.md).
+    #[default]
     RandomNewFirst,
     /// Keep the `per_node` longest-lived visible particles nearest each grid node and remove the
     /// rest (deterministic without random numbers).
@@ -177,7 +185,8 @@ pub struct Params {
     /// ρ_max, the screen density above which visible foam is redundant (METHOD §10 step 4).
     /// Default 4.
     pub density_max: f32,
-    /// How redundant foam is removed (METHOD §10 step 4). Default [`DensityRemoval::Random`].
+    /// How redundant foam is removed (METHOD §10 step 4). Default
+    /// [`DensityRemoval::RandomNewFirst`].
     pub density_removal: DensityRemoval,
     /// Removed foam fades out over T_out instead of vanishing (METHOD §11 anti-popping),
     /// except foam removed in the frame it was emitted, which no frame has shown: that is
@@ -248,7 +257,7 @@ impl Params {
             gravity: [0.0, -9.81, 0.0],
             density_radius: 2.0,
             density_max: 4.0,
-            density_removal: DensityRemoval::Random,
+            density_removal: DensityRemoval::RandomNewFirst,
             removal_fade: true,
             density_spread: 0.1,
             density_velocity: 0.0,

@@ -789,7 +789,12 @@ fn reference_f64_agrees_on_a_well_conditioned_scene() {
             ));
         }
     }
-    for removal in [DensityRemoval::Random, DensityRemoval::KeepLongest { per_node: 2 }] {
+    let rules = [
+        DensityRemoval::RandomNewFirst,
+        DensityRemoval::Random,
+        DensityRemoval::KeepLongest { per_node: 2 },
+    ];
+    for removal in rules {
         let params = Params {
             density_removal: removal,
             density_spread: 1.0,

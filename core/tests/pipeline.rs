@@ -139,8 +139,14 @@ fn any_chunking_and_order_give_bit_identical_foam() {
     assert!(faded > 0, "the density stage thins the foam");
     // Foam dies, so the lifetime stage's per-chunk compactions and their join are exercised.
     assert!(s_stats.iter().map(|s| s.died()).sum::<usize>() > 1000, "foam dies");
-    // Deleting at once (compaction) and keeping the longest-lived per node: the same.
-    for removal in [DensityRemoval::Random, DensityRemoval::KeepLongest { per_node: 2 }] {
+    // Deleting at once (compaction), the other random rule and keeping the longest-lived per
+    // node: the same.
+    let rules = [
+        DensityRemoval::RandomNewFirst,
+        DensityRemoval::Random,
+        DensityRemoval::KeepLongest { per_node: 2 },
+    ];
+    for removal in rules {
         let p = Params { removal_fade: false, density_removal: removal, ..params() };
         let (serial, s_stats) = run_with(&mut Serial, 25, p);
         assert_eq!(run_with(&mut Reversed(7), 25, p), (serial, s_stats.clone()), "{removal:?}");
@@ -329,10 +335,10 @@ fn a_workspace_for_another_sampler_is_refused() {
 /// recorded on x86-64; other targets run the test only when asked (`--ignored`), since their
 /// SIMD backends need not sum in the same order.
 const FOAM_AFTER_40_FRAMES: [(WaterSampler, u64); 2] = [
-    (WaterSampler::Grid, 0x8154_f1cc_eb8d_c5cd),
+    (WaterSampler::Grid, 0x313e_730c_a71e_f546),
     (
         WaterSampler::Particles,
-        if cfg!(feature = "force-scalar") { 0xbb4e_98ad_aadf_581e } else { 0x0b98_aed2_4371_bf3c },
+        if cfg!(feature = "force-scalar") { 0xf279_dabc_05e1_3717 } else { 0x3095_f64d_66f8_be9b },
     ),
 ];
 

@@ -3,19 +3,19 @@
 //!
 //! Measured (10,000 water particles, 320×180, h = 2, the grid sampler of the water):
 //!
-//! - at METHOD's ρ_max = 4 and λ_ρ = 0.1 (the defaults) removal keeps 92.5 % fewer particles
-//!   alive over frames 51–100 (82.4 % while foam removed in the frame it was emitted still
-//!   faded out), and the pictures differ by 20.3 dB at frame 25 falling to
-//!   12.6 dB at frame 100: the 35 dB is not met there. Inside the saturated foam the
-//!   pictures agree; the difference is at the edges of the foam (fewer overlapping splats), in
-//!   sparse foam that later drifts away from the dense regions removal thinned, and in the
-//!   spreading, which moves the remaining foam by a ρ that removal changed;
-//! - at ρ_max = 128 without spreading (λ_ρ = 0) removal keeps 54.7 % fewer particles alive and
-//!   the pictures differ by 41.7 dB at worst (52.6, 64.7, 50.3, 41.7 dB): the target
+//! - at the defaults (`RandomNewFirst`, METHOD's ρ_max = 4 and λ_ρ = 0.1) removal keeps
+//!   97.9 % fewer particles alive over frames 51–100, and the pictures differ by 21.4 dB at
+//!   frame 25 falling to 13.0 dB at frame 100 (21.4, 17.7, 14.7, 13.0 dB): the 35 dB
+//!   is not met there. Inside the saturated foam the pictures agree; the difference is at the
+//!   edges of the foam (fewer overlapping splats), in sparse foam that later drifts away from
+//!   the dense regions removal thinned, and in the spreading, which moves the remaining foam
+//!   by a ρ that removal changed;
+//! - at ρ_max = 128 without spreading (λ_ρ = 0) removal keeps 62.3 % fewer particles alive and
+//!   the pictures differ by 39.2 dB at worst (82.5, 49.0, 45.6, 39.2 dB): the target
 //!   (≥ 40 % fewer at ≥ 35 dB) is met;
-//! - `RandomNewFirst` at the other defaults keeps 97.9 % fewer particles alive, and its
-//!   pictures are closer to the unthinned ones than `Random`'s at every quarter (21.4, 17.7,
-//!   14.7, 13.0 dB).
+//! - `Random` (METHOD §10 step 4 as written) at the other defaults keeps 92.5 % fewer
+//!   particles alive, and its pictures are further from the unthinned ones at every quarter
+//!   (20.3, 16.8, 14.3, 12.6 dB).
 //!
 //! The bounds asserted below are these measurements, so a change that makes the removal
 //! lossier fails. `benches/src/bin/thinning.rs` runs this comparison for other ρ_max,
@@ -29,8 +29,8 @@ use froth_core::{Capacities, DensityRemoval, Params};
 
 const FRAMES: u32 = 100;
 
-/// Removal by `params.density_removal` against off, with `params` otherwise: the fraction of live foam it cuts over
-/// frames 51–100, and the PSNR of the foam pictures at frames 25, 50, 75 and 100.
+/// Removal by `params.density_removal` against off, with `params` otherwise: the fraction of
+/// live foam it cuts over frames 51–100, and the PSNR of the foam pictures at frames 25, 50, 75 and 100.
 fn removal_cost(scene: &Scene, params: Params) -> (f64, Vec<f64>) {
     let camera = scene.default_camera(320, 180, 2.0).unwrap();
     // Room for all foam without removal, so "off" is never thinned by a full pool.
@@ -78,14 +78,18 @@ fn scene() -> Scene {
     Scene::try_new(SceneConfig { particles: 10_000, ..SceneConfig::default() }).unwrap()
 }
 
+/// `Random`'s PSNR per quarter at the defaults otherwise (the last test): the default rule
+/// must stay at least this close to the unthinned pictures.
+const RANDOM_DB: [f64; 4] = [20.3, 16.8, 14.3, 12.6];
+
 #[test]
 fn density_removal_at_the_defaults_cuts_foam_at_a_stated_visual_cost() {
     let scene = scene();
-    let (cut, db) = removal_cost(&scene, Params::for_radius(scene.config().particle_radius()));
-    assert!(cut >= 0.90, "removal cuts {:.1} % of the foam", 100.0 * cut);
-    assert!(db[0] >= 20.0, "frame 25: {:.1} dB", db[0]);
-    let worst = db.iter().copied().fold(f64::INFINITY, f64::min);
-    assert!(worst >= 11.0, "foam pictures differ by {worst:.1} dB");
+    let params = Params::for_radius(scene.config().particle_radius());
+    assert_eq!(params.density_removal, DensityRemoval::RandomNewFirst);
+    let (cut, db) = removal_cost(&scene, params);
+    assert!(cut >= 0.97, "removal cuts {:.1} % of the foam", 100.0 * cut);
+    assert!(db.iter().zip(RANDOM_DB).all(|(d, r)| *d >= r), "{db:.1?} dB against {RANDOM_DB:?}");
 }
 
 #[test]
@@ -100,13 +104,13 @@ fn density_removal_without_visible_loss_at_rho_max_128_without_spreading() {
 }
 
 #[test]
-fn removing_new_foam_first_cuts_more_foam_and_stays_closer_to_the_unthinned_pictures() {
+fn random_removal_as_method_writes_it_cuts_less_foam_at_a_stated_visual_cost() {
     let scene = scene();
     let base = Params::for_radius(scene.config().particle_radius());
-    let params = Params { density_removal: DensityRemoval::RandomNewFirst, ..base };
+    let params = Params { density_removal: DensityRemoval::Random, ..base };
     let (cut, db) = removal_cost(&scene, params);
-    assert!(cut >= 0.97, "removal cuts {:.1} % of the foam", 100.0 * cut);
-    // `Random` at the same settings: 20.3, 16.8, 14.3, 12.6 dB (the first test).
-    let random = [20.3, 16.8, 14.3, 12.6];
-    assert!(db.iter().zip(random).all(|(d, r)| *d >= r), "{db:.1?} dB against {random:?}");
+    assert!(cut >= 0.90, "removal cuts {:.1} % of the foam", 100.0 * cut);
+    assert!(db[0] >= 20.0, "frame 25: {:.1} dB", db[0]);
+    let worst = db.iter().copied().fold(f64::INFINITY, f64::min);
+    assert!(worst >= 11.0, "foam pictures differ by {worst:.1} dB");
 }

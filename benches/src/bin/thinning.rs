@@ -1,6 +1,6 @@
 //! The visual cost of the density removal (METHOD §10 steps 4–6, issue 5 "No visible loss")
 //! across its knobs: the built-in scene with removal on and off, for each removal rule
-//! (`density_removal`: `random`, the default, or `random_new_first`), ρ_max (`density_max`),
+//! (`density_removal`: `random_new_first`, the default, or `random`), ρ_max (`density_max`),
 //! clump-spreading step λ_ρ (`density_spread`) and screen size asked for, everything else at
 //! its default. Per point: how many fewer foam particles are alive over the
 //! second half of the run, and the PSNR of the foam-only pictures (on against off) every
@@ -20,11 +20,11 @@ use froth_core::{Capacities, DensityRemoval, Params};
 
 #[derive(Parser)]
 struct Args {
-    /// Removal rules, comma-separated: `random` or `random_new_first`.
+    /// Removal rules, comma-separated: `random_new_first` or `random`.
     #[arg(
         long,
         value_delimiter = ',',
-        default_value = "random",
+        default_value = "random_new_first",
         value_parser = froth_benches::removal_rule
     )]
     removal: Vec<DensityRemoval>,
