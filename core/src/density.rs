@@ -694,25 +694,35 @@ pub fn splat_rows(
                 continue;
             }
             let at = (j - row0) * nx;
-            splat_line(k, &mut rho[at..][..nx], i0, i1, xp, dy);
             if new {
-                splat_line(k, &mut rho_new[at..][..nx], i0, i1, xp, dy);
+                let lines = [&mut rho[at..][..nx], &mut rho_new[at..][..nx]];
+                splat_line(k, lines, i0, i1, xp, dy);
+            } else {
+                splat_line(k, [&mut rho[at..][..nx]], i0, i1, xp, dy);
             }
         }
     }
 }
 
-/// One row of a particle's kernel, nodes `i0..=i1` of `line`, in lanes where they fit.
+/// One row of a particle's kernel, nodes `i0..=i1`, added to each of `lines` (ρ, and ρ_new
+/// for new foam, which takes the same weights), in lanes where they fit.
 #[inline(always)]
-fn splat_line(k: &DensityConsts<f32>, line: &mut [f32], i0: usize, i1: usize, xp: f32, dy: f32) {
-    let nx = line.len();
+fn splat_line<const N: usize>(
+    k: &DensityConsts<f32>,
+    mut lines: [&mut [f32]; N],
+    i0: usize,
+    i1: usize,
+    xp: f32,
+    dy: f32,
+) {
+    let nx = lines[0].len();
     let mut i = i0;
     while i <= i1 {
         if i + <Wide as Lane>::WIDTH <= nx {
-            splat_lanes::<Wide>(k, line, i, xp, dy);
+            splat_lanes::<Wide, N>(k, &mut lines, i, xp, dy);
             i += <Wide as Lane>::WIDTH;
         } else {
-            splat_lanes::<f32>(k, line, i, xp, dy);
+            splat_lanes::<f32, N>(k, &mut lines, i, xp, dy);
             i += 1;
         }
     }
@@ -811,18 +821,26 @@ pub fn merged<'a>(a: &'a [u32], b: &'a [u32]) -> impl Iterator<Item = usize> + '
     })
 }
 
-/// Adds K of the nodes `i .. i + WIDTH` of one row to `line`: [`DensityConsts::kernel`] in
-/// lanes. Nodes past the footprint's span get K = 0 (they are farther than r_s), and
-/// r + 0 = r, so covering them changes nothing.
+/// Adds K of the nodes `i .. i + WIDTH` of one row to each of `lines`:
+/// [`DensityConsts::kernel`] in lanes. Nodes past the footprint's span get K = 0 (they are
+/// farther than r_s), and r + 0 = r, so covering them changes nothing.
 #[inline(always)]
-fn splat_lanes<L: Lane>(k: &DensityConsts<f32>, line: &mut [f32], i: usize, xp: f32, dy: f32) {
+fn splat_lanes<L: Lane, const N: usize>(
+    k: &DensityConsts<f32>,
+    lines: &mut [&mut [f32]; N],
+    i: usize,
+    xp: f32,
+    dy: f32,
+) {
     let s = L::splat;
     let dx = L::ramp(i as f32) * s(k.span.spacing) - s(xp);
     let dy = s(dy);
     let q2 = (dx * dx + dy * dy) * s(k.inv_radius2);
     let t = s(1.0) - q2;
     let w = L::select(q2.lt(s(1.0)), t * t * t, s(0.0));
-    (L::load(&line[i..]) + w).store(&mut line[i..]);
+    for line in lines.iter_mut() {
+        (L::load(&line[i..]) + w).store(&mut line[i..]);
+    }
 }
 
 /// Phase 3, `KeepLongest { per_node }`: among the counted particles with the same nearest
