@@ -479,6 +479,11 @@ impl<R: Real> DensityConsts<R> {
         if !(of > keep) {
             return false;
         }
+        if keep == R::ZERO {
+            // p = 1 − 0/of = 1 exceeds every u in [0, 1): no draw needed. This is new foam
+            // where the shown foam alone reaches ρ_max, most of what RandomNewFirst removes.
+            return true;
+        }
         let p = R::ONE - keep / of;
         let u = R::from_f32(rng::unit(rng::stream_key(self.frame_key, id as u64), 0));
         u < p
