@@ -72,7 +72,9 @@ impl Runner for RayonRunner {
 
     fn for_each<T: Send, F: Fn(&mut T) + Sync>(&mut self, items: &mut [T], task: F) {
         let task = &task;
-        self.in_pool(|| items.par_iter_mut().for_each(task));
+        // One task per item: rayon's adaptive split would hand a thread a run of items, and
+        // the density bands are uneven (one can hold half the counted foam).
+        self.in_pool(|| items.par_iter_mut().with_max_len(1).for_each(task));
     }
 
     fn now_ns(&self) -> Option<u64> {
