@@ -745,15 +745,19 @@ pub fn band_rows_min(k: &DensityConsts<f32>) -> usize {
 /// (`band_rows` ≥ [`band_rows_min`] node rows each) of the first row their kernel can reach,
 /// taken one or two rows early (⌊(yp − r_s)/h⌋ − 2 by a multiply, which cannot land after
 /// [`crate::SplatConsts::node_span`]'s first row), in index order (a stable counting sort
-/// into `order`, ≥ the particle count); band b's are
-/// `order[band_start[b]..band_start[b + 1]]`. A band's splat reads its own list and the
-/// previous band's ([`splat_rows`]), instead of every particle. Returns the number of bands,
-/// ⌈rows/band_rows⌉; errors when `band_rows` is below [`band_rows_min`] (a particle could then
-/// reach past the next band), when `band_start` has fewer than that plus one entries or
-/// `order` fewer than the particles.
+/// into `order`, ≥ the particle count). `cols` may be one chunk of the particles, the first
+/// of which has index `first`: the indices written are `first + i`, and `band_start` holds
+/// positions offset by `first`, so with `order` the chunk's part of an index buffer that
+/// starts at particle 0, band b's are `order_all[band_start[b]..band_start[b + 1]]`. A band's
+/// splat reads its own list and the previous band's ([`splat_rows`]) from every chunk in
+/// turn, instead of every particle. Returns the number of bands, ⌈rows/band_rows⌉; errors
+/// when `band_rows` is below [`band_rows_min`] (a particle could then reach past the next
+/// band), when `band_start` has fewer than that plus one entries or `order` fewer than the
+/// particles.
 pub fn bin_bands(
     k: &DensityConsts<f32>,
     cols: &DensityColumns,
+    first: usize,
     band_rows: usize,
     band_start: &mut [u32],
     order: &mut [u32],
@@ -774,8 +778,8 @@ pub fn bin_bands(
     if order.len() < cols.state.len() {
         return small("order", cols.state.len(), order.len());
     }
-    let pairs = BandPairs { k, cols, inv_h: 1.0 / k.span.spacing, ny, band_rows, bands };
-    crate::sort::counting_sort(pairs, &mut band_start[..bands + 1], order, 0);
+    let pairs = BandPairs { k, cols, first, inv_h: 1.0 / k.span.spacing, ny, band_rows, bands };
+    crate::sort::counting_sort(pairs, &mut band_start[..bands + 1], order, first as u32);
     Ok(bands)
 }
 
@@ -783,6 +787,7 @@ pub fn bin_bands(
 struct BandPairs<'a> {
     k: &'a DensityConsts<f32>,
     cols: &'a DensityColumns<'a>,
+    first: usize,
     inv_h: f32,
     ny: usize,
     band_rows: usize,
@@ -797,7 +802,7 @@ impl crate::sort::Buckets for BandPairs<'_> {
             if is_counted(state) {
                 // Saturating casts: NaN → 0, ±∞ → the ends.
                 let j0 = (((yp - self.k.radius) * self.inv_h) as i64 - 3).clamp(0, ny - 1);
-                f(i, (j0 as usize / self.band_rows).min(self.bands - 1));
+                f(self.first + i, (j0 as usize / self.band_rows).min(self.bands - 1));
             }
         }
     }

@@ -510,8 +510,9 @@ impl Pipeline {
         Ok(st)
     }
 
-    /// The screen-space density (METHOD §10): projection and adjustment in particle chunks,
-    /// the density splat in row bands, the KeepLongest sort and the compaction on this thread.
+    /// The screen-space density (METHOD §10): projection, band binning and adjustment in
+    /// particle chunks, the density splat in row bands, the KeepLongest sort and the
+    /// compaction on this thread.
     fn density<R: Runner>(
         &self,
         runner: &mut R,
@@ -525,43 +526,57 @@ impl Pipeline {
         let n = pool.len();
         let chunks = Chunks::new(n, runner.chunks());
         let mut cols = bufs.cols.prefix(n);
+        // Bands of whole node rows, each splatting the particles binned to it and to the
+        // band before (`order` is free until KeepLongest below). Each chunk bins its own
+        // particles into its part of `order`, with its own table.
+        let (nx, rows) = (maps.grid.nx, maps.grid.ny);
+        let want = runner.chunks().clamp(1, MAX_CHUNKS);
+        let per = rows.div_ceil(want).max(d::band_rows_min(&k));
+        let bands = rows.div_ceil(per);
+        let mut tables = [[0u32; MAX_CHUNKS + 1]; MAX_CHUNKS];
         let stats = {
             let view = pool.view();
             let mut parts = split_density(cols.prefix(n), &chunks);
             let mut views = split_view(&view, &chunks);
-            let mut jobs: [Job<(FoamView, d::DensityColumnsMut), DensityStats>; MAX_CHUNKS] =
-                core::array::from_fn(|_| Job::new((take(&mut views), take(&mut parts))));
-            let k = &k;
+            let mut orders = chunks.split(&mut bufs.order[..n]).into_iter();
+            let mut tabs = tables.iter_mut();
+            let mut jobs: [Job<DensityChunk, DensityStats>; MAX_CHUNKS] =
+                core::array::from_fn(|c| {
+                    let table = tabs.next().expect("one table per chunk");
+                    let input = (take(&mut views), take(&mut parts), take(&mut orders), table);
+                    Job::new((c * chunks.per, input))
+                });
+            let (k, maps) = (&k, &maps);
             run_jobs(
                 runner,
                 &mut jobs[..chunks.used],
-                |(f, c)| Ok(d::project_range(k, &maps, f, c)),
+                |(first, (f, c, order, table))| {
+                    let s = d::project_range(k, maps, f, c);
+                    d::bin_bands(k, &c.view(), *first, per, &mut table[..bands + 1], order)?;
+                    Ok(s)
+                },
                 DensityStats::merge,
             )?
         };
         {
-            // Bands of whole node rows, each splatting the particles binned to it and to the
-            // band before (`order` is free until KeepLongest below).
-            let nx = maps.grid.nx;
-            let rows = maps.grid.ny;
-            let want = runner.chunks().clamp(1, MAX_CHUNKS);
-            let per = rows.div_ceil(want).max(d::band_rows_min(&k));
             let view = cols.view();
-            let mut band_start = [0u32; MAX_CHUNKS + 1];
-            let bands = d::bin_bands(&k, &view, per, &mut band_start, bufs.order)?;
             let band_chunks = Chunks { per: per * nx, used: bands };
             let mut rho = band_chunks.split(&mut *bufs.rho).into_iter();
             let mut rho_new = band_chunks.split(&mut *bufs.rho_new).into_iter();
             let mut jobs: [Job<BandRho, ()>; MAX_CHUNKS] =
                 core::array::from_fn(|b| Job::new((b, take(&mut rho), take(&mut rho_new))));
-            let (k, order, band_start) = (&k, &*bufs.order, &band_start);
-            let list = |b: usize| &order[band_start[b] as usize..band_start[b + 1] as usize];
+            let (k, order, tables) = (&k, &*bufs.order, &tables[..chunks.used]);
+            let list =
+                |t: &[u32; MAX_CHUNKS + 1], b: usize| &order[t[b] as usize..t[b + 1] as usize];
             run_jobs(
                 runner,
                 &mut jobs[..bands],
                 |(b, band, band_new)| {
-                    let previous = if *b > 0 { list(*b - 1) } else { &[] };
-                    let particles = d::merged(previous, list(*b));
+                    // Chunk by chunk, so in increasing index order.
+                    let particles = tables.iter().flat_map(|t| {
+                        let previous = if *b > 0 { list(t, *b - 1) } else { &[] };
+                        d::merged(previous, list(t, *b))
+                    });
                     d::splat_rows(k, &view, *b * per, band, band_new, particles);
                     Ok(())
                 },
@@ -1163,6 +1178,11 @@ impl Chunks {
 
 /// A density band's index and its node rows of ρ and ρ_new.
 type BandRho<'a> = (usize, &'a mut [f32], &'a mut [f32]);
+
+/// A density projection job: the chunk's first particle index, its foam, its scratch
+/// columns, its part of the band `order` and its band table.
+type DensityChunk<'a> =
+    (usize, (FoamView<'a>, DensityColumnsMut<'a>, &'a mut [u32], &'a mut [u32; MAX_CHUNKS + 1]));
 
 /// The density scratch columns cut into `chunks`.
 fn split_density<'a>(

@@ -7,9 +7,9 @@ mod common;
 
 use common::*;
 use froth_core::density::{
-    DENSITY_F32_COLUMNS, DENSITY_U32_COLUMNS, DensityBuffers, DensityConsts, DensityStats,
-    STATE_HIDDEN, STATE_NEW, band_rows_min, bin_bands, density, is_counted, merged, project_range,
-    splat_rows,
+    DENSITY_F32_COLUMNS, DENSITY_U32_COLUMNS, DensityBuffers, DensityColumns, DensityConsts,
+    DensityStats, STATE_HIDDEN, STATE_NEW, band_rows_min, bin_bands, density, is_counted, merged,
+    project_range, splat_rows,
 };
 use froth_core::{
     Camera, DensityRemoval, Error, FoamColumns, FoamKind, FoamParticle, FoamPool, Maps, Params,
@@ -334,10 +334,10 @@ proptest! {
         // Bands of at least band_rows_min rows fed their own and the previous band's bins.
         let per = band_rows_min(&k) + cuts.len() % 3;
         let (mut band_start, mut order) = (vec![0u32; g.ny + 1], vec![0u32; cols.state.len()]);
-        let bands = bin_bands(&k, &cols, per, &mut band_start, &mut order).unwrap();
-        prop_assert!(bin_bands(&k, &cols, per, &mut band_start[..bands], &mut order).is_err());
+        let bands = bin_bands(&k, &cols, 0, per, &mut band_start, &mut order).unwrap();
+        prop_assert!(bin_bands(&k, &cols, 0, per, &mut band_start[..bands], &mut order).is_err());
         for thin in [0, band_rows_min(&k) - 1] {
-            let e = bin_bands(&k, &cols, thin, &mut band_start, &mut order);
+            let e = bin_bands(&k, &cols, 0, thin, &mut band_start, &mut order);
             prop_assert!(matches!(e, Err(Error::InvalidParam { name: "band_rows", .. })), "{:?}", e);
         }
         let mut binned = vec![f32::NAN; 2 * g.nodes()];
@@ -349,6 +349,34 @@ proptest! {
             splat_rows(&k, &cols, b * per, &mut n_all[r.clone()], &mut n_new[r], merged(prev, list(b)));
         }
         prop_assert_eq!(bits(&whole[..used]), bits(&binned[..used]));
+        // Binned in two chunks, each into its part of `order` with its own table, and read
+        // chunk by chunk: the same splat.
+        let len = cols.state.len();
+        let mid = cuts.first().map_or(0, |c| c % (len + 1));
+        let chunk = |r: core::ops::Range<usize>| DensityColumns {
+            xp: &cols.xp[r.clone()],
+            yp: &cols.yp[r.clone()],
+            zp: &cols.zp[r.clone()],
+            rho_f: &cols.rho_f[r.clone()],
+            state: &cols.state[r],
+        };
+        let mut tables = vec![vec![0u32; bands + 1]; 2];
+        let (o0, o1) = order.split_at_mut(mid);
+        let (t0, t1) = tables.split_at_mut(1);
+        prop_assert_eq!(bin_bands(&k, &chunk(0..mid), 0, per, &mut t0[0], o0), Ok(bands));
+        prop_assert_eq!(bin_bands(&k, &chunk(mid..len), mid, per, &mut t1[0], o1), Ok(bands));
+        let mut chunked = vec![f32::NAN; 2 * g.nodes()];
+        let (c_all, c_new) = chunked.split_at_mut(g.nodes());
+        for b in 0..bands {
+            let list = |t: &Vec<u32>, b: usize| &order[t[b] as usize..t[b + 1] as usize];
+            let particles = tables.iter().flat_map(|t| {
+                let prev = if b > 0 { list(t, b - 1) } else { &[] };
+                merged(prev, list(t, b))
+            });
+            let r = b * per * g.nx..((b + 1) * per).min(g.ny) * g.nx;
+            splat_rows(&k, &cols, b * per, &mut c_all[r.clone()], &mut c_new[r], particles);
+        }
+        prop_assert_eq!(bits(&whole[..used]), bits(&chunked[..used]));
         // A counted particle well inside r_s of its nearest node puts density there.
         let r_s = params.density_radius as f64 * g.spacing as f64;
         for (f, &st) in cols.state.iter().enumerate().filter(|(_, s)| is_counted(**s)) {
