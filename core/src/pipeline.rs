@@ -422,14 +422,18 @@ impl Pipeline {
     }
 
     /// Runs one frame of `dt` seconds on this thread ([`Serial`]).
+    ///
+    /// Stack: a frame needs up to about 192 KiB of the calling thread's stack in release
+    /// builds (measured on x86-64 for every build flavour; `core/tests/pipeline.rs` runs it on
+    /// a 256 KiB thread). Most of it is the per-chunk job arrays of [`MAX_CHUNKS`] entries.
     pub fn step(&mut self, ws: &mut Workspace, water: &WaterView, dt: f32) -> Result<FrameStats> {
         self.step_with(&mut Serial, ws, &Frame { water: *water, dt, control: None })
     }
 
-    /// Runs one frame through `runner`. Nothing is written when the input is rejected (a grid
-    /// other than the workspace's, a workspace with foam carved for another
-    /// [`WaterSampler`], too many particles, bad columns, a negative or non-finite `dt`);
-    /// after that, each stage checks its own buffers.
+    /// Runs one frame through `runner` (the stack it needs: [`Pipeline::step`]). Nothing is
+    /// written when the input is rejected (a grid other than the workspace's, a workspace with
+    /// foam carved for another [`WaterSampler`], too many particles, bad columns, a negative
+    /// or non-finite `dt`); after that, each stage checks its own buffers.
     pub fn step_with<R: Runner>(
         &mut self,
         runner: &mut R,
@@ -538,7 +542,7 @@ impl Pipeline {
             let view = pool.view();
             let mut parts = split_density(cols.prefix(n), &chunks);
             let mut views = split_view(&view, &chunks);
-            let mut orders = chunks.split(&mut bufs.order[..n]).into_iter();
+            let mut orders = chunks.split(&mut bufs.order[..n]);
             let mut tabs = tables.iter_mut();
             let mut jobs: [Job<DensityChunk, DensityStats>; MAX_CHUNKS] =
                 core::array::from_fn(|c| {
@@ -561,8 +565,8 @@ impl Pipeline {
         {
             let view = cols.view();
             let band_chunks = Chunks { per: per * nx, used: bands };
-            let mut rho = band_chunks.split(&mut *bufs.rho).into_iter();
-            let mut rho_new = band_chunks.split(&mut *bufs.rho_new).into_iter();
+            let mut rho = band_chunks.split(&mut *bufs.rho);
+            let mut rho_new = band_chunks.split(&mut *bufs.rho_new);
             let mut jobs: [Job<BandRho, ()>; MAX_CHUNKS] =
                 core::array::from_fn(|b| Job::new((b, take(&mut rho), take(&mut rho_new))));
             let (k, order, tables) = (&k, &*bufs.order, &tables[..chunks.used]);
@@ -722,17 +726,16 @@ impl Pipeline {
         let count = &mut parts.sample_count[..n];
         {
             let view = foam.view();
-            let [mut px, mut py, mut pz] =
-                [view.x, view.y, view.z].map(|c| chunks.shared(c).into_iter());
+            let [mut px, mut py, mut pz] = [view.x, view.y, view.z].map(|c| chunks.shared(c));
             let [mut vx, mut vy, mut vz, mut w] =
-                [&mut *vx, &mut *vy, &mut *vz, &mut *weight].map(|c| chunks.split(c).into_iter());
+                [&mut *vx, &mut *vy, &mut *vz, &mut *weight].map(|c| chunks.split(c));
             let [mut ox, mut oy, mut oz, mut cx, mut cy, mut cz] =
                 [&mut *ox, &mut *oy, &mut *oz, &mut *cx, &mut *cy, &mut *cz]
-                    .map(|c| chunks.split(c).into_iter());
+                    .map(|c| chunks.split(c));
             let [mut qx, mut qy, mut qz, mut ex, mut ey, mut ez] =
                 [&mut *qx, &mut *qy, &mut *qz, &mut *ex, &mut *ey, &mut *ez]
-                    .map(|c| chunks.split(c).into_iter());
-            let mut counts = chunks.split(&mut *count).into_iter();
+                    .map(|c| chunks.split(c));
+            let mut counts = chunks.split(&mut *count);
             let mut jobs: [Job<SampleJob, SampleStats>; MAX_CHUNKS] = core::array::from_fn(|_| {
                 let angular_out = AngularMut {
                     omega: [take(&mut ox), take(&mut oy), take(&mut oz)],
@@ -766,11 +769,11 @@ impl Pipeline {
 
         if stages.contains(Stages::CLASSIFY) {
             let cols = foam.live_mut();
-            let [mut wx, mut wy, mut wz] = water_vel.map(|c| chunks.shared(c).into_iter());
+            let [mut wx, mut wy, mut wz] = water_vel.map(|c| chunks.shared(c));
             let [mut fx, mut fy, mut fz] =
-                [&*cols.vx, &*cols.vy, &*cols.vz].map(|c| chunks.shared(c).into_iter());
-            let mut nb = chunks.shared(&*count).into_iter();
-            let mut kinds = chunks.split(cols.kind).into_iter();
+                [&*cols.vx, &*cols.vy, &*cols.vz].map(|c| chunks.shared(c));
+            let mut nb = chunks.shared(&*count);
+            let mut kinds = chunks.split(cols.kind);
             let mut jobs: [Job<ClassifyJob, ClassifyStats>; MAX_CHUNKS] =
                 core::array::from_fn(|_| {
                     Job::new(ClassifyJob {
@@ -839,10 +842,10 @@ impl Pipeline {
                 &*parts.curvature.normal_z,
             ],
         });
-        let [mut wx, mut wy, mut wz] = water_vel.map(|c| chunks.shared(c).into_iter());
-        let [mut ax, mut ay, mut az] = [&*ox, &*oy, &*oz].map(|c| chunks.shared(c).into_iter());
+        let [mut wx, mut wy, mut wz] = water_vel.map(|c| chunks.shared(c));
+        let [mut ax, mut ay, mut az] = [&*ox, &*oy, &*oz].map(|c| chunks.shared(c));
         let [mut qx, mut qy, mut qz, mut ex, mut ey, mut ez] =
-            [&*qx, &*qy, &*qz, &*ex, &*ey, &*ez].map(|c| chunks.shared(c).into_iter());
+            [&*qx, &*qy, &*qz, &*ex, &*ey, &*ez].map(|c| chunks.shared(c));
         let mut foam_chunks = split_foam(foam.live_mut(), &chunks);
         let mut jobs: [Job<AdvectJob, AdvectStats>; MAX_CHUNKS] = core::array::from_fn(|_| {
             let water_vel = [take(&mut wx), take(&mut wy), take(&mut wz)];
@@ -977,7 +980,7 @@ fn water_vorticity<R: Runner>(
     near: &[u32],
 ) -> Result<SampleStats> {
     let chunks = Chunks::new(out.len(), runner.chunks());
-    let mut pieces = chunks.split(out).into_iter();
+    let mut pieces = chunks.split(out);
     let mut jobs: [Job<(usize, &mut [f32]), SampleStats>; MAX_CHUNKS] =
         core::array::from_fn(|k| Job::new((k * chunks.per, take(&mut pieces))));
     run_jobs(
@@ -1027,8 +1030,8 @@ pub(crate) fn build_water_grid<'b, R: Runner>(
     wg::check_bins(&layout, chunks.used, slab_start.len(), order.len())?;
     let invalid = {
         let tables = Chunks { per: g.slabs() + 1, used: chunks.used };
-        let mut orders = chunks.split(&mut order[..n]).into_iter();
-        let mut tabs = tables.split(slab_start).into_iter();
+        let mut orders = chunks.split(&mut order[..n]);
+        let mut tabs = tables.split(slab_start);
         let mut jobs: [Job<BinJob, usize>; MAX_CHUNKS] = core::array::from_fn(|k| {
             Job::new(BinJob {
                 start: k * chunks.per,
@@ -1066,7 +1069,7 @@ pub(crate) fn build_water_grid<'b, R: Runner>(
     let pieces = Chunks { per: per * pair_len, used: pairs.div_ceil(per) };
     for odd in [0, 1] {
         let offset = (odd * wg::SLAB_PLANES * wg::NODE_FLOATS * g.plane()).min(nodes.len());
-        let mut split = pieces.split(&mut nodes[offset..]).into_iter();
+        let mut split = pieces.split(&mut nodes[offset..]);
         let mut jobs: [Job<(usize, &mut [f32]), ()>; MAX_CHUNKS] =
             core::array::from_fn(|k| Job::new((k * per, take(&mut split))));
         run_jobs(
@@ -1121,7 +1124,7 @@ fn by_planes<R: Runner>(
     let planes = g.dims[2] as usize;
     let per = planes.div_ceil(runner.chunks().clamp(1, MAX_CHUNKS));
     let bands = Chunks { per: per * plane, used: planes.div_ceil(per) };
-    let mut split = bands.split(out).into_iter();
+    let mut split = bands.split(out);
     let mut jobs: [Job<(usize, &mut [f32]), ()>; MAX_CHUNKS] =
         core::array::from_fn(|k| Job::new((k * per, take(&mut split))));
     run_jobs(runner, &mut jobs[..bands.used], |(first, out)| f(out, *first), |_, _| ())
@@ -1156,23 +1159,25 @@ impl Chunks {
         Self { per, used: n.div_ceil(per) }
     }
 
-    fn split<'a, T>(&self, s: &'a mut [T]) -> [&'a mut [T]; MAX_CHUNKS] {
-        let mut rest = s;
-        core::array::from_fn(|_| {
-            let k = self.per.min(rest.len());
+    fn split<'a, T>(&self, s: &'a mut [T]) -> impl Iterator<Item = &'a mut [T]> + use<'a, T> {
+        let (per, mut rest) = (self.per, s);
+        core::iter::repeat_with(move || {
+            let k = per.min(rest.len());
             let (a, b) = core::mem::take(&mut rest).split_at_mut(k);
             rest = b;
             a
         })
+        .take(MAX_CHUNKS)
     }
 
-    fn shared<'a, T>(&self, s: &'a [T]) -> [&'a [T]; MAX_CHUNKS] {
-        let mut rest = s;
-        core::array::from_fn(|_| {
-            let (a, b) = rest.split_at(self.per.min(rest.len()));
+    fn shared<'a, T>(&self, s: &'a [T]) -> impl Iterator<Item = &'a [T]> + use<'a, T> {
+        let (per, mut rest) = (self.per, s);
+        core::iter::repeat_with(move || {
+            let (a, b) = rest.split_at(per.min(rest.len()));
             rest = b;
             a
         })
+        .take(MAX_CHUNKS)
     }
 }
 
@@ -1189,9 +1194,8 @@ fn split_density<'a>(
     c: DensityColumnsMut<'a>,
     chunks: &Chunks,
 ) -> impl Iterator<Item = DensityColumnsMut<'a>> {
-    let [mut xp, mut yp, mut zp, mut rho_f] =
-        [c.xp, c.yp, c.zp, c.rho_f].map(|c| chunks.split(c).into_iter());
-    let mut state = chunks.split(c.state).into_iter();
+    let [mut xp, mut yp, mut zp, mut rho_f] = [c.xp, c.yp, c.zp, c.rho_f].map(|c| chunks.split(c));
+    let mut state = chunks.split(c.state);
     core::iter::from_fn(move || {
         Some(DensityColumnsMut {
             xp: xp.next()?,
@@ -1206,8 +1210,8 @@ fn split_density<'a>(
 /// A foam view cut into `chunks`.
 fn split_view<'a>(v: &FoamView<'a>, chunks: &Chunks) -> impl Iterator<Item = FoamView<'a>> {
     let [mut x, mut y, mut z, mut vx, mut vy, mut vz, mut life, mut age] =
-        [v.x, v.y, v.z, v.vx, v.vy, v.vz, v.life, v.age].map(|c| chunks.shared(c).into_iter());
-    let (mut kind, mut id) = (chunks.shared(v.kind).into_iter(), chunks.shared(v.id).into_iter());
+        [v.x, v.y, v.z, v.vx, v.vy, v.vz, v.life, v.age].map(|c| chunks.shared(c));
+    let (mut kind, mut id) = (chunks.shared(v.kind), chunks.shared(v.id));
     core::iter::from_fn(move || {
         Some(FoamView {
             x: x.next()?,

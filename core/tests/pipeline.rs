@@ -350,3 +350,20 @@ fn every_build_gives_the_same_foam() {
         assert_eq!(hashes[39], golden, "{sampler:?}: {:#018x}", hashes[39]);
     }
 }
+
+/// The stack the documentation promises (see [`Pipeline::step`]): both samplers run frames
+/// on a thread with a 256 KiB stack. At the time of writing a release build needed 161–192
+/// KiB under every build flavour and a debug build less than 160 KiB; an overflow aborts the
+/// test binary.
+#[test]
+fn a_frame_runs_on_a_256_kib_stack() {
+    for sampler in [WaterSampler::Grid, WaterSampler::Particles] {
+        let run = std::thread::Builder::new()
+            .stack_size(256 * 1024)
+            .spawn(move || run_with(&mut Serial, 12, Params { water_sampler: sampler, ..params() }))
+            .unwrap();
+        let (hashes, stats) = run.join().unwrap();
+        assert_eq!(hashes.len(), 12);
+        assert!(stats.iter().any(|s| s.density.is_some()), "{sampler:?}: the density stage ran");
+    }
+}
