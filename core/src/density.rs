@@ -657,8 +657,8 @@ pub(crate) fn count_state(st: u32, stats: &mut DensityStats) {
 
 /// Phase 2: ρ over node rows `row0 .. row0 + rho.len()/nx` (`rho` holds exactly those rows),
 /// from the counted particles of `cols` among `particles` (indices in increasing order; every
-/// counted particle whose kernel reaches these rows must be among them, e.g. `0..n`, or the
-/// lists of [`bin_bands`]), and under `RandomNewFirst` ρ_new over the same rows into
+/// counted particle whose kernel reaches these rows must be among them, e.g. `0..n`, or
+/// [`band_particles`]), and under `RandomNewFirst` ρ_new over the same rows into
 /// `rho_new` from the particles with [`STATE_NEW`] (left alone otherwise). Per particle, the
 /// rows of its footprint that the kernel reaches, each in lanes of consecutive nodes (2.3×
 /// fewer instructions than a scalar loop over the footprint at r_s = 2h).
@@ -769,8 +769,7 @@ pub fn bin_bands(
             expected: "at least band_rows_min: more rows than a kernel footprint spans",
         });
     }
-    let ny = k.geom.nodes.1;
-    let bands = ny.div_ceil(band_rows);
+    let (ny, bands) = (k.geom.nodes.1, band_count(k, band_rows));
     let small = |buffer, needed, got| Err(Error::BufferTooSmall { buffer, needed, got });
     if band_start.len() <= bands {
         return small("band_start", bands + 1, band_start.len());
@@ -781,6 +780,27 @@ pub fn bin_bands(
     let pairs = BandPairs { k, cols, first, inv_h: 1.0 / k.span.spacing, ny, band_rows, bands };
     crate::sort::counting_sort(pairs, &mut band_start[..bands + 1], order, first as u32);
     Ok(bands)
+}
+
+/// The number of bands of `band_rows` node rows on the grid of `k`, ⌈rows/band_rows⌉ (what
+/// [`bin_bands`] returns).
+pub fn band_count(k: &DensityConsts<f32>, band_rows: usize) -> usize {
+    k.geom.nodes.1.div_ceil(band_rows)
+}
+
+/// The particles band `b` splats ([`splat_rows`]) once [`bin_bands`] has filled one table per
+/// chunk of `order`: from each chunk in turn, the band's own list merged with the previous
+/// band's, so in increasing index order.
+pub fn band_particles<'a, T: AsRef<[u32]>>(
+    order: &'a [u32],
+    tables: &'a [T],
+    b: usize,
+) -> impl Iterator<Item = usize> + 'a {
+    tables.iter().flat_map(move |t| {
+        let t = t.as_ref();
+        let list = move |b: usize| &order[t[b] as usize..t[b + 1] as usize];
+        merged(if b > 0 { list(b - 1) } else { &[] }, list(b))
+    })
 }
 
 /// The counted particles of [`bin_bands`] and their bands.
@@ -809,7 +829,7 @@ impl crate::sort::Buckets for BandPairs<'_> {
 }
 
 /// The union of two increasing index lists, in increasing order.
-pub fn merged<'a>(a: &'a [u32], b: &'a [u32]) -> impl Iterator<Item = usize> + 'a {
+fn merged<'a>(a: &'a [u32], b: &'a [u32]) -> impl Iterator<Item = usize> + 'a {
     let (mut i, mut j) = (0, 0);
     core::iter::from_fn(move || {
         let next = match (a.get(i), b.get(j)) {

@@ -536,7 +536,7 @@ impl Pipeline {
         let (nx, rows) = (maps.grid.nx, maps.grid.ny);
         let want = runner.chunks().clamp(1, MAX_CHUNKS);
         let per = rows.div_ceil(want).max(d::band_rows_min(&k));
-        let bands = rows.div_ceil(per);
+        let bands = d::band_count(&k, per);
         let mut tables = [[0u32; MAX_CHUNKS + 1]; MAX_CHUNKS];
         let stats = {
             let view = pool.view();
@@ -547,14 +547,19 @@ impl Pipeline {
             let mut jobs: [Job<DensityChunk, DensityStats>; MAX_CHUNKS] =
                 core::array::from_fn(|c| {
                     let table = tabs.next().expect("one table per chunk");
-                    let input = (take(&mut views), take(&mut parts), take(&mut orders), table);
-                    Job::new((c * chunks.per, input))
+                    Job::new((
+                        c * chunks.per,
+                        take(&mut views),
+                        take(&mut parts),
+                        take(&mut orders),
+                        table,
+                    ))
                 });
             let (k, maps) = (&k, &maps);
             run_jobs(
                 runner,
                 &mut jobs[..chunks.used],
-                |(first, (f, c, order, table))| {
+                |(first, f, c, order, table)| {
                     let s = d::project_range(k, maps, f, c);
                     d::bin_bands(k, &c.view(), *first, per, &mut table[..bands + 1], order)?;
                     Ok(s)
@@ -570,17 +575,11 @@ impl Pipeline {
             let mut jobs: [Job<BandRho, ()>; MAX_CHUNKS] =
                 core::array::from_fn(|b| Job::new((b, take(&mut rho), take(&mut rho_new))));
             let (k, order, tables) = (&k, &*bufs.order, &tables[..chunks.used]);
-            let list =
-                |t: &[u32; MAX_CHUNKS + 1], b: usize| &order[t[b] as usize..t[b + 1] as usize];
             run_jobs(
                 runner,
                 &mut jobs[..bands],
                 |(b, band, band_new)| {
-                    // Chunk by chunk, so in increasing index order.
-                    let particles = tables.iter().flat_map(|t| {
-                        let previous = if *b > 0 { list(t, *b - 1) } else { &[] };
-                        d::merged(previous, list(t, *b))
-                    });
+                    let particles = d::band_particles(order, tables, *b);
                     d::splat_rows(k, &view, *b * per, band, band_new, particles);
                     Ok(())
                 },
@@ -1187,7 +1186,7 @@ type BandRho<'a> = (usize, &'a mut [f32], &'a mut [f32]);
 /// A density projection job: the chunk's first particle index, its foam, its scratch
 /// columns, its part of the band `order` and its band table.
 type DensityChunk<'a> =
-    (usize, (FoamView<'a>, DensityColumnsMut<'a>, &'a mut [u32], &'a mut [u32; MAX_CHUNKS + 1]));
+    (usize, FoamView<'a>, DensityColumnsMut<'a>, &'a mut [u32], &'a mut [u32; MAX_CHUNKS + 1]);
 
 /// The density scratch columns cut into `chunks`.
 fn split_density<'a>(

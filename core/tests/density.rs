@@ -8,8 +8,8 @@ mod common;
 use common::*;
 use froth_core::density::{
     DENSITY_F32_COLUMNS, DENSITY_U32_COLUMNS, DensityBuffers, DensityColumns, DensityConsts,
-    DensityStats, STATE_HIDDEN, STATE_NEW, band_rows_min, bin_bands, density, is_counted, merged,
-    project_range, splat_rows,
+    DensityStats, STATE_HIDDEN, STATE_NEW, band_particles, band_rows_min, bin_bands, density,
+    is_counted, project_range, splat_rows,
 };
 use froth_core::{
     Camera, DensityRemoval, Error, FoamColumns, FoamKind, FoamParticle, FoamPool, Maps, Params,
@@ -340,14 +340,18 @@ proptest! {
             let e = bin_bands(&k, &cols, 0, thin, &mut band_start, &mut order);
             prop_assert!(matches!(e, Err(Error::InvalidParam { name: "band_rows", .. })), "{:?}", e);
         }
-        let mut binned = vec![f32::NAN; 2 * g.nodes()];
-        let (n_all, n_new) = binned.split_at_mut(g.nodes());
-        for b in 0..bands {
-            let list = |b: usize| &order[band_start[b] as usize..band_start[b + 1] as usize];
-            let prev = if b > 0 { list(b - 1) } else { &[] };
-            let r = b * per * g.nx..((b + 1) * per).min(g.ny) * g.nx;
-            splat_rows(&k, &cols, b * per, &mut n_all[r.clone()], &mut n_new[r], merged(prev, list(b)));
-        }
+        // Every band fed band_particles of the tables, into ρ and ρ_new of the whole grid.
+        let splat_bands = |order: &[u32], tables: &[Vec<u32>]| {
+            let mut out = vec![f32::NAN; 2 * g.nodes()];
+            let (all, new) = out.split_at_mut(g.nodes());
+            for b in 0..bands {
+                let r = b * per * g.nx..((b + 1) * per).min(g.ny) * g.nx;
+                let particles = band_particles(order, tables, b);
+                splat_rows(&k, &cols, b * per, &mut all[r.clone()], &mut new[r], particles);
+            }
+            out
+        };
+        let binned = splat_bands(&order, &[band_start[..bands + 1].to_vec()]);
         prop_assert_eq!(bits(&whole[..used]), bits(&binned[..used]));
         // Binned in two chunks, each into its part of `order` with its own table, and read
         // chunk by chunk: the same splat.
@@ -365,17 +369,7 @@ proptest! {
         let (t0, t1) = tables.split_at_mut(1);
         prop_assert_eq!(bin_bands(&k, &chunk(0..mid), 0, per, &mut t0[0], o0), Ok(bands));
         prop_assert_eq!(bin_bands(&k, &chunk(mid..len), mid, per, &mut t1[0], o1), Ok(bands));
-        let mut chunked = vec![f32::NAN; 2 * g.nodes()];
-        let (c_all, c_new) = chunked.split_at_mut(g.nodes());
-        for b in 0..bands {
-            let list = |t: &Vec<u32>, b: usize| &order[t[b] as usize..t[b + 1] as usize];
-            let particles = tables.iter().flat_map(|t| {
-                let prev = if b > 0 { list(t, b - 1) } else { &[] };
-                merged(prev, list(t, b))
-            });
-            let r = b * per * g.nx..((b + 1) * per).min(g.ny) * g.nx;
-            splat_rows(&k, &cols, b * per, &mut c_all[r.clone()], &mut c_new[r], particles);
-        }
+        let chunked = splat_bands(&order, &tables);
         prop_assert_eq!(bits(&whole[..used]), bits(&chunked[..used]));
         // A counted particle well inside r_s of its nearest node puts density there.
         let r_s = params.density_radius as f64 * g.spacing as f64;

@@ -5,7 +5,8 @@
 //!
 //! `cargo run --release -p froth-benches --bin frame -- --particles 100000,1000000 --threads 1,2`
 //! (add `RUSTFLAGS="-C target-cpu=x86-64-v3"` for AVX2; the table names the build; `--sampler
-//! particles` for the particle sampler of the water instead of the default grid).
+//! particles` for the particle sampler of the water instead of the default grid; `--removal
+//! random` for METHOD's removal rule instead of the default `random_new_first`).
 
 use clap::Parser;
 use froth::scene::{Scene, SceneConfig};
