@@ -58,10 +58,15 @@ impl Stages {
     /// locality for METHOD §8's queries; ids, and so removal and rendering, are unchanged).
     /// Off keeps the pool in emission order. The grid sampler ([`WaterSampler::Grid`]) skips it.
     pub const SORT_FOAM: Self = Self(1 << 8);
+    /// Leaving out of the grid sampler's scatter the water far from every foam particle
+    /// ([`crate::water_grid::near_mask`]; the samples, and so the foam, are the same bits).
+    /// It runs while there are at most [`NEAR_FOAM_PER_WATER`] foam particles per water
+    /// particle. Off scatters all the water.
+    pub const NEAR_WATER: Self = Self(1 << 9);
     /// Every stage.
-    pub const ALL: Self = Self((1 << 9) - 1);
+    pub const ALL: Self = Self((1 << 10) - 1);
     /// Every stage with its name, in pipeline order (for configs and reports).
-    pub const NAMED: [(&'static str, Self); 9] = [
+    pub const NAMED: [(&'static str, Self); 10] = [
         ("curvature", Self::CURVATURE),
         ("sources", Self::SOURCES),
         ("classify", Self::CLASSIFY),
@@ -71,6 +76,7 @@ impl Stages {
         ("density", Self::DENSITY),
         ("lifetime", Self::LIFETIME),
         ("sort_foam", Self::SORT_FOAM),
+        ("near_water", Self::NEAR_WATER),
     ];
 
     /// Whether every stage of `other` is on.
@@ -628,9 +634,9 @@ impl Pipeline {
         let (grid_layout, water_grid_layout) =
             (ws.layout().grid_layout(), ws.layout().water_grid_layout());
         if !(n > 0 && (stages.contains(Stages::CLASSIFY) || stages.contains(Stages::ADVECT))) {
-            let sort =
-                if stages.contains(Stages::SORT_FOAM) { Stages::SORT_FOAM } else { Stages::NONE };
-            st.skipped = st.skipped.with(wanted).with(sort);
+            let speed_only = Stages::SORT_FOAM.with(Stages::NEAR_WATER);
+            let speed_only = Stages(stages.0 & speed_only.0);
+            st.skipped = st.skipped.with(wanted).with(speed_only);
             return Ok(());
         }
         // The strengths of the stages that are off are zero, so advection skips their terms.
@@ -695,16 +701,29 @@ impl Pipeline {
                 } else {
                     grid
                 };
+                if stages.contains(Stages::NEAR_WATER) {
+                    st.skipped = st.skipped.with(Stages::NEAR_WATER);
+                }
                 (Sampler::Particles(grid), confinement)
             }
             WaterSampler::Grid => {
                 let layout = water_grid_layout.ok_or(SAMPLER_MISMATCH)?;
+                let v = foam.view();
+                let near = stages.contains(Stages::NEAR_WATER)
+                    && n <= NEAR_FOAM_PER_WATER.saturating_mul(water.len());
+                if near {
+                    st.ran = st.ran.with(Stages::NEAR_WATER);
+                } else if stages.contains(Stages::NEAR_WATER) {
+                    st.skipped = st.skipped.with(Stages::NEAR_WATER);
+                }
+                let near = near.then_some([v.x, v.y, v.z]);
                 let (grid, stats) = build_water_grid(
                     runner,
                     &WaterGridParams::from_params(&params, layout.max_nodes),
                     water,
                     WaterGridBuffers::carve(layout, parts.water_grid_u32, parts.water_grid_f32)?,
                     confinement,
+                    near,
                     |r, stage| timer.lap(r, st, stage),
                 )?;
                 st.water_grid = Some(stats);
@@ -882,6 +901,14 @@ const SAMPLER_MISMATCH: Error = Error::WorkspaceMismatch {
     what: "water sampler (lay the workspace out with Layout::for_sampler)",
 };
 
+/// Most foam particles per water particle for which the grid sampler's scatter leaves out the
+/// water far from every foam particle ([`crate::water_grid::near_mask`]; the samples are the
+/// same bits). Marking costs ≈ 43 instructions per foam particle and a water particle left
+/// out saves ≈ 290 (callgrind): on the built-in scene with 10⁶ water and 6·10⁵ foam half the
+/// water is far and a frame takes 5.3 % fewer instructions; on the dam break (10 foam per
+/// water) marking would cost 1.4 % more.
+pub const NEAR_FOAM_PER_WATER: usize = 2;
+
 /// Most mean candidates per water particle ([`GridStats::mean_candidates`]) for which a frame
 /// computes the water vorticity of η (METHOD §9a): 20× the ≈ 213 of water at rest spacing.
 pub const MAX_MEAN_CANDIDATES: f64 = 4096.0;
@@ -1018,10 +1045,57 @@ pub(crate) fn build_water_grid<'b, R: Runner>(
     water: &WaterView,
     bufs: WaterGridBuffers<'b>,
     vorticity: bool,
+    near: Option<[&[f32]; 3]>,
     mut lap: impl FnMut(&R, Timed),
 ) -> Result<(WaterGrid<'b>, wg::WaterGridStats)> {
     let WaterGridBuffers { slab_start, order, nodes, omega, count } = bufs;
     let g = wg::bin_geometry(params, water)?;
+    let small = |buffer, needed, got| Err(Error::BufferTooSmall { buffer, needed, got });
+    if nodes.len() < wg::NODE_FLOATS * g.nodes() {
+        return small("water grid nodes", wg::NODE_FLOATS * g.nodes(), nodes.len());
+    }
+    if omega.len().min(count.len()) < g.nodes() {
+        return small("water grid omega and count", g.nodes(), omega.len().min(count.len()));
+    }
+    // The bricks near the query points, in the C_n buffer (free until the box filter).
+    let near = match near {
+        Some(points) => {
+            // Each chunk of points marks its own bricks; the marks are then merged. With at
+            // least 6 nodes per axis a brick count is at most nodes/27, so the 4·nodes bytes
+            // hold the mask and BIN_CHUNKS marks.
+            let bricks = g.brick_count();
+            let bytes: &mut [u8] = bytemuck::cast_slice_mut(&mut count[..]);
+            let (mask, marks) = bytes.split_at_mut(bricks);
+            let chunks = Chunks::new(points[0].len(), runner.chunks().min(wg::BIN_CHUNKS));
+            {
+                let per_chunk = Chunks { per: bricks, used: chunks.used };
+                let mut tables = per_chunk.split(&mut marks[..bricks * chunks.used]);
+                let [mut px, mut py, mut pz] = points.map(|c| chunks.shared(c));
+                let mut jobs: [Job<MarkJob, ()>; MAX_CHUNKS] = core::array::from_fn(|_| {
+                    Job::new(([take(&mut px), take(&mut py), take(&mut pz)], take(&mut tables)))
+                });
+                run_jobs(
+                    runner,
+                    &mut jobs[..chunks.used],
+                    |(p, marks)| {
+                        marks.fill(0);
+                        wg::mark_points(&g, *p, marks)
+                    },
+                    |_, _| (),
+                )?;
+            }
+            let (first, rest) = marks.split_at_mut(bricks);
+            if chunks.used == 0 {
+                first.fill(0);
+            }
+            for other in rest[..bricks * chunks.used.saturating_sub(1)].chunks_exact(bricks) {
+                first.iter_mut().zip(other).for_each(|(a, &b)| *a |= b);
+            }
+            wg::near_mask(&g, first, mask)?;
+            Some(&*mask)
+        }
+        None => None,
+    };
     let n = water.len();
     // The bins in up to BIN_CHUNKS index ranges at once, each with its own slab table.
     let chunks = Chunks::new(n, runner.chunks().min(wg::BIN_CHUNKS));
@@ -1045,21 +1119,15 @@ pub(crate) fn build_water_grid<'b, R: Runner>(
             |a, b| a + b,
         )?
     };
-    let stats = wg::WaterGridStats::new(params, &g, n, invalid);
+    let mut stats = wg::WaterGridStats::new(params, &g, n, invalid);
     let bins = wg::WaterBins {
         params: *params,
         geometry: g,
         chunks: chunks.used,
         slab_start,
         order: &order[..n],
+        near,
     };
-    let small = |buffer, needed, got| Err(Error::BufferTooSmall { buffer, needed, got });
-    if nodes.len() < wg::NODE_FLOATS * g.nodes() {
-        return small("water grid nodes", wg::NODE_FLOATS * g.nodes(), nodes.len());
-    }
-    if omega.len().min(count.len()) < g.nodes() {
-        return small("water grid omega and count", g.nodes(), omega.len().min(count.len()));
-    }
     let nodes = &mut nodes[..wg::NODE_FLOATS * g.nodes()];
     let slabs = g.slabs();
     let pairs = slabs.div_ceil(2);
@@ -1069,9 +1137,9 @@ pub(crate) fn build_water_grid<'b, R: Runner>(
     for odd in [0, 1] {
         let offset = (odd * wg::SLAB_PLANES * wg::NODE_FLOATS * g.plane()).min(nodes.len());
         let mut split = pieces.split(&mut nodes[offset..]);
-        let mut jobs: [Job<(usize, &mut [f32]), ()>; MAX_CHUNKS] =
+        let mut jobs: [Job<(usize, &mut [f32]), usize>; MAX_CHUNKS] =
             core::array::from_fn(|k| Job::new((k * per, take(&mut split))));
-        run_jobs(
+        stats.far += run_jobs(
             runner,
             &mut jobs[..pieces.used],
             |(first_pair, piece)| {
@@ -1083,9 +1151,10 @@ pub(crate) fn build_water_grid<'b, R: Runner>(
                 let first_plane = (2 * *first_pair + odd) * wg::SLAB_PLANES;
                 bins.scatter(water, mine, piece, first_plane)
             },
-            |_, _| (),
+            |a, b| a + b,
         )?;
     }
+    stats.inserted -= stats.far;
     let nodes = &*nodes;
     let (omega, count) = (&mut omega[..g.nodes()], &mut count[..g.nodes()]);
     // C_n: the box filter's passes along x, y, z, the middle one in the A_n buffer, which
@@ -1103,6 +1172,9 @@ pub(crate) fn build_water_grid<'b, R: Runner>(
     };
     Ok((WaterGrid { params: *params, geometry: g, nodes, omega, count }, stats))
 }
+
+/// One chunk of the near-foam marks: its query points and its bricks.
+type MarkJob<'a> = ([&'a [f32]; 3], &'a mut [u8]);
 
 /// One chunk of the grid sampler's bins: water `start..start + order.len()`.
 struct BinJob<'a> {

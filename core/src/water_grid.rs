@@ -55,6 +55,17 @@
 //! METHOD §13's angular momentum needs the particles themselves and is not offered here
 //! (`Params::validate` rejects it with this sampler).
 //!
+//! ## Only the water near the foam
+//!
+//! A frame samples the grid at the foam only. [`WaterGrid::build_near_with`] (what the
+//! pipeline runs while there are at most [`crate::pipeline::NEAR_FOAM_PER_WATER`] foam
+//! particles per water particle) marks the bricks of [`BRICK`]³ nodes holding a query
+//! point's cell ([`mark_points`]), widens the marks by one brick ([`near_mask`]) and leaves out
+//! of the scatter the particles whose base node lies outside ([`WaterGridStats::far`]). The
+//! samples at the query points are the whole grid's, bit for bit ([`near_mask`] says why);
+//! nodes far from them are not defined. On the built-in scene with 10⁶ water particles half of
+//! them are far.
+//!
 //! ## Threads
 //!
 //! The particles are binned by the z-plane of their base node into slabs of [`SLAB_PLANES`]
@@ -106,6 +117,8 @@ use wide::{f32x8, f64x4};
 
 /// Node planes per slab of the scatter (see the module docs).
 pub const SLAB_PLANES: usize = 4;
+/// Nodes per edge of a brick of the near-foam mask ([`near_mask`]).
+pub const BRICK: usize = 4;
 /// f32 values per node: Mx, My, Mz, m (two nodes fill the eight lanes the sampler transposes).
 pub const NODE_FLOATS: usize = 4;
 /// Fewest nodes a grid can have (6 per axis: the empty layers, the spline's reach, one cell).
@@ -202,6 +215,23 @@ impl WaterGridGeometry {
         self.dims[0] as usize * self.dims[1] as usize
     }
 
+    /// Bricks of [`BRICK`]³ nodes per axis.
+    pub fn bricks(&self) -> [usize; 3] {
+        self.dims.map(|d| (d as usize).div_ceil(BRICK))
+    }
+
+    /// Number of bricks.
+    pub fn brick_count(&self) -> usize {
+        self.bricks().iter().product()
+    }
+
+    /// Index of the brick holding node (i, j, k).
+    #[inline(always)]
+    pub fn brick_of(&self, node: [usize; 3]) -> usize {
+        let [bx, by, _] = self.bricks();
+        (node[2] / BRICK * by + node[1] / BRICK) * bx + node[0] / BRICK
+    }
+
     /// Number of slabs of [`SLAB_PLANES`] planes.
     pub fn slabs(&self) -> usize {
         (self.dims[2] as usize).div_ceil(SLAB_PLANES)
@@ -280,6 +310,22 @@ impl WaterGridGeometry {
     #[inline(always)]
     fn locate4(&self, p: [[f32; 4]; 3]) -> ([usize; 4], [[f32; 4]; 3], u32) {
         let zero = f64x4::splat(0.0);
+        let (cell, frac, inside) = self.cells4(p);
+        let bits = inside.to_bitmask();
+        let [d0, d1] = [0, 1].map(|a| f64x4::splat(self.dims[a] as f64));
+        // Exact in f64: below `nodes()` < 2³².
+        let index = ((cell[2] * d1 + cell[1]) * d0 + cell[0]).to_array();
+        let base =
+            core::array::from_fn(|l| if bits >> l & 1 != 0 { index[l] as u32 as usize } else { 0 });
+        let frac = frac.map(|f| inside.select(f, zero).to_array().map(|f| f as f32));
+        (base, frac, bits)
+    }
+
+    /// The cells (base nodes, as integral f64), fractions and inside mask of four points: the
+    /// operations of [`Self::locate`] in f64 lanes.
+    #[inline(always)]
+    fn cells4(&self, p: [[f32; 4]; 3]) -> ([f64x4; 3], [f64x4; 3], f64x4) {
+        let zero = f64x4::splat(0.0);
         let mut inside = zero.simd_le(zero);
         let mut cell = [zero; 3];
         let mut frac = [zero; 3];
@@ -292,14 +338,20 @@ impl WaterGridGeometry {
             cell[a] = t.trunc();
             frac[a] = t - cell[a];
         }
-        let bits = inside.to_bitmask();
-        let [d0, d1] = [0, 1].map(|a| f64x4::splat(self.dims[a] as f64));
-        // Exact in f64: below `nodes()` < 2³².
-        let index = ((cell[2] * d1 + cell[1]) * d0 + cell[0]).to_array();
-        let base =
-            core::array::from_fn(|l| if bits >> l & 1 != 0 { index[l] as u32 as usize } else { 0 });
-        let frac = frac.map(|f| inside.select(f, zero).to_array().map(|f| f as f32));
-        (base, frac, bits)
+        (cell, frac, inside)
+    }
+
+    /// [`Self::brick_of`] the cells of four points ([`Self::cells4`]), and bit k set iff point
+    /// k is inside the nodes.
+    #[inline(always)]
+    fn bricks4(&self, p: [[f32; 4]; 3]) -> ([usize; 4], u32) {
+        let (cell, _, inside) = self.cells4(p);
+        let quarter = f64x4::splat(1.0 / BRICK as f64);
+        let [bx, by, _] = self.bricks().map(|b| f64x4::splat(b as f64));
+        // Exact in f64: cells are integers below 2³², and ⌊c/4⌋ of one is exact.
+        let b = cell.map(|c| (c * quarter).floor());
+        let index = ((b[2] * by + b[1]) * bx + b[0]).to_array();
+        (index.map(|i| i as usize), inside.to_bitmask())
     }
 
     /// Index of node (i, j, k).
@@ -432,6 +484,9 @@ pub struct WaterGridStats {
     pub inserted: usize,
     /// Left out: a non-finite position or velocity, or |v| > [`crate::neighbors::MAX_SPEED`].
     pub invalid: usize,
+    /// Valid particles left out because no query point was near them ([`near_mask`]): they
+    /// could not change a sample.
+    pub far: usize,
     /// Nodes per axis.
     pub dims: [u32; 3],
     /// Node spacing g.
@@ -464,6 +519,73 @@ pub struct WaterBins<'a> {
     /// Valid water indices, chunk by chunk, by slab within a chunk and by index within a slab
     /// (a chunk's entries past its valid particles are unused).
     pub order: &'a [u32],
+    /// The bricks near some query point ([`near_mask`]), when only those matter: the scatter
+    /// leaves out the particles whose base node lies in another brick.
+    pub near: Option<&'a [u8]>,
+}
+
+/// Marks in `marks` (one byte per brick of `geometry`, [`WaterGridGeometry::brick_of`]) the
+/// brick of the cell of every query point inside the nodes ([`WaterGridGeometry::locate`]),
+/// leaving the other entries as they are. Errors when `marks` is shorter than the bricks.
+pub fn mark_points(
+    geometry: &WaterGridGeometry,
+    points: [&[f32]; 3],
+    marks: &mut [u8],
+) -> Result<()> {
+    let bricks = geometry.brick_count();
+    if marks.len() < bricks {
+        return Err(Error::BufferTooSmall {
+            buffer: "brick marks",
+            needed: bricks,
+            got: marks.len(),
+        });
+    }
+    let n = points[0].len().min(points[1].len()).min(points[2].len());
+    for start in (0..n).step_by(4) {
+        // The last group is padded with NaN, which is outside.
+        let at = |c: &[f32], l: usize| if start + l < n { c[start + l] } else { f32::NAN };
+        let (bricks, mut inside) =
+            geometry.bricks4(points.map(|c| core::array::from_fn(|l| at(c, l))));
+        while inside != 0 {
+            marks[bricks[inside.trailing_zeros() as usize]] = 1;
+            inside &= inside - 1;
+        }
+    }
+    Ok(())
+}
+
+/// The near mask of the marked bricks `marks` ([`mark_points`]): `out` (one byte per brick)
+/// is nonzero exactly for the bricks within one brick (the 3×3×3 around) of a marked one.
+/// `marks` is used as scratch. Errors when either is shorter than the bricks.
+///
+/// A grid whose scatter leaves out the particles outside this mask ([`WaterBins::near`])
+/// gives the marked points the samples of the whole grid, bit for bit: a query in cell i
+/// reads the nodes i..=i+1 per axis, and their C_n and A_n read the nodes i−1..=i+2; a
+/// particle with base node b writes b..=b+2, so it reaches one of those only when
+/// |b − i| ≤ 3 < [`BRICK`] per axis, which puts b's brick within one brick of i's. Each node
+/// still sums the particles that reach it in the same order.
+pub fn near_mask(geometry: &WaterGridGeometry, marks: &mut [u8], out: &mut [u8]) -> Result<()> {
+    let bricks = geometry.brick_count();
+    for (buffer, got) in [("brick marks", marks.len()), ("near mask", out.len())] {
+        if got < bricks {
+            return Err(Error::BufferTooSmall { buffer, needed: bricks, got });
+        }
+    }
+    let [bx, by, bz] = geometry.bricks();
+    let (marks, out) = (&mut marks[..bricks], &mut out[..bricks]);
+    // One axis at a time: dst[c] = src[c − s] | src[c] | src[c + s] within the axis.
+    let dilate = |src: &[u8], dst: &mut [u8], stride: usize, len: usize| {
+        for (c, d) in dst.iter_mut().enumerate() {
+            let at = c / stride % len;
+            let lo = if at > 0 { src[c - stride] } else { 0 };
+            let hi = if at + 1 < len { src[c + stride] } else { 0 };
+            *d = lo | src[c] | hi;
+        }
+    };
+    dilate(marks, out, 1, bx);
+    dilate(out, marks, bx, by);
+    dilate(marks, out, bx * by, bz);
+    Ok(())
 }
 
 /// Validates `params` and `water` and lays the grid over the water's valid positions: the
@@ -547,7 +669,8 @@ pub fn bin<'a>(
     let order = &mut order[..n];
     let invalid = bin_chunk(&geometry, water, 0, &mut slab_start[..slabs + 1], order);
     let stats = WaterGridStats::new(params, &geometry, n, invalid);
-    Ok((WaterBins { params: *params, geometry, chunks: 1, slab_start, order }, stats))
+    let bins = WaterBins { params: *params, geometry, chunks: 1, slab_start, order, near: None };
+    Ok((bins, stats))
 }
 
 /// Errors unless `slab_start` holds `chunks` tables of the layout and `order` one entry per
@@ -580,6 +703,7 @@ impl WaterGridStats {
             input,
             inserted: input - invalid,
             invalid,
+            far: 0,
             dims: geometry.dims,
             spacing: geometry.spacing,
             grown: geometry.spacing > params.spacing(),
@@ -589,17 +713,28 @@ impl WaterGridStats {
 
 impl WaterBins<'_> {
     /// Adds the spline weights and momenta of the particles of `slabs` to `nodes`, which holds
-    /// the node planes `first_plane..` ([`NODE_FLOATS`] per node). Errors unless every slab
-    /// exists and its planes s·P..=(s+1)·P + 1 (those inside the grid) lie in `nodes`. Slabs whose
-    /// planes overlap must be scattered one after the other (see the module docs).
+    /// the node planes `first_plane..` ([`NODE_FLOATS`] per node), leaving out those of bricks
+    /// outside [`Self::near`] when it is given; returns how many it left out. Errors unless
+    /// every slab exists and its planes s·P..=(s+1)·P + 1 (those inside the grid) lie in
+    /// `nodes`, and when `near` is shorter than the bricks. Slabs whose planes overlap must be
+    /// scattered one after the other (see the module docs).
     pub fn scatter(
         &self,
         water: &WaterView,
         slabs: impl Iterator<Item = usize> + Clone,
         nodes: &mut [f32],
         first_plane: usize,
-    ) -> Result<()> {
+    ) -> Result<usize> {
         let g = &self.geometry;
+        if let Some(near) = self.near
+            && near.len() < g.brick_count()
+        {
+            return Err(Error::BufferTooSmall {
+                buffer: "near-foam bricks",
+                needed: g.brick_count(),
+                got: near.len(),
+            });
+        }
         let plane = g.plane();
         let planes = nodes.len() / (NODE_FLOATS * plane);
         let top = g.dims[2] as usize - 2;
@@ -621,6 +756,7 @@ impl WaterBins<'_> {
             });
         }
         let table = g.slabs() + 1;
+        let mut far = 0;
         for (s, c) in slabs.flat_map(|s| (0..self.chunks).map(move |c| (s, c))) {
             let t = &self.slab_start[c * table..(c + 1) * table];
             for &i in &self.order[t[s] as usize..t[s + 1] as usize] {
@@ -628,6 +764,12 @@ impl WaterBins<'_> {
                 let p = [water.x[i], water.y[i], water.z[i]];
                 let v = [water.vx[i], water.vy[i], water.vz[i], 1.0];
                 let (b, d) = g.scatter_base(p);
+                if let Some(near) = self.near
+                    && near[g.brick_of(b)] == 0
+                {
+                    far += 1;
+                    continue;
+                }
                 let w = d.map(|d| spline_weights(d as f32));
                 // The first two nodes of a row in lanes of `Wide` (eight floats), the third in
                 // lanes of `Half`: the weights wx·wyz and products are those of one node at a
@@ -648,7 +790,7 @@ impl WaterBins<'_> {
                 }
             }
         }
-        Ok(())
+        Ok(far)
     }
 }
 
@@ -907,7 +1049,24 @@ impl<'a> WaterGrid<'a> {
         bufs: WaterGridBuffers<'a>,
         vorticity: bool,
     ) -> Result<(Self, WaterGridStats)> {
-        crate::pipeline::build_water_grid(runner, params, water, bufs, vorticity, |_, _| {})
+        crate::pipeline::build_water_grid(runner, params, water, bufs, vorticity, None, |_, _| {})
+    }
+
+    /// [`Self::build_with`] for sampling at `points` only, as the pipeline builds it when that
+    /// pays: the particles outside the [`near_mask`] of the points are left out of the scatter
+    /// ([`WaterGridStats::far`]), so the samples at `points` are the whole grid's, bit for bit,
+    /// and samples elsewhere are not defined. The mask is made in the C_n buffer before the box
+    /// filter needs it.
+    pub fn build_near_with<R: Runner>(
+        runner: &mut R,
+        params: &WaterGridParams,
+        water: &WaterView,
+        bufs: WaterGridBuffers<'a>,
+        vorticity: bool,
+        points: [&[f32]; 3],
+    ) -> Result<(Self, WaterGridStats)> {
+        let near = Some(points);
+        crate::pipeline::build_water_grid(runner, params, water, bufs, vorticity, near, |_, _| {})
     }
 
     /// The water at each point (METHOD §8, §7, §9a; see the module docs) into `out`; ω when

@@ -12,19 +12,26 @@ use froth_core::{
 };
 use glam::Vec3;
 
-/// A travelling wave, its height growing along z, over a 60 × 60 sheet of water four layers deep, with exact velocities
-/// from the closed form, so |Δv| comes from the previous frame's velocities.
+/// A travelling wave, its height growing along z, over a 60 × 60 sheet of water four layers
+/// deep (or `layers`), with exact velocities from the closed form, so |Δv| comes from the
+/// previous frame's velocities.
 struct Wave {
     pos: [Vec<f32>; 3],
     vel: [Vec<f32>; 3],
     prev: [Vec<f32>; 3],
+    layers: usize,
 }
 
 const SPACING: f32 = 0.04;
 
 impl Wave {
     fn new() -> Self {
-        Self { pos: Default::default(), vel: Default::default(), prev: Default::default() }
+        Self::deep(4)
+    }
+
+    fn deep(layers: usize) -> Self {
+        let (pos, vel, prev) = Default::default();
+        Self { pos, vel, prev, layers }
     }
 
     /// Frame `f` at 60 Hz; `amplitude` 0 is still water.
@@ -44,7 +51,7 @@ impl Wave {
         }
         for i in 0..60 {
             for j in 0..60 {
-                for l in 0..4 {
+                for l in 0..self.layers {
                     let (x0, z0) = (-1.2 + i as f32 * SPACING, -1.2 + j as f32 * SPACING);
                     let y0 = -(l as f32) * SPACING;
                     let (p, v) = state(x0, y0, z0, t);
@@ -349,6 +356,36 @@ fn every_build_gives_the_same_foam() {
         let (hashes, _) = run_with(&mut Serial, 40, Params { water_sampler: sampler, ..params() });
         assert_eq!(hashes[39], golden, "{sampler:?}: {:#018x}", hashes[39]);
     }
+}
+
+/// Leaving out of the grid sampler's scatter the water far from the foam
+/// (`Stages::NEAR_WATER`) changes no bit of the foam: a wave 16 layers deep, where the bottom
+/// water is far from the foam, run with it and without.
+#[test]
+fn leaving_out_the_water_far_from_the_foam_changes_no_bit() {
+    let run = |stages: Stages| {
+        let mut wave = Wave::deep(16);
+        wave.frame(0, 0.05);
+        let (layout, mut mem) = block(wave.pos[0].len());
+        let mut ws = Workspace::from_pod(layout, &mut mem).unwrap();
+        let mut pipe = Pipeline::new(camera(), params()).unwrap().with_stages(stages);
+        let (mut hashes, mut stats) = (vec![], vec![]);
+        for f in 1..=30 {
+            wave.frame(f, 0.05);
+            stats.push(pipe.step(&mut ws, &wave.view(), 1.0 / 60.0).unwrap());
+            hashes.push(ws.foam().fingerprint());
+        }
+        (hashes, stats)
+    };
+    let (near, near_stats) = run(Stages::ALL);
+    let (all, all_stats) = run(Stages::ALL.without(Stages::NEAR_WATER));
+    assert_eq!(near, all);
+    let far = |s: &FrameStats| s.water_grid.map_or(0, |g| g.far);
+    let left_out = near_stats.iter().filter(|s| s.ran.contains(Stages::NEAR_WATER) && far(s) > 0);
+    assert!(left_out.count() > 20, "{:?}", near_stats.iter().map(far).collect::<Vec<_>>());
+    assert!(all_stats.iter().all(|s| far(s) == 0 && !s.ran.contains(Stages::NEAR_WATER)));
+    let peak = near_stats.iter().map(|s| s.foam_after()).max().unwrap();
+    assert!(peak > 1000, "the wave makes foam: peak {peak}");
 }
 
 /// The stack the documentation promises (see [`Pipeline::step`]): both samplers run frames

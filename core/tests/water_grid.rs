@@ -14,8 +14,8 @@ use froth_core::neighbors::{
 };
 use froth_core::reference::{self, RefGridSample};
 use froth_core::water_grid::{
-    MIN_MASS, NODE_FLOATS, SLAB_PLANES, WaterGrid, WaterGridBuffers, WaterGridGeometry,
-    WaterGridLayout, WaterGridParams, bin,
+    BRICK, MIN_MASS, NODE_FLOATS, SLAB_PLANES, WaterGrid, WaterGridBuffers, WaterGridGeometry,
+    WaterGridLayout, WaterGridParams, bin, mark_points, near_mask,
 };
 use froth_core::{Error, Params};
 use proptest::prelude::*;
@@ -357,6 +357,107 @@ fn binning_in_chunks_with_invalid_particles_is_bit_identical() {
     for chunks in [2, 3, 5, 8, 13, 64] {
         assert!(build(chunks) == one, "{chunks} chunks");
     }
+}
+
+/// Every f32 of a sample as bits, and its count.
+fn sample_bits(s: &WaterSample) -> Vec<u32> {
+    let mut v: Vec<u32> =
+        [s.vel, s.vorticity, s.eta].iter().flatten().map(|x| x.to_bits()).collect();
+    v.extend([s.weight.to_bits(), s.count]);
+    v
+}
+
+/// Built for some query points only, the grid leaves out the water far from them
+/// (`WaterGridStats::far`) and gives exactly those points the whole grid's samples, bit for
+/// bit, for any chunking: a cluster, points on brick edges, a lone point at the far corner,
+/// and points outside the nodes or not finite.
+#[test]
+fn a_grid_built_near_its_points_samples_them_as_the_whole_grid() {
+    let r = 0.05;
+    let params = params_for(r, 1 << 18);
+    let w = lattice(r, 24, |p| [(3.0 * p[1]).sin(), -p[0] * p[2], 0.3 * p[2] * p[2]]);
+    let g = fast(&params, &w).geometry;
+    let mut seed = 0x2545_f491_4f6c_dd1du64;
+    let mut unit = || {
+        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (seed >> 40) as f32 / (1u64 << 24) as f32
+    };
+    let mut points: Vec<[f32; 3]> =
+        (0..500).map(|_| [0.3 + 0.4 * unit(), 0.2 + 0.5 * unit(), 0.4 + 0.3 * unit()]).collect();
+    // On brick edges along each axis (node coordinates a multiple of BRICK, and just below).
+    let at = |n: [f64; 3]| n.map(|c| c as f32);
+    for k in [BRICK, 2 * BRICK, 3 * BRICK] {
+        for d in [-1e-3, 0.0, 1e-3] {
+            let t = k as f64 + d;
+            let node = |a: usize, t: f64| g.origin[a] + t * g.spacing;
+            points.push(at([node(0, t), node(1, 6.0), node(2, 7.0)]));
+            points.push(at([node(0, 9.0), node(1, t), node(2, 5.0)]));
+            points.push(at([node(0, 5.0), node(1, 8.0), node(2, t)]));
+        }
+    }
+    points.extend([[2.25, 2.2, 2.25], [50.0, 0.0, 0.0], [f32::NAN, 0.5, 0.5], [-3.0, 0.5, 0.5]]);
+    let whole = sample_fast(&params, &w, &points);
+    let layout = WaterGridLayout::new(w.len(), params.max_nodes);
+    let [px, py, pz] = columns(&points);
+    for chunks in [1, 2, 5] {
+        let (mut u, mut v) = (vec![7u32; layout.u32s()], vec![7.0f32; layout.f32s()]);
+        let bufs = WaterGridBuffers::carve(layout, &mut u, &mut v).unwrap();
+        let mut runner = Reversed(chunks);
+        let view = w.view();
+        let (grid, stats) =
+            WaterGrid::build_near_with(&mut runner, &params, &view, bufs, true, [&px, &py, &pz])
+                .unwrap();
+        assert!(stats.far > w.len() / 4 && stats.inserted > 1000, "{stats:?}");
+        assert_eq!(stats.inserted + stats.far + stats.invalid, stats.input);
+        let near = sample_with(&grid, &points, true, true);
+        for (i, (a, b)) in near.out.iter().zip(&whole.out).enumerate() {
+            assert_eq!(
+                sample_bits(a),
+                sample_bits(b),
+                "{chunks} chunks, point {i} {:?}",
+                points[i]
+            );
+        }
+        assert_eq!(near.stats, whole.stats);
+    }
+}
+
+/// The near mask is the 3×3×3 bricks around the marked ones, and the marks are the bricks of
+/// the points' cells, in lanes and in the tail.
+#[test]
+fn near_mask_is_the_bricks_around_the_marked_cells() {
+    let params = params_for(0.05, 1 << 18);
+    let g = fast(&params, &lattice(0.05, 20, |_| [0.0; 3])).geometry;
+    let [bx, by, bz] = g.bricks();
+    let points: Vec<[f32; 3]> = (0..23)
+        .map(|i| {
+            let t = i as f32 / 23.0;
+            [0.1 + 1.7 * t, 0.9 - 0.8 * t * t, 0.05 + 1.9 * (1.0 - t)]
+        })
+        .chain([[f32::NAN, 0.0, 0.0], [-5.0, 0.5, 0.5]])
+        .collect();
+    let [px, py, pz] = columns(&points);
+    let mut marks = vec![0u8; g.brick_count()];
+    mark_points(&g, [&px, &py, &pz], &mut marks).unwrap();
+    let expect: Vec<usize> =
+        points.iter().filter_map(|&p| g.locate(p)).map(|(c, _)| g.brick_of(c)).collect();
+    for (b, &m) in marks.iter().enumerate() {
+        assert_eq!(m != 0, expect.contains(&b), "brick {b}");
+    }
+    let marked = marks.clone();
+    let mut out = vec![9u8; g.brick_count()];
+    near_mask(&g, &mut marks, &mut out).unwrap();
+    let idx = |x: usize, y: usize, z: usize| (z * by + y) * bx + x;
+    for (z, y, x) in
+        (0..bz).flat_map(|z| (0..by).flat_map(move |y| (0..bx).map(move |x| (z, y, x))))
+    {
+        let around = |c: usize, n: usize| c.saturating_sub(1)..(c + 2).min(n);
+        let any = around(z, bz)
+            .any(|zz| around(y, by).any(|yy| around(x, bx).any(|xx| marked[idx(xx, yy, zz)] != 0)));
+        assert_eq!(out[idx(x, y, z)] != 0, any, "brick ({x}, {y}, {z})");
+    }
+    let short = mark_points(&g, [&px, &py, &pz], &mut marks[..1]);
+    assert!(matches!(short, Err(Error::BufferTooSmall { buffer: "brick marks", .. })));
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -882,6 +882,7 @@ const STAGE_DOCS: [(&str, &str); Stages::NAMED.len()] = [
     ("density", "Screen-space foam density: removal, spreading, hidden ageing (METHOD §10)."),
     ("lifetime", "Ageing and deletion of dead and out-of-domain foam (METHOD §11)."),
     ("sort_foam", "Reorder the foam by neighbour-grid cell before sampling (speed only)."),
+    ("near_water", "Grid sampler: scatter only the water near some foam (speed only, same foam)."),
 ];
 
 // STAGE_DOCS must name the stages of Stages::NAMED in its order: checked when compiling.

@@ -72,6 +72,7 @@ pub fn water_grid<R: Real>(
         input: n,
         inserted: n - invalid,
         invalid,
+        far: 0,
         dims: g.dims,
         spacing: g.spacing,
         grown: g.spacing > params.spacing(),
