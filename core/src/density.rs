@@ -1029,10 +1029,17 @@ fn adjust_lanes<L: Lane>(
     let counted_bits =
         (0..L::WIDTH).fold(0u32, |b, l| b | (is_counted(cols.state[i + l]) as u32) << l);
     let mut sampled = [[0.0f32; 8]; 3];
+    // RandomNewFirst's ρ_new, read in lanes along with ρ (else per lane, when needed).
+    let mut new_rho = None;
     if nx >= 2 && ny >= 2 && ones(counted_bits) >= LANE_SAMPLE_MIN {
         let (xp, yp) = (L::load(&cols.xp[i..]), L::load(&cols.yp[i..]));
         for (out, v) in sampled.iter_mut().zip(sample_lanes(k, rho, xp, yp)) {
             v.store(out);
+        }
+        if k.removal == DensityRemoval::RandomNewFirst {
+            let mut v = [0.0f32; 8];
+            bilinear_lanes(k, rho_new, xp, yp).store(&mut v);
+            new_rho = Some(v);
         }
     } else {
         for lane in (0..L::WIDTH).filter(|l| counted_bits >> l & 1 != 0) {
@@ -1047,7 +1054,8 @@ fn adjust_lanes<L: Lane>(
         let r = sampled[0][lane];
         cols.rho_f[j] = r;
         stats.max_density = stats.max_density.max(r);
-        let rho_new = || k.bilinear(rho_new, cols.xp[j], cols.yp[j]);
+        let rho_new =
+            || new_rho.map_or_else(|| k.bilinear(rho_new, cols.xp[j], cols.yp[j]), |v| v[lane]);
         if k.random_remove(cols.state[j], foam.id[j], r, rho_new) {
             cols.state[j] |= STATE_REMOVE;
         }
