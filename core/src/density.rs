@@ -988,12 +988,10 @@ fn bilinear_lanes<L: Lane>(k: &DensityConsts<f32>, rho: &[f32], x: L, y: L) -> L
     let at = L::node_index(i, j, nx as u32, zero.le(zero));
     let mut c = [[0.0f32; 8]; 4];
     for (lane, &n) in at.iter().enumerate().take(L::WIDTH) {
-        let n = n as usize;
-        let (r0, r1): (&[f32; 2], &[f32; 2]) = (
-            rho[n..][..2].try_into().expect("two nodes"),
-            rho[n + nx..][..2].try_into().expect("two nodes"),
-        );
-        [c[0][lane], c[1][lane], c[2][lane], c[3][lane]] = [r0[0], r0[1], r1[0], r1[1]];
+        // The cell's two rows in one slice: one bounds check instead of four.
+        let cell = &rho[n as usize..n as usize + nx + 2];
+        [c[0][lane], c[1][lane], c[2][lane], c[3][lane]] =
+            [cell[0], cell[1], cell[nx], cell[nx + 1]];
     }
     let [a00, a10, a01, a11] = c.map(|c| L::load(&c));
     let lo = (one - tx) * a00 + tx * a10;
