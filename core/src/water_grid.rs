@@ -1166,7 +1166,7 @@ impl<'a> WaterGrid<'a> {
         let om = self.omega.unwrap_or(&[]);
         // The corners in pairs along x (adjacent in memory): one bounds check per pair.
         let pair_at = |n: usize| -> &[f32; 2 * NODE_FLOATS] {
-            self.nodes[NODE_FLOATS * n..][..2 * NODE_FLOATS].try_into().expect("pair")
+            self.nodes[NODE_FLOATS * n..NODE_FLOATS * (n + 2)].try_into().expect("pair")
         };
         for (pair, v) in vals.chunks_exact_mut(2).enumerate() {
             let offset = (pair >> 1) * plane + (pair & 1) * row;
@@ -1193,10 +1193,10 @@ impl<'a> WaterGrid<'a> {
             }
             for (lane, &b) in base.iter().enumerate().take(L::WIDTH) {
                 let n = b + offset;
-                let count: &[f32; 2] = self.count[n..][..2].try_into().expect("pair");
+                let count: &[f32; 2] = self.count[n..n + 2].try_into().expect("pair");
                 (0..2).for_each(|dx| v[dx][NODE_FLOATS][lane] = count[dx]);
                 if ETA {
-                    let om: &[f32; 2] = om[n..][..2].try_into().expect("pair");
+                    let om: &[f32; 2] = om[n..n + 2].try_into().expect("pair");
                     (0..2).for_each(|dx| v[dx][NODE_FLOATS + 1][lane] = om[dx]);
                 }
             }
