@@ -875,14 +875,20 @@ impl NodeVorticity {
     /// outer layers, module docs), the arithmetic runs in lanes.
     #[inline(always)]
     fn lanes<L: Lane>(&self, nodes: &[f32], n0: usize, out: &mut [f32]) {
+        // The lanes with mass first: most groups of an air or far region have none, and
+        // they then skip zeroing the 896 bytes below.
+        let mass_bits = (0..L::WIDTH)
+            .fold(0u32, |b, l| b | ((!(nodes[NODE_FLOATS * (n0 + l) + 3] <= 0.0)) as u32) << l);
+        if mass_bits == 0 {
+            out[..L::WIDTH].fill(0.0);
+            return;
+        }
         // [node, +x, −x, +y, −y, +z, −z][Mx, My, Mz, m][lane]
         let mut v = [[[0.0f32; 8]; NODE_FLOATS]; 7];
-        let mut any = false;
         for (lane, n) in (n0..n0 + L::WIDTH).enumerate() {
-            if nodes[NODE_FLOATS * n + 3] <= 0.0 {
+            if mass_bits >> lane & 1 == 0 {
                 continue;
             }
-            any = true;
             let at = [n, n + self.steps[0], n - self.steps[0], n + self.steps[1]];
             let more = [n - self.steps[1], n + self.steps[2], n - self.steps[2]];
             for (slot, &m) in at.iter().chain(&more).enumerate() {
@@ -891,10 +897,6 @@ impl NodeVorticity {
                     v[slot][q][lane] = x;
                 }
             }
-        }
-        if !any {
-            out[..L::WIDTH].fill(0.0);
-            return;
         }
         let s = L::splat;
         let c = v[0].map(|c| L::load(&c));
