@@ -177,7 +177,8 @@ fn pipeline_moves_ages_and_removes_foam_and_skips_what_nobody_reads() {
     let emitted = first.emitted();
     assert!(emitted > 100);
     assert!(first.ran.contains(Stages::SOURCES.with(Stages::CLASSIFY).with(Stages::ADVECT)));
-    assert_eq!(first.water_grid.unwrap().inserted, n);
+    let grid = first.water_grid.unwrap();
+    assert_eq!(grid.inserted + grid.far, n, "the water far from the foam is left out: {grid:?}");
     assert_eq!(first.samples.unwrap().queries, emitted);
     assert!(first.samples.unwrap().empty < emitted / 10, "foam sits in the water: {first:?}");
     assert_eq!(first.classify.unwrap().by_kind.iter().sum::<usize>(), emitted);
