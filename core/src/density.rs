@@ -691,6 +691,26 @@ pub fn splat_rows(
         let Some((i0, i1)) = k.span.node_span(xp, k.radius, 0, nx - 1) else { continue };
         // STATE_NEW is set under RandomNewFirst only, whose ρ_new was cleared above.
         let new = cols.state[f] & STATE_NEW != 0;
+        let width = <Wide as Lane>::WIDTH;
+        if i1 - i0 < width && i0 + width <= nx {
+            // One lane group at i0 covers every row (splat_line's first and only step), and
+            // its fl(dx²) is the same in every row: computed once.
+            let dx = Wide::ramp(i0 as f32) * Wide::splat(h) - Wide::splat(xp);
+            let dx2 = dx * dx;
+            for j in j0..=j1 {
+                let dy = j as f32 * h - yp;
+                if !(dy * dy * k.inv_radius2 < 1.0) {
+                    continue;
+                }
+                let w = kernel_lanes(k, dx2, dy);
+                let at = (j - row0) * nx + i0;
+                (Wide::load(&rho[at..]) + w).store(&mut rho[at..]);
+                if new {
+                    (Wide::load(&rho_new[at..]) + w).store(&mut rho_new[at..]);
+                }
+            }
+            continue;
+        }
         for j in j0..=j1 {
             let dy = j as f32 * h - yp;
             // Every q² of the row is at least fl(fl(dy²)·(1/r_s²)) (rounding is monotonic),
@@ -862,15 +882,21 @@ fn splat_lanes<L: Lane, const N: usize>(
     xp: f32,
     dy: f32,
 ) {
-    let s = L::splat;
-    let dx = L::ramp(i as f32) * s(k.span.spacing) - s(xp);
-    let dy = s(dy);
-    let q2 = (dx * dx + dy * dy) * s(k.inv_radius2);
-    let t = s(1.0) - q2;
-    let w = L::select(q2.lt(s(1.0)), t * t * t, s(0.0));
+    let dx = L::ramp(i as f32) * L::splat(k.span.spacing) - L::splat(xp);
+    let w = kernel_lanes(k, dx * dx, dy);
     for line in lines.iter_mut() {
         (L::load(&line[i..]) + w).store(&mut line[i..]);
     }
+}
+
+/// [`DensityConsts::kernel`] in lanes from fl(dx²) per lane and the row's dy.
+#[inline(always)]
+fn kernel_lanes<L: Lane>(k: &DensityConsts<f32>, dx2: L, dy: f32) -> L {
+    let s = L::splat;
+    let dy = s(dy);
+    let q2 = (dx2 + dy * dy) * s(k.inv_radius2);
+    let t = s(1.0) - q2;
+    L::select(q2.lt(s(1.0)), t * t * t, s(0.0))
 }
 
 /// Phase 3, `KeepLongest { per_node }`: among the counted particles with the same nearest
