@@ -204,13 +204,38 @@ fn lanes<L: Lane>(
 ) {
     let (x, y, z) = (L::load(&vel[0][i..]), L::load(&vel[1][i..]), L::load(&vel[2][i..]));
     let s2 = x * x + y * y + z * z;
+    // ClassifyConsts::decide in lanes, without a branch per particle (kinds mix from one
+    // particle to the next): kinds and the spray test as f32 lanes, the rule as selects.
+    let (mut prev, mut few) = ([0.0f32; 8], [0.0f32; 8]);
     for lane in 0..L::WIDTH {
-        let prev = kind[i + lane];
-        let next = k.decide(prev, s2.lane(lane), neighbors[i + lane]);
-        kind[i + lane] = next;
-        stats.by_kind[next as usize] += 1;
-        stats.changed += (next != prev) as usize;
+        prev[lane] = f32::from(kind[i + lane]);
+        few[lane] = f32::from(u8::from(neighbors[i + lane] < k.spray_neighbors));
     }
+    let s = L::splat;
+    let (prev, zero) = (L::load(&prev), s(0.0));
+    let is = |v: L, kind: FoamKind| {
+        let c = s(kind as u8 as f32);
+        v.le(c) & v.ge(c)
+    };
+    let (wave, surface, spray) = [FoamKind::Wave, FoamKind::Surface, FoamKind::Spray]
+        .map(|kind| s(kind as u8 as f32))
+        .into();
+    let keep = L::select(is(prev, FoamKind::Spray), wave, prev);
+    let next = L::select(
+        L::load(&few).gt(zero),
+        spray,
+        L::select(s2.gt(s(k.high2)), wave, L::select(s2.lt(s(k.low2)), surface, keep)),
+    );
+    let mut out = [0.0f32; 8];
+    next.store(&mut out);
+    for lane in 0..L::WIDTH {
+        kind[i + lane] = out[lane] as u8;
+    }
+    for c in [FoamKind::Surface, FoamKind::Wave, FoamKind::Spray] {
+        stats.by_kind[c as usize] += L::bits(is(next, c)).count_ones() as usize;
+    }
+    let same = next.le(prev) & next.ge(prev);
+    stats.changed += L::WIDTH - L::bits(same).count_ones() as usize;
 }
 
 #[cfg(test)]
