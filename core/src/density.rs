@@ -691,17 +691,19 @@ pub fn splat_rows(
         let Some((i0, i1)) = k.span.node_span(xp, k.radius, 0, nx - 1) else { continue };
         // STATE_NEW is set under RandomNewFirst only, whose ρ_new was cleared above.
         let new = cols.state[f] & STATE_NEW != 0;
+        // Every q² of row j is at least fl(fl(dy²)·(1/r_s²)) (rounding is monotonic), so a row
+        // where that is ≥ 1 gets only zeros: the rows with some weight and their dy.
+        let rows_hit = (j0..=j1).filter_map(|j| {
+            let dy = j as f32 * h - yp;
+            (dy * dy * k.inv_radius2 < 1.0).then_some((j, dy))
+        });
         let width = <Wide as Lane>::WIDTH;
         if i1 - i0 < width && i0 + width <= nx {
             // One lane group at i0 covers every row (splat_line's first and only step), and
             // its fl(dx²) is the same in every row: computed once.
             let dx = Wide::ramp(i0 as f32) * Wide::splat(h) - Wide::splat(xp);
             let dx2 = dx * dx;
-            for j in j0..=j1 {
-                let dy = j as f32 * h - yp;
-                if !(dy * dy * k.inv_radius2 < 1.0) {
-                    continue;
-                }
+            for (j, dy) in rows_hit {
                 let w = kernel_lanes(k, dx2, dy);
                 let at = (j - row0) * nx + i0;
                 (Wide::load(&rho[at..]) + w).store(&mut rho[at..]);
@@ -711,13 +713,7 @@ pub fn splat_rows(
             }
             continue;
         }
-        for j in j0..=j1 {
-            let dy = j as f32 * h - yp;
-            // Every q² of the row is at least fl(fl(dy²)·(1/r_s²)) (rounding is monotonic),
-            // so a row where that is ≥ 1 gets only zeros.
-            if !(dy * dy * k.inv_radius2 < 1.0) {
-                continue;
-            }
+        for (j, dy) in rows_hit {
             let at = (j - row0) * nx;
             if new {
                 let lines = [&mut rho[at..][..nx], &mut rho_new[at..][..nx]];

@@ -94,6 +94,11 @@ impl Stages {
         Self(self.0 & !other.0)
     }
 
+    /// The stages both sets have on.
+    pub const fn and(self, other: Self) -> Self {
+        Self(self.0 & other.0)
+    }
+
     /// The raw bits (bit k is `NAMED[k]`).
     pub const fn bits(self) -> u16 {
         self.0
@@ -129,6 +134,9 @@ mod tests {
         assert!(!s.contains(Stages::DENSITY) && s.contains(Stages::SOURCES));
         assert!(s.contains(Stages::NONE));
         assert_eq!(s.with(Stages::DENSITY), Stages::default());
+        let pair = Stages::DENSITY.with(Stages::SOURCES);
+        assert_eq!(s.and(pair), Stages::SOURCES);
+        assert_eq!(Stages::ALL.and(pair), pair);
         assert_eq!(Stages::named("sort_foam"), Some(Stages::SORT_FOAM));
         assert_eq!(Stages::named("sorting"), None);
         assert_eq!(Stages::names().count(), Stages::NAMED.len());
@@ -626,16 +634,17 @@ impl Pipeline {
         timer: &mut Timer,
     ) -> Result<()> {
         let (camera, stages) = (&self.camera, self.stages);
-        let wanted =
-            [Stages::CLASSIFY, Stages::ADVECT, Stages::WAVE_CORRECTION, Stages::ANGULAR_MOMENTUM]
-                .into_iter()
-                .fold(Stages::NONE, |s, b| if stages.contains(b) { s.with(b) } else { s });
+        let wanted = stages.and(
+            Stages::CLASSIFY
+                .with(Stages::ADVECT)
+                .with(Stages::WAVE_CORRECTION)
+                .with(Stages::ANGULAR_MOMENTUM),
+        );
         let n = ws.foam().len();
         let (grid_layout, water_grid_layout) =
             (ws.layout().grid_layout(), ws.layout().water_grid_layout());
         if !(n > 0 && (stages.contains(Stages::CLASSIFY) || stages.contains(Stages::ADVECT))) {
-            let speed_only = Stages::SORT_FOAM.with(Stages::NEAR_WATER);
-            let speed_only = Stages(stages.0 & speed_only.0);
+            let speed_only = stages.and(Stages::SORT_FOAM.with(Stages::NEAR_WATER));
             st.skipped = st.skipped.with(wanted).with(speed_only);
             return Ok(());
         }
@@ -1059,41 +1068,7 @@ pub(crate) fn build_water_grid<'b, R: Runner>(
     }
     // The bricks near the query points, in the C_n buffer (free until the box filter).
     let near = match near {
-        Some(points) => {
-            // Each chunk of points marks its own bricks; the marks are then merged. With at
-            // least 6 nodes per axis a brick count is at most nodes/27, so the 4·nodes bytes
-            // hold the mask and BIN_CHUNKS marks.
-            let bricks = g.brick_count();
-            let bytes: &mut [u8] = bytemuck::cast_slice_mut(&mut count[..]);
-            let (mask, marks) = bytes.split_at_mut(bricks);
-            let chunks = Chunks::new(points[0].len(), runner.chunks().min(wg::BIN_CHUNKS));
-            {
-                let per_chunk = Chunks { per: bricks, used: chunks.used };
-                let mut tables = per_chunk.split(&mut marks[..bricks * chunks.used]);
-                let [mut px, mut py, mut pz] = points.map(|c| chunks.shared(c));
-                let mut jobs: [Job<MarkJob, ()>; MAX_CHUNKS] = core::array::from_fn(|_| {
-                    Job::new(([take(&mut px), take(&mut py), take(&mut pz)], take(&mut tables)))
-                });
-                run_jobs(
-                    runner,
-                    &mut jobs[..chunks.used],
-                    |(p, marks)| {
-                        marks.fill(0);
-                        wg::mark_points(&g, *p, marks)
-                    },
-                    |_, _| (),
-                )?;
-            }
-            let (first, rest) = marks.split_at_mut(bricks);
-            if chunks.used == 0 {
-                first.fill(0);
-            }
-            for other in rest[..bricks * chunks.used.saturating_sub(1)].chunks_exact(bricks) {
-                first.iter_mut().zip(other).for_each(|(a, &b)| *a |= b);
-            }
-            wg::near_mask(&g, first, mask)?;
-            Some(&*mask)
-        }
+        Some(points) => Some(near_bricks(runner, &g, points, bytemuck::cast_slice_mut(count))?),
         None => None,
     };
     let n = water.len();
@@ -1171,6 +1146,47 @@ pub(crate) fn build_water_grid<'b, R: Runner>(
         None
     };
     Ok((WaterGrid { params: *params, geometry: g, nodes, omega, count }, stats))
+}
+
+/// The near mask of `points` on `g` ([`wg::near_mask`]) in `bytes`: each chunk of points
+/// marks its own bricks ([`wg::mark_points`]), the marks are merged and widened. With at least
+/// 6 nodes per axis a brick count is at most nodes/27, so the 4·nodes bytes of the C_n buffer
+/// hold the mask and [`wg::BIN_CHUNKS`] marks.
+fn near_bricks<'c, R: Runner>(
+    runner: &mut R,
+    g: &wg::WaterGridGeometry,
+    points: [&[f32]; 3],
+    bytes: &'c mut [u8],
+) -> Result<&'c [u8]> {
+    let bricks = g.brick_count();
+    let (mask, marks) = bytes.split_at_mut(bricks);
+    let chunks = Chunks::new(points[0].len(), runner.chunks().min(wg::BIN_CHUNKS));
+    {
+        let per_chunk = Chunks { per: bricks, used: chunks.used };
+        let mut tables = per_chunk.split(&mut marks[..bricks * chunks.used]);
+        let [mut px, mut py, mut pz] = points.map(|c| chunks.shared(c));
+        let mut jobs: [Job<MarkJob, ()>; MAX_CHUNKS] = core::array::from_fn(|_| {
+            Job::new(([take(&mut px), take(&mut py), take(&mut pz)], take(&mut tables)))
+        });
+        run_jobs(
+            runner,
+            &mut jobs[..chunks.used],
+            |(p, marks)| {
+                marks.fill(0);
+                wg::mark_points(g, *p, marks)
+            },
+            |_, _| (),
+        )?;
+    }
+    let (first, rest) = marks.split_at_mut(bricks);
+    if chunks.used == 0 {
+        first.fill(0);
+    }
+    for other in rest[..bricks * chunks.used.saturating_sub(1)].chunks_exact(bricks) {
+        first.iter_mut().zip(other).for_each(|(a, &b)| *a |= b);
+    }
+    wg::near_mask(g, first, mask)?;
+    Ok(mask)
 }
 
 /// One chunk of the near-foam marks: its query points and its bricks.
