@@ -187,8 +187,12 @@ fn footprint_lanes<L: Lane>(
     let mut bits = L::bits(!(ex | ey));
     // 2²³ + n holds n in its mantissa: the bits give the integer without a conversion.
     let bias = L::splat(8_388_608.0);
-    let (i0, i1, j0, j1) = (i0 + bias, i1 + bias, j0 + bias, j1 + bias);
-    let int = |v: L, lane: usize| v.lane(lane).to_bits() - 0x4b00_0000;
+    let mut ends = [[0.0f32; 8]; 4];
+    for (v, e) in [i0, i1, j0, j1].into_iter().zip(&mut ends) {
+        (v + bias).store(e);
+    }
+    let int = |e: &[f32; 8], lane: usize| e[lane].to_bits() - 0x4b00_0000;
+    let [i0, i1, j0, j1] = &ends;
     while bits != 0 {
         let lane = bits.trailing_zeros() as usize;
         bits &= bits - 1;
@@ -475,9 +479,9 @@ fn dispatch<S: Sink>(
 /// Along a row, fl(i·h) − xp is non-decreasing in i, so q² = fl(fl(dx²) + dy²) is
 /// non-increasing then non-decreasing and the nodes with q² ≤ rp² form one interval; clipped
 /// to the columns it stays one, so a window's hits are the lanes from its first to its last
-/// set bit (no popcount). Every non-empty row interval contains the column nearest xp, so the
-/// union over the rows of one tile row is an interval too, and the occupancy bits are set
-/// once per tile row from it.
+/// set bit. Every non-empty row interval contains the column nearest xp, so the union over
+/// the rows of one tile row is an interval too, and the occupancy bits are set once per tile
+/// row from it.
 #[inline(always)]
 fn splat_particle<L: Lane, S: Sink>(
     k: &SplatConsts<f32>,
@@ -492,6 +496,54 @@ fn splat_particle<L: Lane, S: Sink>(
     let (lx, lzp, lslope) = (L::splat(xp), L::splat(zp), L::splat(k.radius_z / rp));
     let (lh, lrp2, lhi) = (L::splat(h), L::splat(rp2), L::splat(i_hi as f32));
     let (mut hits, mut writes) = (0usize, 0usize);
+    let s = i_lo.min(nx - L::WIDTH);
+    if i_hi < s + L::WIDTH {
+        // One window holds every row's columns (most footprints): fl(dx²) and the column
+        // mask are the same in every row, and the hit columns of a tile row are the union
+        // of its rows' hit bits.
+        let idx = L::ramp(s as f32);
+        let dx = idx * lh - lx;
+        let (dx2, cols) = (dx * dx, idx.ge(L::splat(i_lo as f32)) & idx.le(lhi));
+        let mark = |maps: &mut MapsMut, j: usize, bits: u32| {
+            maps.mark(
+                j,
+                s + bits.trailing_zeros() as usize,
+                s + (31 - bits.leading_zeros()) as usize,
+            )
+        };
+        let mut union = 0u32;
+        for j in j_lo..j_hi + 1 {
+            if j % TILE == 0 && union != 0 {
+                mark(maps, j - 1, union);
+                union = 0;
+            }
+            let dy = j as f32 * h - yp;
+            let q2 = dx2 + L::splat(dy * dy);
+            let inside = q2.le(lrp2) & cols;
+            let inside_bits = L::bits(inside);
+            if inside_bits == 0 {
+                continue;
+            }
+            let z_new = lzp - lslope * (lrp2 - q2).sqrt();
+            let at = (j - maps.row0) * nx + s;
+            let z_old = L::load(&maps.depth[at..]);
+            let win = inside & z_new.lt(z_old);
+            let win_bits = L::bits(win);
+            if S::ALWAYS_STORE || win_bits != 0 {
+                z_new.merge_store(win, &mut maps.depth[at..]);
+                sink.win::<L>(maps, at, win);
+                writes += ones(win_bits);
+            }
+            hits += ones(inside_bits);
+            union |= inside_bits;
+        }
+        if union != 0 {
+            mark(maps, j_hi, union);
+        }
+        stats.node_hits += hits;
+        stats.node_writes += writes;
+        return;
+    }
     // Union of the hit columns over the rows of the current tile row.
     let (mut lo, mut hi) = (usize::MAX, 0usize);
     for j in j_lo..j_hi + 1 {
