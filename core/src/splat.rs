@@ -102,15 +102,15 @@ impl SplatConsts<f32> {
 /// integer exactly, and 2²³ + n carries n in its low mantissa bits).
 const LANE_SPAN_MAX: usize = 1 << 21;
 
-/// Calls `f(i, [i0, i1, j0, j1])` for every particle `i` of `range` whose footprint
-/// ([`SplatConsts::footprint`], as inclusive node ranges) is not empty, in increasing `i`.
-/// Computes the footprints `WIDTH` particles at a time; the particles must be projected ones
-/// (finite xp, yp and rp > 0), which is what [`crate::project`] writes.
+/// Calls `f` with the [`SplatParticle`] of every particle `i` of `range` whose footprint
+/// ([`SplatConsts::footprint`], as inclusive node ranges) is not empty, in increasing `i`,
+/// with `id` = i. Computes the footprints `WIDTH` particles at a time; the particles must be
+/// projected ones (finite xp, yp and rp > 0), which is what [`crate::project`] writes.
 pub fn footprints(
     k: &SplatConsts<f32>,
     proj: &Projected,
     range: core::ops::Range<usize>,
-    mut f: impl FnMut(usize, [u32; 4]),
+    mut f: impl FnMut(SplatParticle),
 ) {
     let g = &k.grid;
     let mut i = range.start;
@@ -125,8 +125,10 @@ pub fn footprints(
         }
     } else {
         for i in i..range.end {
-            if let Some(((i0, i1), (j0, j1))) = k.footprint(proj.xp[i], proj.yp[i], proj.rp[i]) {
-                f(i, [i0 as u32, i1 as u32, j0 as u32, j1 as u32]);
+            let (xp, yp, zp, rp) = (proj.xp[i], proj.yp[i], proj.zp[i], proj.rp[i]);
+            if let Some(((i0, i1), (j0, j1))) = k.footprint(xp, yp, rp) {
+                let (i0, i1, j0, j1) = (i0 as u32, i1 as u32, j0 as u32, j1 as u32);
+                f(SplatParticle { xp, yp, zp, rp, id: i as u32, i0, i1, j0, j1 });
             }
         }
     }
@@ -140,7 +142,7 @@ fn footprint_lanes<L: Lane>(
     k: &SplatConsts<f32>,
     proj: &Projected,
     i: usize,
-    f: &mut impl FnMut(usize, [u32; 4]),
+    f: &mut impl FnMut(SplatParticle),
 ) {
     let (xp, yp, rp) = (L::load(&proj.xp[i..]), L::load(&proj.yp[i..]), L::load(&proj.rp[i..]));
     let (h, rp2, one, zero) = (L::splat(k.spacing), rp * rp, L::splat(1.0), L::splat(0.0));
@@ -187,16 +189,29 @@ fn footprint_lanes<L: Lane>(
     let mut bits = L::bits(!(ex | ey));
     // 2²³ + n holds n in its mantissa: the bits give the integer without a conversion.
     let bias = L::splat(8_388_608.0);
-    let mut ends = [[0.0f32; 8]; 4];
-    for (v, e) in [i0, i1, j0, j1].into_iter().zip(&mut ends) {
-        (v + bias).store(e);
+    // Once per lane group, so that the particles read arrays rather than spill vectors.
+    let mut lanes = [[0.0f32; 8]; 8];
+    let ends = [i0, i1, j0, j1].map(|v| v + bias);
+    let zp = L::load(&proj.zp[i..]);
+    for (v, e) in [xp, yp, zp, rp].into_iter().chain(ends).zip(&mut lanes) {
+        v.store(e);
     }
+    let [xp, yp, zp, rp, i0, i1, j0, j1] = &lanes;
     let int = |e: &[f32; 8], lane: usize| e[lane].to_bits() - 0x4b00_0000;
-    let [i0, i1, j0, j1] = &ends;
     while bits != 0 {
-        let lane = bits.trailing_zeros() as usize;
+        let l = bits.trailing_zeros() as usize;
         bits &= bits - 1;
-        f(i + lane, [int(i0, lane), int(i1, lane), int(j0, lane), int(j1, lane)]);
+        f(SplatParticle {
+            xp: xp[l],
+            yp: yp[l],
+            zp: zp[l],
+            rp: rp[l],
+            id: (i + l) as u32,
+            i0: int(i0, l),
+            i1: int(i1, l),
+            j0: int(j0, l),
+            j1: int(j1, l),
+        });
     }
 }
 
@@ -377,16 +392,17 @@ pub fn splat(
     if maps.rows > 0 {
         // [`splat_band`] over every particle, with the footprints computed in lanes.
         let band = (maps.row0, maps.row0 + maps.rows - 1);
-        footprints(&k, proj, 0..proj.len(), |p, [i0, i1, j0, j1]| {
-            let rows = ((j0 as usize).max(band.0), (j1 as usize).min(band.1));
+        footprints(&k, proj, 0..proj.len(), |e| {
+            let rows = ((e.j0 as usize).max(band.0), (e.j1 as usize).min(band.1));
             if rows.0 > rows.1 {
                 return;
             }
+            let p = e.id as usize;
             let s = proj.src[p] as usize;
             let mut sink =
                 Values { dv: proj.dv[p], vel: [velocity[0][s], velocity[1][s], velocity[2][s]] };
-            let (xp, yp, zp, rp) = (proj.xp[p], proj.yp[p], proj.zp[p], proj.rp[p]);
-            let at = Footprint { xp, yp, zp, rp, cols: (i0 as usize, i1 as usize), rows };
+            let (xp, yp, zp, rp) = (e.xp, e.yp, e.zp, e.rp);
+            let at = Footprint { xp, yp, zp, rp, cols: (e.i0 as usize, e.i1 as usize), rows };
             dispatch(&k, &at, maps, &mut sink, &mut stats);
         });
     }
@@ -634,7 +650,11 @@ mod tests {
                 src: &src[..len],
             };
             let mut got = Vec::new();
-            footprints(&k, &proj, 0..len, |i, f| got.push((i, f)));
+            footprints(&k, &proj, 0..len, |e| {
+                let i = e.id as usize;
+                assert_eq!([e.xp, e.yp, e.zp, e.rp], [xs[i], ys[i], zeros[i], rs[i]]);
+                got.push((i, [e.i0, e.i1, e.j0, e.j1]));
+            });
             let want: Vec<_> = (0..len)
                 .filter_map(|i| {
                     let ((i0, i1), (j0, j1)) = k.footprint(xs[i], ys[i], rs[i])?;

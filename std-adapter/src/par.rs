@@ -177,19 +177,9 @@ fn bin_chunk(k: &SplatConsts<f32>, p: &Projected, id0: u32, bins: &mut ChunkBins
     for r in &mut bins.rows {
         r.clear();
     }
-    footprints(k, p, 0..p.len(), |i, [i0, i1, j0, j1]| {
-        let e = SplatParticle {
-            xp: p.xp[i],
-            yp: p.yp[i],
-            zp: p.zp[i],
-            rp: p.rp[i],
-            id: id0 + i as u32,
-            i0,
-            i1,
-            j0,
-            j1,
-        };
-        for row in &mut bins.rows[j0 as usize / TILE..=j1 as usize / TILE] {
+    footprints(k, p, 0..p.len(), |e| {
+        let e = SplatParticle { id: id0 + e.id, ..e };
+        for row in &mut bins.rows[e.j0 as usize / TILE..=e.j1 as usize / TILE] {
             row.push(e);
         }
     });
