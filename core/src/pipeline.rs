@@ -1043,8 +1043,9 @@ impl Sampler<'_> {
 
 /// The grid sampler's nodes (METHOD §8, [`crate::water_grid`]) through `runner`: the bins in
 /// up to [`wg::BIN_CHUNKS`] index ranges, the even slabs in parallel (each job first clearing
-/// its node planes), then
-/// the odd slabs, then C_n for the count and A_n for η when `vorticity`, in z-plane chunks;
+/// its node planes), then the odd slabs, then C_n for the count and A_n for η when
+/// `vorticity`, in z-plane chunks; with `near` points, over the near bricks' rows only (the
+/// module docs of `water_grid`);
 /// `lap(runner, stage)` after the count ([`Timed::Neighbors`]) and after A_n
 /// ([`Timed::Vorticity`]). Any split gives the same bits (the module docs of `water_grid`).
 /// [`WaterGrid::build_with`] is this without the laps.
@@ -1066,12 +1067,29 @@ pub(crate) fn build_water_grid<'b, R: Runner>(
     if omega.len().min(count.len()) < g.nodes() {
         return small("water grid omega and count", g.nodes(), omega.len().min(count.len()));
     }
-    // The bricks near the query points, in the C_n buffer (free until the box filter).
+    let n = water.len();
+    // Near the query points only the rows of near bricks are cleared and filtered, which
+    // needs the bricks' spans kept past the scatter in the bins' order buffer.
+    let [_, by, bz] = g.bricks();
+    let span_len = 2 * by * bz;
+    let restrict = near.is_some() && order.len() >= span_len;
+    // The bricks near the query points and the spans to clear, in the C_n buffer (free until
+    // the box filter).
+    let (clear_spans, count_bytes) = {
+        let (head, rest) = count.split_at_mut(if restrict { span_len } else { 0 });
+        (bytemuck::cast_slice_mut::<f32, u32>(head), bytemuck::cast_slice_mut::<f32, u8>(rest))
+    };
     let near = match near {
-        Some(points) => Some(near_bricks(runner, &g, points, bytemuck::cast_slice_mut(count))?),
+        Some(points) => Some(near_bricks(runner, &g, points, count_bytes)?),
         None => None,
     };
-    let n = water.len();
+    let clear = match near {
+        Some(mask) if restrict => {
+            wg::brick_spans(&g, mask, true, clear_spans)?;
+            wg::Columns::spans(&g, clear_spans)?
+        }
+        _ => wg::Columns::all(&g),
+    };
     // The bins in up to BIN_CHUNKS index ranges at once, each with its own slab table.
     let chunks = Chunks::new(n, runner.chunks().min(wg::BIN_CHUNKS));
     let layout = wg::WaterGridLayout::new(n, params.max_nodes);
@@ -1118,28 +1136,38 @@ pub(crate) fn build_water_grid<'b, R: Runner>(
             runner,
             &mut jobs[..pieces.used],
             |(first_pair, piece)| {
+                let first_plane = (2 * *first_pair + odd) * wg::SLAB_PLANES;
                 if odd == 0 {
-                    piece.fill(0.0);
+                    wg::clear_nodes(&g, clear, piece, first_plane);
                 }
                 let mine =
                     (*first_pair..*first_pair + per).map(|q| 2 * q + odd).filter(|&s| s < slabs);
-                let first_plane = (2 * *first_pair + odd) * wg::SLAB_PLANES;
                 bins.scatter(water, mine, piece, first_plane)
             },
             |a, b| a + b,
         )?;
     }
     stats.inserted -= stats.far;
+    // The rows the samples read (`near_mask` says which): the near bricks' spans, moved out
+    // of the C_n buffer before the box filter writes it.
+    let cols = match near {
+        Some(mask) if restrict => {
+            let spans = &mut order[..span_len];
+            wg::brick_spans(&g, mask, false, spans)?;
+            wg::Columns::spans(&g, spans)?
+        }
+        _ => wg::Columns::all(&g),
+    };
     let nodes = &*nodes;
     let (omega, count) = (&mut omega[..g.nodes()], &mut count[..g.nodes()]);
     // C_n: the box filter's passes along x, y, z, the middle one in the A_n buffer, which
     // A_n overwrites after.
-    by_planes(runner, &g, count, |out, k| wg::mass_box_x(&g, nodes, out, k))?;
-    by_planes(runner, &g, omega, |out, k| wg::mass_box_y(&g, count, out, k))?;
-    by_planes(runner, &g, count, |out, k| wg::mass_box_z(&g, omega, out, k))?;
+    by_planes(runner, &g, count, |out, k| wg::mass_box_x(&g, nodes, out, k, cols))?;
+    by_planes(runner, &g, omega, |out, k| wg::mass_box_y(&g, count, out, k, cols))?;
+    by_planes(runner, &g, count, |out, k| wg::mass_box_z(&g, omega, out, k, cols))?;
     lap(runner, Timed::Neighbors);
     let omega = if vorticity {
-        by_planes(runner, &g, omega, |out, k| wg::node_vorticity(params, &g, nodes, out, k))?;
+        by_planes(runner, &g, omega, |out, k| wg::node_vorticity(params, &g, nodes, out, k, cols))?;
         lap(runner, Timed::Vorticity);
         Some(&*omega)
     } else {
@@ -1151,7 +1179,7 @@ pub(crate) fn build_water_grid<'b, R: Runner>(
 /// The near mask of `points` on `g` ([`wg::near_mask`]) in `bytes`: each chunk of points
 /// marks its own bricks ([`wg::mark_points`]), the marks are merged and widened. With at least
 /// 6 nodes per axis a brick count is at most nodes/27, so the 4·nodes bytes of the C_n buffer
-/// hold the mask and [`wg::BIN_CHUNKS`] marks.
+/// hold the clearing spans (8 bytes per brick row), the mask and [`wg::BIN_CHUNKS`] marks.
 fn near_bricks<'c, R: Runner>(
     runner: &mut R,
     g: &wg::WaterGridGeometry,

@@ -64,7 +64,10 @@
 //! of the scatter the particles whose base node lies outside ([`WaterGridStats::far`]). The
 //! samples at the query points are the whole grid's, bit for bit ([`near_mask`] says why);
 //! nodes far from them are not defined. On the built-in scene with 10⁶ water particles half of
-//! them are far.
+//! them are far. The node planes are then cleared only over each brick row's span of the
+//! mask dilated once more (every node a scattered particle writes), and C_n and A_n computed
+//! only over the spans of the mask ([`brick_spans`], [`Columns`]): the values the samples read
+//! lie inside, and they read only cleared nodes.
 //!
 //! ## Threads
 //!
@@ -588,6 +591,137 @@ pub fn near_mask(geometry: &WaterGridGeometry, marks: &mut [u8], out: &mut [u8])
     Ok(())
 }
 
+/// The node columns of each brick row that a brick mask asks for ([`near_mask`]'s, one byte
+/// per brick, nonzero = wanted), for [`Columns::spans`]: `spans[2r]..spans[2r + 1]` runs from
+/// the first to past the last wanted brick of brick row r = bz·by + by
+/// ([`WaterGridGeometry::bricks`]) in nodes, 0..0 when the row has none. With `widen` each
+/// span also covers the wanted bricks of the brick rows next to its own (in y and z) and one
+/// brick more on either side in x: it then holds the mask dilated by one brick, every node a
+/// particle whose base node lies in a wanted brick writes. Errors when `mask` is shorter than
+/// the bricks or `spans` than two entries per brick row.
+pub fn brick_spans(
+    geometry: &WaterGridGeometry,
+    mask: &[u8],
+    widen: bool,
+    spans: &mut [u32],
+) -> Result<()> {
+    let [bx, by, bz] = geometry.bricks();
+    let rows = by * bz;
+    for (buffer, got, needed) in
+        [("brick mask", mask.len(), bx * rows), ("spans", spans.len(), 2 * rows)]
+    {
+        if got < needed {
+            return Err(Error::BufferTooSmall { buffer, needed, got });
+        }
+    }
+    // Brick units first; (u32::MAX, 0) is the empty span, which min/max leave alone.
+    const EMPTY: (u32, u32) = (u32::MAX, 0);
+    let get = |s: &[u32], r: usize| (s[2 * r], s[2 * r + 1]);
+    let union = |a: (u32, u32), b: (u32, u32)| (a.0.min(b.0), a.1.max(b.1));
+    for (r, row) in mask[..bx * rows].chunks_exact(bx).enumerate() {
+        let span = match row.iter().position(|&m| m != 0) {
+            Some(lo) => {
+                (lo as u32, (bx - row.iter().rev().position(|&m| m != 0).unwrap_or(0)) as u32)
+            }
+            None => EMPTY,
+        };
+        (spans[2 * r], spans[2 * r + 1]) = span;
+    }
+    if widen {
+        // Each span becomes the union of its neighbours' along y, then along z.
+        let line = |spans: &mut [u32], start: usize, stride: usize, len: usize| {
+            let mut prev = EMPTY;
+            for t in 0..len {
+                let r = start + t * stride;
+                let cur = get(spans, r);
+                let next = if t + 1 < len { get(spans, r + stride) } else { EMPTY };
+                (spans[2 * r], spans[2 * r + 1]) = union(union(prev, cur), next);
+                prev = cur;
+            }
+        };
+        (0..bz).for_each(|z| line(spans, z * by, 1, by));
+        (0..by).for_each(|y| line(spans, y, by, bz));
+    }
+    let nx = geometry.dims[0];
+    for r in 0..rows {
+        let (lo, hi) = get(spans, r);
+        let (lo, hi) = match (lo < hi, widen) {
+            (false, _) => (0, 0),
+            (true, false) => (lo, hi),
+            (true, true) => (lo.saturating_sub(1), (hi + 1).min(bx as u32)),
+        };
+        (spans[2 * r], spans[2 * r + 1]) =
+            ((lo * BRICK as u32).min(nx), (hi * BRICK as u32).min(nx));
+    }
+    Ok(())
+}
+
+/// The node columns a pass over the grid visits in each node row: all of them, or the span of
+/// the row's brick row ([`brick_spans`]).
+#[derive(Clone, Copy, Debug)]
+pub struct Columns<'a> {
+    nx: usize,
+    bricks_y: usize,
+    spans: Option<&'a [u32]>,
+}
+
+impl<'a> Columns<'a> {
+    /// Every node of every row.
+    pub fn all(geometry: &WaterGridGeometry) -> Self {
+        Self { nx: geometry.dims[0] as usize, bricks_y: geometry.bricks()[1], spans: None }
+    }
+
+    /// The spans of [`brick_spans`]; errors when `spans` has fewer than two per brick row.
+    pub fn spans(geometry: &WaterGridGeometry, spans: &'a [u32]) -> Result<Self> {
+        let [_, by, bz] = geometry.bricks();
+        if spans.len() < 2 * by * bz {
+            return Err(Error::BufferTooSmall {
+                buffer: "brick spans",
+                needed: 2 * by * bz,
+                got: spans.len(),
+            });
+        }
+        Ok(Self { spans: Some(spans), ..Self::all(geometry) })
+    }
+
+    /// Whether every node is visited.
+    pub fn is_all(&self) -> bool {
+        self.spans.is_none()
+    }
+
+    /// The columns of node row j of plane k.
+    #[inline]
+    pub fn of(&self, j: usize, k: usize) -> Range<usize> {
+        match self.spans {
+            None => 0..self.nx,
+            Some(s) => {
+                let r = 2 * (k / BRICK * self.bricks_y + j / BRICK);
+                s[r] as usize..s[r + 1] as usize
+            }
+        }
+    }
+}
+
+/// Sets the nodes of `columns` in the node planes `first_plane..` that `nodes` holds
+/// ([`NODE_FLOATS`] floats per node, whole planes) to zero.
+pub fn clear_nodes(
+    geometry: &WaterGridGeometry,
+    columns: Columns,
+    nodes: &mut [f32],
+    first_plane: usize,
+) {
+    if columns.is_all() {
+        nodes.fill(0.0);
+        return;
+    }
+    let [nx, ny] = [geometry.dims[0] as usize, geometry.dims[1] as usize];
+    for (r, row) in nodes.chunks_exact_mut(NODE_FLOATS * nx).enumerate() {
+        let (j, k) = (r % ny, first_plane + r / ny);
+        let c = columns.of(j, k);
+        row[NODE_FLOATS * c.start..NODE_FLOATS * c.end].fill(0.0);
+    }
+}
+
 /// Validates `params` and `water` and lays the grid over the water's valid positions: the
 /// first step of [`bin`].
 pub fn bin_geometry(params: &WaterGridParams, water: &WaterView) -> Result<WaterGridGeometry> {
@@ -827,6 +961,7 @@ pub fn node_vorticity(
     nodes: &[f32],
     out: &mut [f32],
     first_plane: usize,
+    columns: Columns,
 ) -> Result<()> {
     let g = geometry;
     if nodes.len() != NODE_FLOATS * g.nodes() {
@@ -850,14 +985,25 @@ pub fn node_vorticity(
         steps: [1, g.dims[0] as usize, plane],
     };
     let first = first_plane * plane;
-    let mut i = 0;
-    while i + <Wide as Lane>::WIDTH <= out.len() {
-        k.lanes::<Wide>(nodes, first + i, &mut out[i..]);
-        i += <Wide as Lane>::WIDTH;
+    let run = |out: &mut [f32], range: Range<usize>| {
+        let mut i = range.start;
+        while i + <Wide as Lane>::WIDTH <= range.end {
+            k.lanes::<Wide>(nodes, first + i, &mut out[i..]);
+            i += <Wide as Lane>::WIDTH;
+        }
+        while i < range.end {
+            k.lanes::<f32>(nodes, first + i, &mut out[i..]);
+            i += 1;
+        }
+    };
+    if columns.is_all() {
+        run(out, 0..out.len());
+        return Ok(());
     }
-    while i < out.len() {
-        k.lanes::<f32>(nodes, first + i, &mut out[i..]);
-        i += 1;
+    let [nx, ny] = [g.dims[0] as usize, g.dims[1] as usize];
+    for r in 0..out.len() / nx {
+        let c = columns.of(r % ny, first_plane + r / ny);
+        run(out, r * nx + c.start..r * nx + c.end);
     }
     Ok(())
 }
@@ -921,19 +1067,28 @@ pub fn mass_box_x(
     nodes: &[f32],
     out: &mut [f32],
     first_plane: usize,
+    columns: Columns,
 ) -> Result<()> {
     let g = geometry;
     check_planes(g, nodes.len() / NODE_FLOATS, nodes.len() % NODE_FLOATS, out.len(), first_plane)?;
-    let nx = g.dims[0] as usize;
+    let [nx, ny] = [g.dims[0] as usize, g.dims[1] as usize];
     let m = &nodes[NODE_FLOATS * first_plane * g.plane()..];
     for (r, row) in out.chunks_mut(nx).enumerate() {
+        let c = columns.of(r % ny, first_plane + r / ny);
+        if c.is_empty() {
+            continue;
+        }
         let at = |i: usize| m[NODE_FLOATS * (r * nx + i) + 3];
         // Rows have at least 6 nodes; the ends lack one neighbour.
-        row[0] = at(0) + at(1);
-        for (i, o) in row.iter_mut().enumerate().take(nx - 1).skip(1) {
+        if c.start == 0 {
+            row[0] = at(0) + at(1);
+        }
+        for (i, o) in row.iter_mut().enumerate().take(c.end.min(nx - 1)).skip(c.start.max(1)) {
             *o = at(i - 1) + at(i) + at(i + 1);
         }
-        row[nx - 1] = at(nx - 2) + at(nx - 1);
+        if c.end == nx {
+            row[nx - 1] = at(nx - 2) + at(nx - 1);
+        }
     }
     Ok(())
 }
@@ -946,6 +1101,7 @@ pub fn mass_box_y(
     x_sums: &[f32],
     out: &mut [f32],
     first_plane: usize,
+    columns: Columns,
 ) -> Result<()> {
     let g = geometry;
     check_planes(g, x_sums.len(), 0, out.len(), first_plane)?;
@@ -953,9 +1109,11 @@ pub fn mass_box_y(
     for (k, plane) in out.chunks_mut(nx * ny).enumerate() {
         let src = &x_sums[(first_plane + k) * nx * ny..][..nx * ny];
         for (j, row) in plane.chunks_mut(nx).enumerate() {
+            let c = columns.of(j, first_plane + k);
+            let row = &mut row[c.clone()];
             row.fill(0.0);
             for jj in j.saturating_sub(1)..(j + 2).min(ny) {
-                for (o, &v) in row.iter_mut().zip(&src[jj * nx..(jj + 1) * nx]) {
+                for (o, &v) in row.iter_mut().zip(&src[jj * nx..(jj + 1) * nx][c.clone()]) {
                     *o += v;
                 }
             }
@@ -972,17 +1130,33 @@ pub fn mass_box_z(
     xy: &[f32],
     out: &mut [f32],
     first_plane: usize,
+    columns: Columns,
 ) -> Result<()> {
     let g = geometry;
     check_planes(g, xy.len(), 0, out.len(), first_plane)?;
     let plane = g.plane();
-    let nz = g.dims[2] as usize;
+    let [nx, nz] = [g.dims[0] as usize, g.dims[2] as usize];
     for (k, o) in out.chunks_mut(plane).enumerate() {
         let k = first_plane + k;
-        o.copy_from_slice(&xy[k * plane..(k + 1) * plane]);
-        for kk in [k.wrapping_sub(1), k + 1].into_iter().filter(|&kk| kk < nz) {
-            for (o, &v) in o.iter_mut().zip(&xy[kk * plane..(kk + 1) * plane]) {
-                *o += v;
+        let planes = [k, k.wrapping_sub(1), k + 1];
+        if columns.is_all() {
+            o.copy_from_slice(&xy[k * plane..(k + 1) * plane]);
+            for kk in planes[1..].iter().filter(|&&kk| kk < nz) {
+                for (o, &v) in o.iter_mut().zip(&xy[kk * plane..(kk + 1) * plane]) {
+                    *o += v;
+                }
+            }
+            continue;
+        }
+        for (j, o) in o.chunks_mut(nx).enumerate() {
+            let c = columns.of(j, k);
+            let o = &mut o[c.clone()];
+            let src = |kk: usize| &xy[kk * plane + j * nx..][c.clone()];
+            o.copy_from_slice(src(k));
+            for kk in planes[1..].iter().filter(|&&kk| kk < nz) {
+                for (o, &v) in o.iter_mut().zip(src(*kk)) {
+                    *o += v;
+                }
             }
         }
     }

@@ -14,8 +14,8 @@ use froth_core::neighbors::{
 };
 use froth_core::reference::{self, RefGridSample};
 use froth_core::water_grid::{
-    BRICK, MIN_MASS, NODE_FLOATS, SLAB_PLANES, WaterGrid, WaterGridBuffers, WaterGridGeometry,
-    WaterGridLayout, WaterGridParams, bin, mark_points, near_mask,
+    BRICK, Columns, MIN_MASS, NODE_FLOATS, SLAB_PLANES, WaterGrid, WaterGridBuffers,
+    WaterGridGeometry, WaterGridLayout, WaterGridParams, bin, brick_spans, mark_points, near_mask,
 };
 use froth_core::{Error, Params};
 use proptest::prelude::*;
@@ -458,6 +458,48 @@ fn near_mask_is_the_bricks_around_the_marked_cells() {
     }
     let short = mark_points(&g, [&px, &py, &pz], &mut marks[..1]);
     assert!(matches!(short, Err(Error::BufferTooSmall { buffer: "brick marks", .. })));
+}
+
+/// A brick row's span runs from its first to past its last wanted brick, in nodes; widened, it
+/// covers every brick within one of a wanted one, so every node such a particle writes.
+#[test]
+fn brick_spans_cover_the_wanted_bricks_and_widened_their_neighbours() {
+    let params = params_for(0.05, 1 << 18);
+    let g = fast(&params, &lattice(0.05, 20, |_| [0.0; 3])).geometry;
+    let [bx, by, bz] = g.bricks();
+    let nx = g.dims[0] as usize;
+    let idx = |x: usize, y: usize, z: usize| (z * by + y) * bx + x;
+    let mut mask = vec![0u8; g.brick_count()];
+    for (x, y, z) in [(0, 0, 0), (bx - 1, 1, 2), (2, by - 1, bz - 1), (3, 2, 1), (1, 2, 1)] {
+        mask[idx(x, y, z)] = 1;
+    }
+    let rows = by * bz;
+    let (mut tight, mut wide) = (vec![9; 2 * rows], vec![9; 2 * rows]);
+    brick_spans(&g, &mask, false, &mut tight).unwrap();
+    brick_spans(&g, &mask, true, &mut wide).unwrap();
+    let (tc, wc) = (Columns::spans(&g, &tight).unwrap(), Columns::spans(&g, &wide).unwrap());
+    let near = |x: usize, y: usize, z: usize| {
+        let around = |c: usize, n: usize| c.saturating_sub(1)..(c + 2).min(n);
+        around(z, bz)
+            .any(|zz| around(y, by).any(|yy| around(x, bx).any(|xx| mask[idx(xx, yy, zz)] != 0)))
+    };
+    for (z, y) in (0..bz).flat_map(|z| (0..by).map(move |y| (z, y))) {
+        let wanted: Vec<usize> = (0..bx).filter(|&x| mask[idx(x, y, z)] != 0).collect();
+        let t = tc.of(y * BRICK, z * BRICK);
+        let expect = match (wanted.first(), wanted.last()) {
+            (Some(&a), Some(&b)) => a * BRICK..((b + 1) * BRICK).min(nx),
+            _ => 0..0,
+        };
+        assert_eq!(t, expect, "brick row ({y}, {z})");
+        let w = wc.of(y * BRICK + BRICK - 1, z * BRICK + 1);
+        assert!(w.end <= nx);
+        for x in (0..bx).filter(|&x| near(x, y, z)) {
+            let cols = x * BRICK..((x + 1) * BRICK).min(nx);
+            assert!(w.start <= cols.start && cols.end <= w.end, "brick ({x}, {y}, {z}): {w:?}");
+        }
+    }
+    let short = brick_spans(&g, &mask, true, &mut wide[..2 * rows - 1]);
+    assert!(matches!(short, Err(Error::BufferTooSmall { buffer: "spans", .. })));
 }
 
 // ---------------------------------------------------------------------------------------------
