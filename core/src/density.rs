@@ -680,11 +680,19 @@ pub fn splat_rows(
         return;
     }
     let h = k.span.spacing;
+    // A band also reads the band above's particles, most of which end above it: when
+    // fl(yp + r_s) < fl((row0 − 4)·h), node_span's last row ⌈fl(yp + r_s)/h⌉ + 1 is below
+    // row0 (the roundings move the quotient by far less than a row), so the span is empty;
+    // this comparison skips them before node_span's two divisions.
+    let above = (row0 as f32 - 4.0) * h;
     for f in particles {
         if !is_counted(cols.state[f]) {
             continue;
         }
         let (xp, yp) = (cols.xp[f], cols.yp[f]);
+        if yp + k.radius < above {
+            continue;
+        }
         let Some((j0, j1)) = k.span.node_span(yp, k.radius, row0, row0 + rows - 1) else {
             continue;
         };
