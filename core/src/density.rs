@@ -683,7 +683,8 @@ pub fn splat_rows(
     // A band also reads the band above's particles, most of which end above it: when
     // fl(yp + r_s) < fl((row0 − 4)·h), node_span's last row ⌈fl(yp + r_s)/h⌉ + 1 is below
     // row0 (the roundings move the quotient by far less than a row), so the span is empty;
-    // this comparison skips them before node_span's two divisions.
+    // this comparison skips them before node_span's two divisions (cheaper than filing them
+    // apart in bin_bands, which was tried: benches/RESULTS.md).
     let above = (row0 as f32 - 4.0) * h;
     for f in particles {
         if !is_counted(cols.state[f]) {

@@ -1070,8 +1070,7 @@ pub(crate) fn build_water_grid<'b, R: Runner>(
     let n = water.len();
     // Near the query points only the rows of near bricks are cleared and filtered, which
     // needs the bricks' spans kept past the scatter in the bins' order buffer.
-    let [_, by, bz] = g.bricks();
-    let span_len = 2 * by * bz;
+    let span_len = 2 * g.brick_rows();
     let restrict = near.is_some() && order.len() >= span_len;
     // The bricks near the query points and the spans to clear, in the C_n buffer (free until
     // the box filter).

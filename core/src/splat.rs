@@ -325,14 +325,10 @@ pub fn splat_winners(
     let mut sink = Winner { ids: bytemuck::cast_slice_mut(winners), id: 0.0 };
     let band = (maps.row0, maps.row0 + maps.rows - 1);
     for p in particles {
-        let rows = ((p.j0 as usize).max(band.0), (p.j1 as usize).min(band.1));
-        if rows.0 > rows.1 {
-            continue;
+        if let Some(at) = Footprint::in_band(p, band) {
+            sink.id = f32::from_bits(p.id);
+            dispatch(k, &at, maps, &mut sink, stats);
         }
-        sink.id = f32::from_bits(p.id);
-        let cols = (p.i0 as usize, p.i1 as usize);
-        let at = Footprint { xp: p.xp, yp: p.yp, zp: p.zp, rp: p.rp, cols, rows };
-        dispatch(k, &at, maps, &mut sink, stats);
     }
 }
 
@@ -393,16 +389,11 @@ pub fn splat(
         // [`splat_band`] over every particle, with the footprints computed in lanes.
         let band = (maps.row0, maps.row0 + maps.rows - 1);
         footprints(&k, proj, 0..proj.len(), |e| {
-            let rows = ((e.j0 as usize).max(band.0), (e.j1 as usize).min(band.1));
-            if rows.0 > rows.1 {
-                return;
-            }
+            let Some(at) = Footprint::in_band(&e, band) else { return };
             let p = e.id as usize;
             let s = proj.src[p] as usize;
             let mut sink =
                 Values { dv: proj.dv[p], vel: [velocity[0][s], velocity[1][s], velocity[2][s]] };
-            let (xp, yp, zp, rp) = (e.xp, e.yp, e.zp, e.rp);
-            let at = Footprint { xp, yp, zp, rp, cols: (e.i0 as usize, e.i1 as usize), rows };
             dispatch(&k, &at, maps, &mut sink, &mut stats);
         });
     }
@@ -465,6 +456,51 @@ struct Footprint {
     rows: (usize, usize),
 }
 
+impl Footprint {
+    /// A binned particle's footprint with its rows clipped to the band `rows` (inclusive);
+    /// `None` when none is left.
+    #[inline(always)]
+    fn in_band(p: &SplatParticle, band: (usize, usize)) -> Option<Self> {
+        let rows = ((p.j0 as usize).max(band.0), (p.j1 as usize).min(band.1));
+        let cols = (p.i0 as usize, p.i1 as usize);
+        (rows.0 <= rows.1).then_some(Self { xp: p.xp, yp: p.yp, zp: p.zp, rp: p.rp, cols, rows })
+    }
+}
+
+/// A particle's hemisphere in lanes (eq. 4): z* = zp − slope·√(rp² − q²), slope = rz/rp.
+#[derive(Clone, Copy)]
+struct Hemisphere<L> {
+    zp: L,
+    slope: L,
+    rp2: L,
+}
+
+impl<L: Lane> Hemisphere<L> {
+    /// Eq. 5 on the window of nodes `at..at + L::WIDTH` of the band, whose q² are `q2`: the
+    /// lanes `inside` the footprint whose z* is nearer than the stored depth take it and the
+    /// sink's payload. Returns the number of nodes written.
+    #[inline(always)]
+    fn depth_test<S: Sink>(
+        &self,
+        maps: &mut MapsMut,
+        sink: &mut S,
+        at: usize,
+        inside: L::Mask,
+        q2: L,
+    ) -> usize {
+        let z_new = self.zp - self.slope * (self.rp2 - q2).sqrt();
+        let z_old = L::load(&maps.depth[at..]);
+        let win = inside & z_new.lt(z_old);
+        let win_bits = L::bits(win);
+        // Behind everything written so far: the other maps keep their values.
+        if S::ALWAYS_STORE || win_bits != 0 {
+            z_new.merge_store(win, &mut maps.depth[at..]);
+            sink.win::<L>(maps, at, win);
+        }
+        ones(win_bits)
+    }
+}
+
 /// Runs the kernel with 4-lane windows when a row's columns fit in one (without AVX, where
 /// the 8-lane type is two SSE halves), else with the bulk lane type (scalar lanes on grids
 /// narrower than a window).
@@ -509,8 +545,8 @@ fn splat_particle<L: Lane, S: Sink>(
     let nx = k.grid.nx;
     let Footprint { xp, yp, zp, rp, cols: (i_lo, i_hi), rows: (j_lo, j_hi) } = *f;
     let (h, rp2) = (k.spacing, rp * rp);
-    let (lx, lzp, lslope) = (L::splat(xp), L::splat(zp), L::splat(k.radius_z / rp));
-    let (lh, lrp2, lhi) = (L::splat(h), L::splat(rp2), L::splat(i_hi as f32));
+    let (lx, lh, lrp2, lhi) = (L::splat(xp), L::splat(h), L::splat(rp2), L::splat(i_hi as f32));
+    let hemi = Hemisphere { zp: L::splat(zp), slope: L::splat(k.radius_z / rp), rp2: lrp2 };
     let (mut hits, mut writes) = (0usize, 0usize);
     let s = i_lo.min(nx - L::WIDTH);
     if i_hi < s + L::WIDTH {
@@ -540,16 +576,7 @@ fn splat_particle<L: Lane, S: Sink>(
             if inside_bits == 0 {
                 continue;
             }
-            let z_new = lzp - lslope * (lrp2 - q2).sqrt();
-            let at = (j - maps.row0) * nx + s;
-            let z_old = L::load(&maps.depth[at..]);
-            let win = inside & z_new.lt(z_old);
-            let win_bits = L::bits(win);
-            if S::ALWAYS_STORE || win_bits != 0 {
-                z_new.merge_store(win, &mut maps.depth[at..]);
-                sink.win::<L>(maps, at, win);
-                writes += ones(win_bits);
-            }
+            writes += hemi.depth_test(maps, sink, (j - maps.row0) * nx + s, inside, q2);
             hits += ones(inside_bits);
             union |= inside_bits;
         }
@@ -584,17 +611,7 @@ fn splat_particle<L: Lane, S: Sink>(
             let inside = q2.le(lrp2) & idx.ge(L::splat(i as f32)) & idx.le(lhi);
             let inside_bits = L::bits(inside);
             if inside_bits != 0 {
-                let z_new = lzp - lslope * (lrp2 - q2).sqrt();
-                let at = row + s;
-                let z_old = L::load(&maps.depth[at..]);
-                let win = inside & z_new.lt(z_old);
-                let win_bits = L::bits(win);
-                // Behind everything written so far: the other maps keep their values.
-                if S::ALWAYS_STORE || win_bits != 0 {
-                    z_new.merge_store(win, &mut maps.depth[at..]);
-                    sink.win::<L>(maps, at, win);
-                    writes += ones(win_bits);
-                }
+                writes += hemi.depth_test(maps, sink, row + s, inside, q2);
                 let first = s + inside_bits.trailing_zeros() as usize;
                 let last = s + (31 - inside_bits.leading_zeros()) as usize;
                 hits += last + 1 - first;

@@ -228,6 +228,13 @@ impl WaterGridGeometry {
         self.bricks().iter().product()
     }
 
+    /// Number of brick rows (bricks along y times along z), each holding the bricks of one
+    /// (y, z) along x: [`brick_spans`] keeps two entries per brick row.
+    pub fn brick_rows(&self) -> usize {
+        let [_, by, bz] = self.bricks();
+        by * bz
+    }
+
     /// Index of the brick holding node (i, j, k).
     #[inline(always)]
     pub fn brick_of(&self, node: [usize; 3]) -> usize {
@@ -606,7 +613,7 @@ pub fn brick_spans(
     spans: &mut [u32],
 ) -> Result<()> {
     let [bx, by, bz] = geometry.bricks();
-    let rows = by * bz;
+    let rows = geometry.brick_rows();
     for (buffer, got, needed) in
         [("brick mask", mask.len(), bx * rows), ("spans", spans.len(), 2 * rows)]
     {
@@ -673,13 +680,9 @@ impl<'a> Columns<'a> {
 
     /// The spans of [`brick_spans`]; errors when `spans` has fewer than two per brick row.
     pub fn spans(geometry: &WaterGridGeometry, spans: &'a [u32]) -> Result<Self> {
-        let [_, by, bz] = geometry.bricks();
-        if spans.len() < 2 * by * bz {
-            return Err(Error::BufferTooSmall {
-                buffer: "brick spans",
-                needed: 2 * by * bz,
-                got: spans.len(),
-            });
+        let needed = 2 * geometry.brick_rows();
+        if spans.len() < needed {
+            return Err(Error::BufferTooSmall { buffer: "brick spans", needed, got: spans.len() });
         }
         Ok(Self { spans: Some(spans), ..Self::all(geometry) })
     }
@@ -997,6 +1000,8 @@ pub fn node_vorticity(
         }
     };
     if columns.is_all() {
+        // One run over whole planes: row by row, each row's last nodes would take the
+        // scalar tail.
         run(out, 0..out.len());
         return Ok(());
     }
@@ -1138,23 +1143,13 @@ pub fn mass_box_z(
     let [nx, nz] = [g.dims[0] as usize, g.dims[2] as usize];
     for (k, o) in out.chunks_mut(plane).enumerate() {
         let k = first_plane + k;
-        let planes = [k, k.wrapping_sub(1), k + 1];
-        if columns.is_all() {
-            o.copy_from_slice(&xy[k * plane..(k + 1) * plane]);
-            for kk in planes[1..].iter().filter(|&&kk| kk < nz) {
-                for (o, &v) in o.iter_mut().zip(&xy[kk * plane..(kk + 1) * plane]) {
-                    *o += v;
-                }
-            }
-            continue;
-        }
         for (j, o) in o.chunks_mut(nx).enumerate() {
             let c = columns.of(j, k);
             let o = &mut o[c.clone()];
             let src = |kk: usize| &xy[kk * plane + j * nx..][c.clone()];
             o.copy_from_slice(src(k));
-            for kk in planes[1..].iter().filter(|&&kk| kk < nz) {
-                for (o, &v) in o.iter_mut().zip(src(*kk)) {
+            for kk in [k.wrapping_sub(1), k + 1].into_iter().filter(|&kk| kk < nz) {
+                for (o, &v) in o.iter_mut().zip(src(kk)) {
                     *o += v;
                 }
             }
