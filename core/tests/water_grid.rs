@@ -368,9 +368,9 @@ fn sample_bits(s: &WaterSample) -> Vec<u32> {
 }
 
 /// Built for some query points only, the grid leaves out the water far from them
-/// (`WaterGridStats::far`) and gives exactly those points the whole grid's samples, bit for
-/// bit, for any chunking: a cluster, points on brick edges, a lone point at the far corner,
-/// and points outside the nodes or not finite.
+/// (`WaterGridStats::far`), clears and filters only the near bricks' rows, and gives exactly
+/// those points the whole grid's samples, bit for bit, for any chunking: a cluster, points on
+/// brick edges, a lone point at the far corner, and points outside the nodes or not finite.
 #[test]
 fn a_grid_built_near_its_points_samples_them_as_the_whole_grid() {
     let r = 0.05;
@@ -409,6 +409,8 @@ fn a_grid_built_near_its_points_samples_them_as_the_whole_grid() {
                 .unwrap();
         assert!(stats.far > w.len() / 4 && stats.inserted > 1000, "{stats:?}");
         assert_eq!(stats.inserted + stats.far + stats.invalid, stats.input);
+        // The passes ran over the near rows only: nodes far from them keep the buffers' fill.
+        assert!(grid.nodes.iter().any(|&x| x == 7.0), "the whole grid was cleared");
         let near = sample_with(&grid, &points, true, true);
         for (i, (a, b)) in near.out.iter().zip(&whole.out).enumerate() {
             assert_eq!(
