@@ -410,7 +410,7 @@ fn a_grid_built_near_its_points_samples_them_as_the_whole_grid() {
         assert!(stats.far > w.len() / 4 && stats.inserted > 1000, "{stats:?}");
         assert_eq!(stats.inserted + stats.far + stats.invalid, stats.input);
         // The passes ran over the near rows only: nodes far from them keep the buffers' fill.
-        assert!(grid.nodes.iter().any(|&x| x == 7.0), "the whole grid was cleared");
+        assert!(grid.nodes.contains(&7.0), "the whole grid was cleared");
         let near = sample_with(&grid, &points, true, true);
         for (i, (a, b)) in near.out.iter().zip(&whole.out).enumerate() {
             assert_eq!(
