@@ -81,9 +81,10 @@
 //!
 //! ## Fast path and tolerance contract
 //!
-//! The scatter adds w·[vx, vy, vz, 1] to the first two nodes of each row of three as one
-//! full-width lane vector (`wide::f32x8`) and to the third as a half-width one
-//! (`wide::f32x4`). The sampler takes eight query points at once, one per lane: it copies
+//! The scatter locates a slab's particles eight at a time (base nodes and offsets in f64
+//! lanes, the operations of the scalar location) and adds w·[vx, vy, vz, 1] to the first two
+//! nodes of each row of three as one full-width lane vector (`wide::f32x8`) and to the third
+//! as a half-width one (`wide::f32x4`). The sampler takes eight query points at once, one per lane: it copies
 //! their cells' corner values side by side (so the eight points' cache misses overlap), then
 //! accumulates each corner with its four weights (value and gradient) in lanes, every lane by
 //! the same operations as the scalar tail. Against
@@ -219,6 +220,7 @@ impl WaterGridGeometry {
     }
 
     /// Bricks of [`BRICK`]³ nodes per axis.
+    #[inline]
     pub fn bricks(&self) -> [usize; 3] {
         self.dims.map(|d| (d as usize).div_ceil(BRICK))
     }
@@ -276,23 +278,34 @@ impl WaterGridGeometry {
         self.scatter_axis(2, z).0 / SLAB_PLANES
     }
 
-    /// [`Self::slab_of`] of eight heights of valid particles, with the same operations in f64
-    /// lanes: ⌊t⌋ is the truncation-and-step of `scatter_axis`, and clamping the float first
-    /// gives its clamp of the integer (t is finite: the grid covers every valid particle).
+    /// [`Self::slab_of`] of eight heights of valid particles ([`Self::axis8`]).
     #[inline(always)]
     fn slabs8(&self, z: [f32; 8]) -> [u32; 8] {
-        let (o, inv) = (f64x4::splat(self.origin[2]), f64x4::splat(self.inv_spacing));
-        let (lo, hi) = (f64x4::splat(2.0), f64x4::splat((self.dims[2] as i64 - 3) as f64));
-        let mut out = [0; 8];
-        for (half, out) in out.chunks_exact_mut(4).enumerate() {
-            let z = f64x4::from(core::array::from_fn(|l| f64::from(z[4 * half + l])));
-            let t = (z - o) * inv + f64x4::splat(0.5);
-            let node = t.floor().fast_max(lo).fast_min(hi).to_array();
-            for (s, n) in out.iter_mut().zip(node) {
-                *s = (n as u32 - 1) / SLAB_PLANES as u32;
+        let (node, _) = self.axis8(2, z);
+        core::array::from_fn(|l| node[l] / SLAB_PLANES as u32)
+    }
+
+    /// [`Self::scatter_axis`] of eight valid coordinates along `axis`, with the same
+    /// operations in f64 lanes: the base nodes and the offsets rounded to f32.
+    #[inline(always)]
+    fn axis8(&self, axis: usize, v: [f32; 8]) -> ([u32; 8], [f32; 8]) {
+        let (o, inv) = (f64x4::splat(self.origin[axis]), f64x4::splat(self.inv_spacing));
+        let (lo, hi) = (f64x4::splat(2.0), f64x4::splat((self.dims[axis] as i64 - 3) as f64));
+        let half = f64x4::splat(0.5);
+        let (mut base, mut off) = ([0; 8], [0.0; 8]);
+        for q in 0..2 {
+            let x = f64x4::from(core::array::from_fn(|l| f64::from(v[4 * q + l])));
+            let t = (x - o) * inv + half;
+            // ⌊t⌋ is the truncation-and-step of `scatter_axis` (t is finite: the grid covers
+            // every valid particle), and clamping the float first gives its integer clamp.
+            let node = t.floor().fast_max(lo).fast_min(hi);
+            let d = (t - half - node).fast_max(-half).fast_min(half).to_array();
+            for (l, n) in node.to_array().into_iter().enumerate() {
+                base[4 * q + l] = n as u32 - 1;
+                off[4 * q + l] = d[l] as f32;
             }
         }
-        out
+        (base, off)
     }
 
     /// The base node (0..=dims−2 per axis) and fractions (f64) of a query point, `None` when
@@ -896,38 +909,68 @@ impl WaterBins<'_> {
         let mut far = 0;
         for (s, c) in slabs.flat_map(|s| (0..self.chunks).map(move |c| (s, c))) {
             let t = &self.slab_start[c * table..(c + 1) * table];
-            for &i in &self.order[t[s] as usize..t[s + 1] as usize] {
+            let ids = &self.order[t[s] as usize..t[s + 1] as usize];
+            let lanes = if <Wide as Lane>::WIDTH == 8 { ids.len() / 8 * 8 } else { 0 };
+            let (grouped, rest) = ids.split_at(lanes);
+            // Eight base nodes and offsets at once: ≈ 100 fewer instructions a particle.
+            for group in grouped.chunks_exact(8) {
+                let at = |c: &[f32]| core::array::from_fn(|l| c[group[l] as usize]);
+                let (x, y, z) =
+                    (g.axis8(0, at(water.x)), g.axis8(1, at(water.y)), g.axis8(2, at(water.z)));
+                for (l, &i) in group.iter().enumerate() {
+                    let b = [x.0[l], y.0[l], z.0[l]].map(|b| b as usize);
+                    let d = [x.1[l], y.1[l], z.1[l]];
+                    far += self.add_particle(water, nodes, first_plane, i as usize, b, d);
+                }
+            }
+            for &i in rest {
                 let i = i as usize;
-                let p = [water.x[i], water.y[i], water.z[i]];
-                let v = [water.vx[i], water.vy[i], water.vz[i], 1.0];
-                let (b, d) = g.scatter_base(p);
-                if let Some(near) = self.near
-                    && near[g.brick_of(b)] == 0
-                {
-                    far += 1;
-                    continue;
-                }
-                let w = d.map(|d| spline_weights(d as f32));
-                // The first two nodes of a row in lanes of `Wide` (eight floats), the third in
-                // lanes of `Half`: the weights wx·wyz and products are those of one node at a
-                // time, so the sums are too, in every build.
-                let pair_v = [v[0], v[1], v[2], v[3], v[0], v[1], v[2], v[3]];
-                let [w0, w1, w2] = w[0];
-                let pair_w = [w0, w0, w0, w0, w1, w1, w1, w1];
-                for dz in 0..3 {
-                    for dy in 0..3 {
-                        let wyz = w[1][dy] * w[2][dz];
-                        let at = NODE_FLOATS * g.index(b[0], b[1] + dy, b[2] + dz - first_plane);
-                        // The row's three nodes are 12 consecutive floats: one bounds check.
-                        let row = &mut nodes[at..at + 3 * NODE_FLOATS];
-                        let (pair, last) = row.split_at_mut(2 * NODE_FLOATS);
-                        add_pair::<Wide>(pair, &pair_v, &pair_w, wyz);
-                        add_scaled::<Half>(last, &v, w2 * wyz);
-                    }
-                }
+                let (b, d) = g.scatter_base([water.x[i], water.y[i], water.z[i]]);
+                far += self.add_particle(water, nodes, first_plane, i, b, d.map(|d| d as f32));
             }
         }
         Ok(far)
+    }
+
+    /// Adds w·[vx, vy, vz, 1] of particle `i`, with base node `b` and offsets `d`, to its 27
+    /// nodes in `nodes` (planes `first_plane..`); returns 1 when it is far instead (and
+    /// adds nothing), else 0.
+    #[inline(always)]
+    fn add_particle(
+        &self,
+        water: &WaterView,
+        nodes: &mut [f32],
+        first_plane: usize,
+        i: usize,
+        b: [usize; 3],
+        d: [f32; 3],
+    ) -> usize {
+        let g = &self.geometry;
+        if let Some(near) = self.near
+            && near[g.brick_of(b)] == 0
+        {
+            return 1;
+        }
+        let v = [water.vx[i], water.vy[i], water.vz[i], 1.0];
+        let w = d.map(spline_weights);
+        // The first two nodes of a row in lanes of `Wide` (eight floats), the third in lanes of
+        // `Half`: the weights wx·wyz and products are those of one node at a time, so the sums
+        // are too, in every build.
+        let pair_v = [v[0], v[1], v[2], v[3], v[0], v[1], v[2], v[3]];
+        let [w0, w1, w2] = w[0];
+        let pair_w = [w0, w0, w0, w0, w1, w1, w1, w1];
+        for dz in 0..3 {
+            for dy in 0..3 {
+                let wyz = w[1][dy] * w[2][dz];
+                let at = NODE_FLOATS * g.index(b[0], b[1] + dy, b[2] + dz - first_plane);
+                // The row's three nodes are 12 consecutive floats: one bounds check.
+                let row = &mut nodes[at..at + 3 * NODE_FLOATS];
+                let (pair, last) = row.split_at_mut(2 * NODE_FLOATS);
+                add_pair::<Wide>(pair, &pair_v, &pair_w, wyz);
+                add_scaled::<Half>(last, &v, w2 * wyz);
+            }
+        }
+        0
     }
 }
 

@@ -214,6 +214,41 @@ fn query() -> impl Strategy<Value = [f32; 3]> {
 // Fast path against the reference
 
 proptest! {
+    #![proptest_config(config(32, 0x7767_7233))]
+
+    /// Dense water, so the scatter takes most particles through its eight-lane head (a slab's
+    /// particles eight at a time) and few through the scalar tail: the nodes are bit-identical
+    /// to `reference::water_grid::<f32>`, also with particles on the quarter-spacing lattice
+    /// (offsets of exactly ±½, where the base node steps).
+    #[test]
+    fn dense_water_scatters_as_the_reference(
+        ps in prop::collection::vec(
+            ([0.0f32..3.0, 0.0f32..3.0, 0.0f32..3.0], [-2.0f32..2.0, -2.0f32..2.0, -2.0f32..2.0]),
+            200..1500,
+        ),
+        snap in 1usize..5,
+    ) {
+        let params = params_for(0.25, 1 << 16);
+        let quarter = 0.25 * params.spacing() as f32;
+        let ps: Vec<_> = ps
+            .iter()
+            .enumerate()
+            .map(|(i, &(p, v))| {
+                (if i % snap == 0 { p.map(|c| (c / quarter).round() * quarter) } else { p }, v)
+            })
+            .collect();
+        let w = scene(&ps);
+        let f = fast(&params, &w);
+        let count = f.geometry.nodes();
+        let (mut nodes, mut boxed) = (vec![0f32; 4 * count], vec![0f32; count]);
+        let (g, _) = reference::water_grid::<f32>(&params, &w.view(), &mut nodes, &mut boxed, None).unwrap();
+        prop_assert_eq!(g, f.geometry);
+        prop_assert!(ps.len() / g.slabs() >= 16, "{} particles in {} slabs", ps.len(), g.slabs());
+        prop_assert!(nodes.iter().zip(&f.nodes).all(|(a, b)| a.to_bits() == b.to_bits()), "nodes differ");
+    }
+}
+
+proptest! {
     #![proptest_config(config(256, 0x7767_7231))]
 
     /// Nodes and A_n are bit-identical to `reference::water_grid::<f32>`; the samples meet the
