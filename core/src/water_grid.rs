@@ -84,10 +84,10 @@
 //! The scatter locates a slab's particles eight at a time (base nodes and offsets in f64
 //! lanes, the operations of the scalar location) and adds w·[vx, vy, vz, 1] to the first two
 //! nodes of each row of three as one full-width lane vector (`wide::f32x8`) and to the third
-//! as a half-width one (`wide::f32x4`). The sampler takes eight query points at once, one per lane: it copies
-//! their cells' corner values side by side (so the eight points' cache misses overlap), then
-//! accumulates each corner with its four weights (value and gradient) in lanes, every lane by
-//! the same operations as the scalar tail. Against
+//! as a half-width one (`wide::f32x4`). The sampler takes eight query points at once, one
+//! per lane: it copies their cells' corner values side by side (so the eight points' cache
+//! misses overlap), then accumulates each corner with its four weights (value and gradient)
+//! in lanes, every lane by the same operations as the scalar tail. Against
 //! [`crate::reference::water_grid`] and [`crate::reference::sample_water_grid`] (plain loops in
 //! R = f32 or f64):
 //!
