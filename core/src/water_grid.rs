@@ -1252,10 +1252,11 @@ impl<'a> WaterGrid<'a> {
     }
 
     /// Builds the whole grid through `runner`, as the pipeline does: the bins ([`bin_chunk`]
-    /// over up to [`BIN_CHUNKS`] index ranges), the even slabs, then the odd slabs ([`WaterBins::scatter`]), C_n ([`mass_box_x`] into
-    /// the C_n buffer, [`mass_box_y`] into the A_n buffer, then [`mass_box_z`]) and A_n when
-    /// `vorticity` (needed for η), each in z-plane chunks. The grid is the same bits for any
-    /// runner. Errors as [`bin`] does, and when the node buffers are short for the grid.
+    /// over up to [`BIN_CHUNKS`] index ranges), the even slabs, then the odd slabs
+    /// ([`WaterBins::scatter`]), C_n ([`mass_box_x`] into the C_n buffer, [`mass_box_y`] into
+    /// the A_n buffer, then [`mass_box_z`]) and A_n when `vorticity` (needed for η), each in
+    /// z-plane chunks. The grid is the same bits for any runner. Errors as [`bin`] does, and
+    /// when the node buffers are short for the grid.
     pub fn build_with<R: Runner>(
         runner: &mut R,
         params: &WaterGridParams,

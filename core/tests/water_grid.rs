@@ -241,10 +241,13 @@ proptest! {
         let f = fast(&params, &w);
         let count = f.geometry.nodes();
         let (mut nodes, mut boxed) = (vec![0f32; 4 * count], vec![0f32; count]);
-        let (g, _) = reference::water_grid::<f32>(&params, &w.view(), &mut nodes, &mut boxed, None).unwrap();
+        let view = w.view();
+        let (g, _) = reference::water_grid::<f32>(&params, &view, &mut nodes, &mut boxed, None)
+            .unwrap();
         prop_assert_eq!(g, f.geometry);
         prop_assert!(ps.len() / g.slabs() >= 16, "{} particles in {} slabs", ps.len(), g.slabs());
-        prop_assert!(nodes.iter().zip(&f.nodes).all(|(a, b)| a.to_bits() == b.to_bits()), "nodes differ");
+        let same = nodes.iter().zip(&f.nodes).all(|(a, b)| a.to_bits() == b.to_bits());
+        prop_assert!(same, "nodes differ");
     }
 }
 
