@@ -613,8 +613,8 @@ pub fn near_mask(geometry: &WaterGridGeometry, marks: &mut [u8], out: &mut [u8])
 
 /// The node columns of each brick row that a brick mask asks for ([`near_mask`]'s, one byte
 /// per brick, nonzero = wanted), for [`Columns::spans`]: `spans[2r]..spans[2r + 1]` runs from
-/// the first to past the last wanted brick of brick row r = bz·by + by
-/// ([`WaterGridGeometry::bricks`]) in nodes, 0..0 when the row has none. With `widen` each
+/// the first to past the last wanted brick of brick row r = z·by + y (the brick coordinates
+/// of [`WaterGridGeometry::bricks`]) in nodes, 0..0 when the row has none. With `widen` each
 /// span also covers the wanted bricks of the brick rows next to its own (in y and z) and one
 /// brick more on either side in x: it then holds the mask dilated by one brick, every node a
 /// particle whose base node lies in a wanted brick writes. Errors when `mask` is shorter than
@@ -681,6 +681,7 @@ pub fn brick_spans(
 #[derive(Clone, Copy, Debug)]
 pub struct Columns<'a> {
     nx: usize,
+    ny: usize,
     bricks_y: usize,
     spans: Option<&'a [u32]>,
 }
@@ -688,7 +689,8 @@ pub struct Columns<'a> {
 impl<'a> Columns<'a> {
     /// Every node of every row.
     pub fn all(geometry: &WaterGridGeometry) -> Self {
-        Self { nx: geometry.dims[0] as usize, bricks_y: geometry.bricks()[1], spans: None }
+        let [nx, ny] = [geometry.dims[0] as usize, geometry.dims[1] as usize];
+        Self { nx, ny, bricks_y: geometry.bricks()[1], spans: None }
     }
 
     /// The spans of [`brick_spans`]; errors when `spans` has fewer than two per brick row.
@@ -716,6 +718,13 @@ impl<'a> Columns<'a> {
             }
         }
     }
+
+    /// The columns of node row `r` of the planes from `first_plane` on, counting rows plane
+    /// by plane as a slice of whole planes holds them.
+    #[inline]
+    pub fn of_row(&self, r: usize, first_plane: usize) -> Range<usize> {
+        self.of(r % self.ny, first_plane + r / self.ny)
+    }
 }
 
 /// Sets the nodes of `columns` in the node planes `first_plane..` that `nodes` holds
@@ -730,10 +739,9 @@ pub fn clear_nodes(
         nodes.fill(0.0);
         return;
     }
-    let [nx, ny] = [geometry.dims[0] as usize, geometry.dims[1] as usize];
+    let nx = geometry.dims[0] as usize;
     for (r, row) in nodes.chunks_exact_mut(NODE_FLOATS * nx).enumerate() {
-        let (j, k) = (r % ny, first_plane + r / ny);
-        let c = columns.of(j, k);
+        let c = columns.of_row(r, first_plane);
         row[NODE_FLOATS * c.start..NODE_FLOATS * c.end].fill(0.0);
     }
 }
@@ -1048,9 +1056,9 @@ pub fn node_vorticity(
         run(out, 0..out.len());
         return Ok(());
     }
-    let [nx, ny] = [g.dims[0] as usize, g.dims[1] as usize];
+    let nx = g.dims[0] as usize;
     for r in 0..out.len() / nx {
-        let c = columns.of(r % ny, first_plane + r / ny);
+        let c = columns.of_row(r, first_plane);
         run(out, r * nx + c.start..r * nx + c.end);
     }
     Ok(())
@@ -1119,10 +1127,10 @@ pub fn mass_box_x(
 ) -> Result<()> {
     let g = geometry;
     check_planes(g, nodes.len() / NODE_FLOATS, nodes.len() % NODE_FLOATS, out.len(), first_plane)?;
-    let [nx, ny] = [g.dims[0] as usize, g.dims[1] as usize];
+    let nx = g.dims[0] as usize;
     let m = &nodes[NODE_FLOATS * first_plane * g.plane()..];
     for (r, row) in out.chunks_mut(nx).enumerate() {
-        let c = columns.of(r % ny, first_plane + r / ny);
+        let c = columns.of_row(r, first_plane);
         if c.is_empty() {
             continue;
         }
