@@ -42,14 +42,17 @@
 //! the velocity is identical.
 //!
 //! Also here: the tile clear across frames (A then B in one workspace equals B in a fresh
-//! one), and the band / chunk drivers (`splat_band` over `split_at_tile_row` bands,
-//! `project_range` over chunks) equal the whole-screen calls.
+//! one), and the band / chunk drivers (`splat_band` and the binned `splat_winners` +
+//! `resolve_winners` over `split_at_tile_row` bands, `project_range` over chunks) equal the
+//! whole-screen calls.
 
 mod common;
 
 use common::*;
 use froth_core::project::{ProjectConsts, project_range};
-use froth_core::splat::{SplatConsts, splat_band};
+use froth_core::splat::{
+    NO_WINNER, SplatConsts, footprints, resolve_winners, splat_band, splat_winners,
+};
 use froth_core::{Camera, Params, ProjectStats, Projected, ProjectedMut, Workspace};
 use proptest::prelude::*;
 
@@ -244,6 +247,39 @@ fn check_drivers(
             whole.project.kept * bands
         ),
     );
+
+    // The same bands through the binned driver's kernel (the std adapter's): the footprints
+    // in lanes, `splat_winners` over every particle, then `resolve_winners`.
+    let mut particles = Vec::new();
+    footprints(&ks, &view, 0..view.len(), |p| particles.push(p));
+    let mut maps = OwnedMaps::<f32>::empty(grid);
+    let mut tiles = vec![0u64; grid.tile_words()];
+    let mut winners = vec![NO_WINNER; grid.nodes()];
+    let mut band = maps_mut(&mut maps, &mut tiles);
+    let mut band_winners = &mut winners[..];
+    let mut total = froth_core::SplatStats::default();
+    loop {
+        let (mut first, rest) = band.split_at_tile_row(band_tile_rows);
+        let (w, rest_winners) =
+            std::mem::take(&mut band_winners).split_at_mut(first.rows * grid.nx);
+        splat_winners(&ks, &particles, &mut first, w, &mut total);
+        resolve_winners(&mut first, w, |id| {
+            let s = view.src[id as usize] as usize;
+            (view.dv[id as usize], [water.vx[s], water.vy[s], water.vz[s]])
+        });
+        total.tiles_occupied += first.occupied_tiles();
+        if rest.rows == 0 {
+            break;
+        }
+        (band, band_winners) = (rest, rest_winners);
+    }
+    assert_eq!(maps_bits(&maps), maps_bits(&whole.maps), "winner maps");
+    assert_eq!(tiles, whole.tiles, "winner tiles");
+    assert_eq!(
+        (total.node_hits, total.node_writes, total.tiles_occupied),
+        (whole.splat.node_hits, whole.splat.node_writes, whole.splat.tiles_occupied),
+    );
+    assert!(winners.iter().all(|&w| w == NO_WINNER), "resolved winners reset");
 }
 
 fn maps_bits(m: &OwnedMaps<f32>) -> [Vec<u32>; 5] {
