@@ -1112,6 +1112,7 @@ pub(crate) fn build_water_grid<'b, R: Runner>(
         )?
     };
     let mut stats = wg::WaterGridStats::new(params, &g, n, invalid);
+    stats.near_rows = restrict;
     let bins = wg::WaterBins {
         params: *params,
         geometry: g,

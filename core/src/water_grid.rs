@@ -516,6 +516,12 @@ pub struct WaterGridStats {
     pub spacing: f64,
     /// The fallback of the module docs ran: g > h_k/2 to fit `max_nodes`.
     pub grown: bool,
+    /// The clearing and the node passes ran over the rows of the bricks near the query
+    /// points only ([`WaterGrid::build_near_with`]). False when they ran over the whole grid:
+    /// no query points, or an order buffer with fewer than two entries per brick row to keep
+    /// the rows' spans in (a few particles spread over a large grid). The samples at the
+    /// points are the same either way; only the work differs.
+    pub near_rows: bool,
 }
 
 /// Most chunks [`bin_chunk`] tables a layout holds: the pipeline bins the water in up to this
@@ -865,6 +871,7 @@ impl WaterGridStats {
             dims: geometry.dims,
             spacing: geometry.spacing,
             grown: geometry.spacing > params.spacing(),
+            near_rows: false,
         }
     }
 }

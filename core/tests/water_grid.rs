@@ -448,6 +448,7 @@ fn a_grid_built_near_its_points_samples_them_as_the_whole_grid() {
         assert!(stats.far > w.len() / 4 && stats.inserted > 1000, "{stats:?}");
         assert_eq!(stats.inserted + stats.far + stats.invalid, stats.input);
         // The passes ran over the near rows only: nodes far from them keep the buffers' fill.
+        assert!(stats.near_rows, "{stats:?}");
         assert!(grid.nodes.contains(&7.0), "the whole grid was cleared");
         let near = sample_with(&grid, &points, true, true);
         for (i, (a, b)) in near.out.iter().zip(&whole.out).enumerate() {
@@ -459,6 +460,37 @@ fn a_grid_built_near_its_points_samples_them_as_the_whole_grid() {
             );
         }
         assert_eq!(near.stats, whole.stats);
+    }
+}
+
+/// A few particles spread over a large grid leave too short an order buffer for the near
+/// bricks' spans: the build falls back to the whole grid's passes, says so in its stats, and
+/// samples the points as the whole grid does.
+#[test]
+fn a_near_build_without_room_for_its_spans_runs_the_whole_grid() {
+    let params = params_for(0.05, 1 << 18);
+    let v = [0.5, 0.0, -0.5];
+    let w = scene(&[([0.0, 0.0, 0.0], v), ([1.5, 1.2, 1.4], v), ([0.1, 0.05, 0.0], v)]);
+    let points = [[0.05f32, 0.02, 0.0], [1.5, 1.2, 1.35]];
+    let layout = WaterGridLayout::new(w.len(), params.max_nodes);
+    let (mut u, mut v) = (vec![7u32; layout.u32s()], vec![7.0f32; layout.f32s()]);
+    let bufs = WaterGridBuffers::carve(layout, &mut u, &mut v).unwrap();
+    let [px, py, pz] = columns(&points);
+    let (grid, stats) = WaterGrid::build_near_with(
+        &mut Reversed(1),
+        &params,
+        &w.view(),
+        bufs,
+        true,
+        [&px, &py, &pz],
+    )
+    .unwrap();
+    assert!(grid.geometry.brick_rows() > w.len(), "{:?}", grid.geometry);
+    assert!(!stats.near_rows && !grid.nodes.contains(&7.0), "{stats:?}");
+    let near = sample_with(&grid, &points, true, true);
+    let whole = sample_fast(&params, &w, &points);
+    for (a, b) in near.out.iter().zip(&whole.out) {
+        assert_eq!(sample_bits(a), sample_bits(b));
     }
 }
 

@@ -76,6 +76,7 @@ pub fn water_grid<R: Real>(
         dims: g.dims,
         spacing: g.spacing,
         grown: g.spacing > params.spacing(),
+        near_rows: false,
     };
     Ok((g, stats))
 }
