@@ -198,6 +198,16 @@ fn bench_input(c: &mut Criterion, name: &str, (camera, params, m): (Camera, Para
     group.bench_function(BenchmarkId::new("march_fast", n), |b| {
         b.iter(|| black_box(source::march(&params, &input, &cv_view, &mut tm.carve())))
     });
+    for threads in [1, 2] {
+        // The banded march of the pipeline (one band per chunk of the runner).
+        let mut runner = froth::RayonRunner::new(threads).expect("pool");
+        group.bench_function(BenchmarkId::new(format!("march_fast_{threads}t_bands"), n), |b| {
+            b.iter(|| {
+                let out = &mut tm.carve();
+                black_box(source::march_with(&mut runner, &params, &input, &cv_view, out))
+            })
+        });
+    }
     let ms = {
         let mut t = tm.carve();
         let s = source::march(&params, &input, &cv_view, &mut t).expect("march");

@@ -103,7 +103,11 @@ fn block(water: usize) -> (Layout, Vec<u64>) {
 }
 
 fn block_for(water: usize, sampler: WaterSampler) -> (Layout, Vec<u64>) {
-    let caps = Capacities { water, triangles: 40_000, foam: 30_000 };
+    block_with(water, sampler, 40_000)
+}
+
+fn block_with(water: usize, sampler: WaterSampler, triangles: usize) -> (Layout, Vec<u64>) {
+    let caps = Capacities { water, triangles, foam: 30_000 };
     let layout = Layout::new(camera().grid(), caps).for_sampler(sampler);
     (layout, vec![0u64; layout.bytes().div_ceil(8)])
 }
@@ -113,9 +117,19 @@ fn run<R: Runner>(runner: &mut R, frames: u32) -> (Vec<u64>, Vec<FrameStats>) {
 }
 
 fn run_with<R: Runner>(runner: &mut R, frames: u32, params: Params) -> (Vec<u64>, Vec<FrameStats>) {
+    run_triangles(runner, frames, params, 40_000)
+}
+
+/// [`run_with`] with a triangle buffer of `triangles`.
+fn run_triangles<R: Runner>(
+    runner: &mut R,
+    frames: u32,
+    params: Params,
+    triangles: usize,
+) -> (Vec<u64>, Vec<FrameStats>) {
     let mut wave = Wave::new();
     wave.frame(0, 0.05);
-    let (layout, mut mem) = block_for(wave.pos[0].len(), params.water_sampler);
+    let (layout, mut mem) = block_with(wave.pos[0].len(), params.water_sampler, triangles);
     let mut ws = Workspace::from_pod(layout, &mut mem).unwrap();
     let domain = Domain { min: [-3.0; 3], max: [3.0; 3] };
     let mut pipe = Pipeline::new(camera(), params).unwrap().with_domain(domain);
@@ -355,6 +369,29 @@ fn every_build_gives_the_same_foam() {
     for (sampler, golden) in FOAM_AFTER_40_FRAMES {
         let (hashes, _) = run_with(&mut Serial, 40, Params { water_sampler: sampler, ..params() });
         assert_eq!(hashes[39], golden, "{sampler:?}: {:#018x}", hashes[39]);
+    }
+}
+
+/// Marching squares in row bands (a runner with chunks) store the triangles, ids and counts
+/// of one pass over the rows, both where every frame's case-table bound fits in the buffer
+/// (the bands write their shares and close them up) and where it does not (the march runs on
+/// one thread and thins the overflow).
+#[test]
+fn banded_marching_squares_equal_one_pass_whatever_the_buffer() {
+    let generated = |stats: &[FrameStats]| {
+        stats.iter().filter_map(|s| s.sources).map(|s| s.march.generated).collect::<Vec<_>>()
+    };
+    for triangles in [40_000, 300] {
+        let (serial, s_stats) = run_triangles(&mut Serial, 20, params(), triangles);
+        let (banded, b_stats) = run_triangles(&mut Reversed(7), 20, params(), triangles);
+        assert_eq!(serial, banded, "{triangles} triangles");
+        assert_eq!(s_stats, b_stats, "{triangles} triangles");
+        let g = generated(&s_stats);
+        match triangles {
+            // The bound the bands are cut by is at most twice the triangles generated.
+            40_000 => assert!(g.iter().all(|&n| 2 * n <= triangles) && g.iter().any(|&n| n > 1000)),
+            _ => assert!(s_stats.iter().any(|s| s.sources.is_some_and(|s| s.march.overflowed > 0))),
+        }
     }
 }
 

@@ -67,7 +67,12 @@ fn in_pool<T: Send>(pool: &rayon::ThreadPool, f: impl FnOnce() -> T + Send) -> T
 
 impl Runner for RayonRunner {
     fn chunks(&self) -> usize {
-        self.threads() * CHUNKS_PER_THREAD
+        // On one thread chunks balance nothing, and cutting (marching squares' bands, the
+        // lifetime stage's per-chunk compactions) costs extra passes.
+        match self.threads() {
+            1 => 1,
+            t => t * CHUNKS_PER_THREAD,
+        }
     }
 
     fn for_each<T: Send, F: Fn(&mut T) + Sync>(&mut self, items: &mut [T], task: F) {

@@ -21,6 +21,12 @@
 //! - **Output** is staged column-wise on the stack and copied to the triangle columns 64
 //!   triangles at a time. Marching squares writes the screen vertices and attributes only;
 //!   the world vertices are written by back-projection.
+//! - **Threads** ([`march_with`]): the cell rows are cut into bands of about equal candidate
+//!   work, each band marches into its own share of the buffer (as large as the case table's
+//!   bound on its triangles, counted 8 cells at a time in the bytes of a u64) on its own task,
+//!   and the shares are closed up in band order, which is row order. On 2 threads this took
+//!   the built-in scene's march from 4.8–5.6 to 2.9–4.1 ms (criterion `sources_scene`,
+//!   benches/RESULTS.md).
 
 use super::candidate::{clamp_control, node_threshold};
 use super::triangles::Triangle;
@@ -29,6 +35,8 @@ use crate::error::{Error, Result};
 use crate::grid::TILE;
 use crate::lane::{Lane, Wide};
 use crate::params::Params;
+use crate::pipeline::{Runner, Serial};
+use core::ops::Range;
 
 /// What marching squares did. `generated = depth_rejected + made` and
 /// `made = stored + overflowed`.
@@ -46,6 +54,20 @@ pub struct MarchStats {
     pub stored: usize,
     /// Accepted triangles that did not fit (uniformly thinned, see the module docs).
     pub overflowed: usize,
+}
+
+impl MarchStats {
+    /// Sums the counts of disjoint parts of the cells.
+    pub fn merge(self, o: Self) -> Self {
+        Self {
+            cells_tested: self.cells_tested + o.cells_tested,
+            generated: self.generated + o.generated,
+            depth_rejected: self.depth_rejected + o.depth_rejected,
+            made: self.made + o.made,
+            stored: self.stored + o.stored,
+            overflowed: self.overflowed + o.overflowed,
+        }
+    }
 }
 
 /// Corner offsets (di, dj) of c0..c3.
@@ -227,6 +249,27 @@ pub fn march(
     candidates: &Candidates,
     out: &mut TrianglesMut,
 ) -> Result<MarchStats> {
+    march_with(&mut Serial, params, input, candidates, out)
+}
+
+/// Most bands [`march_with`] cuts the cell rows into.
+const MAX_BANDS: usize = 8;
+
+/// Row bands whose candidates [`march_bands`] counts to cut its bands at about equal work.
+const FINE_BANDS: usize = 64;
+
+/// [`march`] with the cell rows cut into up to [`MAX_BANDS`] bands (one per chunk of
+/// `runner`), one task each ([`march_bands`]). The bands' triangles are closed up in band
+/// order, which is row order, so triangles, ids and counts are those of one pass over the
+/// rows. When the case table's bound on the frame's triangles exceeds the buffer, the march
+/// runs on one thread (where a frame that overflows is thinned as a whole).
+pub fn march_with<R: Runner>(
+    runner: &mut R,
+    params: &Params,
+    input: &SourceInput,
+    candidates: &Candidates,
+    out: &mut TrianglesMut,
+) -> Result<MarchStats> {
     let g = input.maps.grid;
     let k = SourceConsts::<f32>::new(params, g.spacing)?;
     k.check_input(input)?;
@@ -240,14 +283,21 @@ pub fn march(
             expected: "at most 2³² − 1 (triangle ids are u32)",
         });
     }
+    let rows = g.ny.saturating_sub(1);
+    let bands = runner.chunks().clamp(1, MAX_BANDS).min(rows);
+    if bands > 1
+        && let Some(stats) = march_bands(runner, &k, input, candidates, out, bands)
+    {
+        return Ok(stats);
+    }
     let mut stats = MarchStats::default();
     let mut sink = Sink::new(out, None);
-    march_cells(&k, input, candidates, &mut sink, &mut stats);
+    march_cells(&k, input, candidates, 0..rows, &mut sink, &mut stats);
     sink.flush();
     let (made, cap) = (sink.made, sink.out.capacity());
     if made > cap {
         sink = Sink::new(sink.out, Some((made as u128, cap as u128)));
-        march_cells(&k, input, candidates, &mut sink, &mut MarchStats::default());
+        march_cells(&k, input, candidates, 0..rows, &mut sink, &mut MarchStats::default());
         sink.flush();
         debug_assert_eq!((sink.made, sink.stored), (made, cap));
     }
@@ -258,10 +308,96 @@ pub fn march(
     Ok(stats)
 }
 
+/// One band of [`march_with`]: its cell rows, output share and what it did.
+struct Band<'a> {
+    rows: Range<usize>,
+    out: TrianglesMut<'a>,
+    stats: MarchStats,
+    made: usize,
+}
+
+/// The banded pass of [`march_with`] over `bands` bands of cell rows, each writing into a
+/// share of `out` as large as the most triangles its cells can make
+/// ([`triangles_at_most`]), at the sum of the earlier bands' shares; then the shares are
+/// closed up. `None`, leaving `out` to be overwritten, when the shares do not fit in `out`.
+fn march_bands<R: Runner>(
+    runner: &mut R,
+    k: &SourceConsts<f32>,
+    input: &SourceInput,
+    cand: &Candidates,
+    out: &mut TrianglesMut,
+    bands: usize,
+) -> Option<MarchStats> {
+    // Bands of about equal candidate counts, cut between the fine bands of FINE_BANDS.
+    let rows = input.maps.grid.ny - 1;
+    let fine_rows = |f: usize| f * rows / FINE_BANDS..(f + 1) * rows / FINE_BANDS;
+    let mut fine: [(Range<usize>, usize); FINE_BANDS] = core::array::from_fn(|f| (fine_rows(f), 0));
+    runner.for_each(&mut fine, |(rows, n)| *n = triangles_at_most(cand, rows.clone()));
+    let fine = fine.map(|(_, n)| n);
+    let total: usize = fine.iter().sum();
+    if total > out.capacity() {
+        return None;
+    }
+    let (mut cut, mut share) = ([0usize; MAX_BANDS + 1], [0usize; MAX_BANDS]);
+    let (mut b, mut sum) = (0, 0);
+    for (f, &n) in fine.iter().enumerate() {
+        if b + 1 < bands && f > cut[b] && sum * bands >= total * (b + 1) {
+            b += 1;
+            cut[b] = f;
+        }
+        share[b] += n;
+        sum += n;
+    }
+    let bands = b + 1;
+    cut[bands] = FINE_BANDS;
+    let band_rows = |b: usize| cut[b] * rows / FINE_BANDS..cut[b + 1] * rows / FINE_BANDS;
+    let mut made = [0usize; MAX_BANDS];
+    let mut stats = MarchStats::default();
+    {
+        let mut jobs: [Option<Band>; MAX_BANDS] = core::array::from_fn(|_| None);
+        let mut rest = out.reborrow();
+        for (b, job) in jobs.iter_mut().enumerate().take(bands) {
+            let (mine, tail) = rest.split_at(share[b]);
+            rest = tail;
+            *job =
+                Some(Band { rows: band_rows(b), out: mine, stats: MarchStats::default(), made: 0 });
+        }
+        runner.for_each(&mut jobs[..bands], |job| {
+            if let Some(job) = job {
+                let mut sink = Sink::new(&mut job.out, None);
+                march_cells(k, input, cand, job.rows.clone(), &mut sink, &mut job.stats);
+                sink.flush();
+                job.made = sink.made;
+            }
+        });
+        for (m, job) in made.iter_mut().zip(jobs.iter().flatten()) {
+            // Cannot happen (the shares bound what the cells make); if it did, the serial pass
+            // would still give the right triangles.
+            if job.made > job.out.capacity() {
+                return None;
+            }
+            *m = job.made;
+            stats = stats.merge(job.stats);
+        }
+    }
+    let mut moves: [(Range<usize>, usize); MAX_BANDS] = core::array::from_fn(|_| (0..0, 0));
+    let (mut from, mut to) = (0, 0);
+    for ((&share, &made), m) in share.iter().zip(&made).zip(&mut moves).take(bands) {
+        *m = (from..from + made, to);
+        (from, to) = (from + share, to + made);
+    }
+    out.move_down(runner, &moves[1..bands], to);
+    (stats.made, stats.stored, stats.overflowed) = (to, to, 0);
+    out.set_len(to);
+    Some(stats)
+}
+
+/// Marching squares over the cell rows `rows` (cell row j has corners in node rows j, j + 1).
 fn march_cells(
     k: &SourceConsts<f32>,
     input: &SourceInput,
     cand: &Candidates,
+    rows: Range<usize>,
     sink: &mut Sink,
     stats: &mut MarchStats,
 ) {
@@ -271,11 +407,8 @@ fn march_cells(
     }
     let cells_x = g.nx - 1;
     let nx = g.nx;
-    for j in 0..g.ny - 1 {
-        let (ty0, ty1) = (j / TILE, (j + 1) / TILE);
-        let busy = |tx: usize| cand.tile_has_candidate(tx, ty0) || cand.tile_has_candidate(tx, ty1);
-        let lo = &cand.mask[j * nx..(j + 1) * nx];
-        let hi = &cand.mask[(j + 1) * nx..(j + 2) * nx];
+    for j in rows {
+        let (lo, hi, busy) = cell_row(cand, j);
         for tx in 0..g.tiles_x() {
             let (i0, i1) = (tx * TILE, ((tx + 1) * TILE).min(cells_x));
             if i0 >= i1 {
@@ -301,10 +434,7 @@ fn march_cells(
                         continue;
                     }
                 }
-                let case = (lo[i] != 0) as usize
-                    | ((lo[i + 1] != 0) as usize) << 1
-                    | ((hi[i + 1] != 0) as usize) << 2
-                    | ((hi[i] != 0) as usize) << 3;
+                let case = cell_case_at(lo, hi, i);
                 if case == 15 {
                     // A run of full cells: cell e is full while nodes e + 1 of both rows are.
                     let mut e = i + 1;
@@ -320,6 +450,69 @@ fn march_cells(
             }
         }
     }
+}
+
+/// Cell row j of the mask: its lower and upper node rows, and whether tile column tx of
+/// either holds a candidate.
+#[inline(always)]
+fn cell_row<'a>(cand: &'a Candidates, j: usize) -> (&'a [u8], &'a [u8], impl Fn(usize) -> bool) {
+    let (nx, ty0, ty1) = (cand.grid.nx, j / TILE, (j + 1) / TILE);
+    let busy =
+        move |tx: usize| cand.tile_has_candidate(tx, ty0) || cand.tile_has_candidate(tx, ty1);
+    (&cand.mask[j * nx..(j + 1) * nx], &cand.mask[(j + 1) * nx..(j + 2) * nx], busy)
+}
+
+/// The case (bit q set iff corner c_q is a candidate) of cell i between the mask rows `lo`
+/// (j) and `hi` (j + 1).
+#[inline(always)]
+fn cell_case_at(lo: &[u8], hi: &[u8], i: usize) -> usize {
+    (lo[i] != 0) as usize
+        | ((lo[i + 1] != 0) as usize) << 1
+        | ((hi[i + 1] != 0) as usize) << 2
+        | ((hi[i] != 0) as usize) << 3
+}
+
+/// The triangles the case table gives the cells of the cell rows `rows` (1, 2, 3 or 2 for 1,
+/// 2 adjacent, 3 or 4 candidate corners, 4 for a saddle), counted 8 cells at a time in the
+/// bytes of a u64 over the tiles that hold candidates: a bound on what marching squares
+/// makes there (a separated saddle makes 2 of its 4, and the depth test rejects some), at a
+/// small part of the march's cost.
+fn triangles_at_most(cand: &Candidates, rows: Range<usize>) -> usize {
+    const ONES: u64 = 0x0101_0101_0101_0101;
+    let g = cand.grid;
+    if g.nx < 2 || g.ny < 2 {
+        return 0;
+    }
+    let (cells_x, nx) = (g.nx - 1, g.nx);
+    // 1 in each byte of the 8 from i whose mask byte is not 0.
+    let set = |r: &[u8], i: usize| {
+        let w = u64::from_le_bytes(r[i..i + 8].try_into().unwrap_or([0; 8]));
+        ((((w & (0x7f * ONES)) + 0x7f * ONES) | w) >> 7) & ONES
+    };
+    let mut n = 0;
+    for j in rows {
+        let (lo, hi, busy) = cell_row(cand, j);
+        for tx in 0..g.tiles_x() {
+            // Cells without a candidate corner count 0, so whole tile columns may be counted.
+            if !(busy(tx) || busy(tx + 1)) {
+                continue;
+            }
+            let (mut i, end) = (tx * TILE, ((tx + 1) * TILE).min(cells_x));
+            while i + 8 <= end && i + 9 <= nx {
+                let (a, b, c, d) = (set(lo, i), set(lo, i + 1), set(hi, i + 1), set(hi, i));
+                // Bytes of at most 4: their sum is the top byte of the product.
+                let corners = ((a + b + c + d).wrapping_mul(ONES) >> 56) as usize;
+                let full = (a & b & c & d).count_ones() as usize;
+                let saddles = ((a & c & !(b | d)) | (b & d & !(a | c))).count_ones() as usize;
+                n += corners + 2 * saddles - 2 * full;
+                i += 8;
+            }
+            for i in i..end {
+                n += poly_len(cell_case_at(lo, hi, i)).saturating_sub(2);
+            }
+        }
+    }
+    n
 }
 
 /// One corner of a full cell: position, depth, d, M and velocity.
@@ -696,4 +889,57 @@ fn emit_triangle(
         ..Triangle::default()
     };
     sink.accept(&t);
+}
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use super::*;
+    use crate::grid::ScreenGrid;
+    use std::{vec, vec::Vec};
+
+    /// The bound of [`triangles_at_most`] counted in bytes equals the case table summed cell by
+    /// cell, on masks of every density with bytes other than 1 for candidates, and on row
+    /// ranges of every length.
+    #[test]
+    fn the_triangle_bound_is_the_case_table_summed_over_the_cells() {
+        let (nx, ny) = (83, 70);
+        let grid = ScreenGrid { width: 164.0, height: 138.0, spacing: 2.0, nx, ny };
+        let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+        for density in [0u64, 3, 20, 50, 90, 100] {
+            let mask: Vec<u8> = (0..nx * ny)
+                .map(|_| {
+                    seed ^= seed << 13;
+                    seed ^= seed >> 7;
+                    seed ^= seed << 17;
+                    if seed % 100 < density { [1, 7, 255][(seed >> 32) as usize % 3] } else { 0 }
+                })
+                .collect();
+            let mut tiles = vec![0u64; grid.tile_words()];
+            for (n, &m) in mask.iter().enumerate() {
+                let (tx, ty) = (n % nx / TILE, n / nx / TILE);
+                tiles[ty * grid.tile_words_per_row() + tx / 64] |= ((m != 0) as u64) << (tx % 64);
+            }
+            let cand = Candidates { grid, mask: &mask, tiles: &tiles };
+            let cells = |rows: Range<usize>| -> usize {
+                let at = |i: usize, j: usize| (mask[j * nx + i] != 0) as usize;
+                rows.flat_map(|j| (0..nx - 1).map(move |i| (i, j)))
+                    .map(|(i, j)| {
+                        let case = at(i, j)
+                            | at(i + 1, j) << 1
+                            | at(i + 1, j + 1) << 2
+                            | at(i, j + 1) << 3;
+                        poly_len(case).saturating_sub(2)
+                    })
+                    .sum()
+            };
+            for rows in [0..ny - 1, 0..1, 5..6, 31..33, 10..69, 40..40] {
+                assert_eq!(
+                    triangles_at_most(&cand, rows.clone()),
+                    cells(rows.clone()),
+                    "{density} % {rows:?}"
+                );
+            }
+        }
+    }
 }

@@ -89,7 +89,7 @@ mod triangles;
 pub use backproject::{BackProjectStats, back_project};
 pub use candidate::{CandidateMut, CandidateStats, Candidates, candidate_mask};
 pub use emit::{EmitStats, emit, emit_with};
-pub use march::{MarchStats, march};
+pub use march::{MarchStats, march, march_with};
 pub use triangles::{TRIANGLE_F32_COLUMNS, Triangle, Triangles, TrianglesMut};
 
 use crate::camera::Camera;
@@ -265,7 +265,8 @@ pub fn sources(
     sources_with(&mut Serial, camera, params, frame, input, candidates, triangles, pool)
 }
 
-/// [`sources`] with the emission cut into chunks through `runner` (same output).
+/// [`sources`] with marching squares cut into row bands and the emission into chunks through
+/// `runner` (same output).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn sources_with<R: Runner>(
     runner: &mut R,
@@ -283,7 +284,7 @@ pub(crate) fn sources_with<R: Runner>(
         });
     }
     let c = candidate_mask(params, input, candidates)?;
-    let m = march(params, input, &candidates.view(), triangles)?;
+    let m = march_with(runner, params, input, &candidates.view(), triangles)?;
     let b = back_project(camera, triangles);
     let e = emit::emit_with(runner, params, frame, &triangles.view(), pool)?;
     Ok(SourceStats { candidates: c, march: m, back_project: b, emit: e })

@@ -1,6 +1,8 @@
 //! The fixed-capacity triangle buffer of the source stages (structure of arrays).
 
 use crate::error::{Error, Result};
+use crate::pipeline::Runner;
+use core::ops::Range;
 
 /// f32 columns per triangle: 9 screen, 9 world coordinates, area, d̄, M̄ and 3 velocity.
 pub const TRIANGLE_F32_COLUMNS: usize = 24;
@@ -131,6 +133,108 @@ impl<'a> TrianglesMut<'a> {
     pub(crate) fn set_len(&mut self, len: usize) {
         debug_assert!(len <= self.capacity());
         self.len = len;
+    }
+
+    /// The same columns for a shorter borrow, with the same length.
+    pub(crate) fn reborrow(&mut self) -> TrianglesMut<'_> {
+        fn three<'b>(c: &'b mut [&mut [f32]; 3]) -> [&'b mut [f32]; 3] {
+            let [a, b, c] = c;
+            [&mut **a, &mut **b, &mut **c]
+        }
+        let [s0, s1, s2] = &mut self.screen;
+        let [w0, w1, w2] = &mut self.world;
+        TrianglesMut {
+            screen: [three(s0), three(s1), three(s2)],
+            world: [three(w0), three(w1), three(w2)],
+            area: &mut *self.area,
+            accel: &mut *self.accel,
+            control: &mut *self.control,
+            vel: three(&mut self.vel),
+            id: &mut *self.id,
+            len: self.len,
+        }
+    }
+
+    /// Empty buffers over the entries before `mid` and from it (the output regions of the
+    /// banded marching squares).
+    pub(crate) fn split_at(self, mid: usize) -> (TrianglesMut<'a>, TrianglesMut<'a>) {
+        type Halves<'b> = ([&'b mut [f32]; 3], [&'b mut [f32]; 3]);
+        fn cut3<'b>(c: [&'b mut [f32]; 3], mid: usize) -> Halves<'b> {
+            let [a, b, c] = c;
+            let ((a0, a1), (b0, b1)) = (a.split_at_mut(mid), b.split_at_mut(mid));
+            let (c0, c1) = c.split_at_mut(mid);
+            ([a0, b0, c0], [a1, b1, c1])
+        }
+        let [s0, s1, s2] = self.screen;
+        let ((sa0, sb0), (sa1, sb1), (sa2, sb2)) = (cut3(s0, mid), cut3(s1, mid), cut3(s2, mid));
+        let [w0, w1, w2] = self.world;
+        let ((wa0, wb0), (wa1, wb1), (wa2, wb2)) = (cut3(w0, mid), cut3(w1, mid), cut3(w2, mid));
+        let (vel0, vel1) = cut3(self.vel, mid);
+        let ((area0, area1), (accel0, accel1)) =
+            (self.area.split_at_mut(mid), self.accel.split_at_mut(mid));
+        let ((control0, control1), (id0, id1)) =
+            (self.control.split_at_mut(mid), self.id.split_at_mut(mid));
+        (
+            TrianglesMut {
+                screen: [sa0, sa1, sa2],
+                world: [wa0, wa1, wa2],
+                area: area0,
+                accel: accel0,
+                control: control0,
+                vel: vel0,
+                id: id0,
+                len: 0,
+            },
+            TrianglesMut {
+                screen: [sb0, sb1, sb2],
+                world: [wb0, wb1, wb2],
+                area: area1,
+                accel: accel1,
+                control: control1,
+                vel: vel1,
+                id: id1,
+                len: 0,
+            },
+        )
+    }
+
+    /// Moves the triangles of each `(from, to)` of `moves` (in increasing order, to ≤
+    /// from.start) down to start at `to` in the columns marching squares writes, one task per
+    /// column through `runner`, and numbers every id by its index up to `len`.
+    pub(crate) fn move_down<R: Runner>(
+        &mut self,
+        runner: &mut R,
+        moves: &[(Range<usize>, usize)],
+        len: usize,
+    ) {
+        let [s0, s1, s2] = &mut self.screen;
+        let [v0, v1, v2] = &mut self.vel;
+        let ([a, b, c], [d, e, f], [g, h, i]) = (s0, s1, s2);
+        let mut cols: [&mut [f32]; 15] = [
+            a,
+            b,
+            c,
+            d,
+            e,
+            f,
+            g,
+            h,
+            i,
+            v0,
+            v1,
+            v2,
+            &mut *self.area,
+            &mut *self.accel,
+            &mut *self.control,
+        ];
+        runner.for_each(&mut cols, |c| {
+            for (from, to) in moves {
+                c.copy_within(from.clone(), *to);
+            }
+        });
+        for (k, id) in self.id[..len].iter_mut().enumerate() {
+            *id = k as u32;
+        }
     }
 
     /// Read-only view of the stored triangles.
