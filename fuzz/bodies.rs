@@ -10,7 +10,9 @@ use froth::io::{self, Format, FrameInfo, ParticleFrame};
 use froth_core::invariants::check_frame;
 use froth_core::pipeline::check_params;
 use froth_core::reference::{self, RefTriangle};
-use froth_core::source::{CandidateMut, SourceInput, TRIANGLE_F32_COLUMNS, TrianglesMut};
+use froth_core::source::{
+    CandidateMut, SourceInput, TRIANGLE_F32_COLUMNS, TrianglesMut, march_with,
+};
 use froth_core::{
     AccelSource, Camera, Capacities, Error, Layout, Maps, Params, Pipeline, ScreenGrid, Stages,
     TILE, WaterSampler, WaterView, Workspace,
@@ -355,6 +357,22 @@ pub fn march(data: &[u8]) {
             assert!((0.0..=w).contains(&p[0]) && (0.0..=h).contains(&p[1]), "triangle {i}: {p:?}");
         }
     }
+    // In row bands (the pipeline's threaded march), on a runner that runs its tasks last to
+    // first: the same triangles, ids and counts.
+    let mut bands = Reversed(1 + b.u8() as usize % 9);
+    let (mut bf, mut bid) = (vec![0f32; TRIANGLE_F32_COLUMNS * cap], vec![0u32; cap]);
+    let mut banded = TrianglesMut::carve(&mut bf, &mut bid).unwrap();
+    let bs = march_with(&mut bands, &params, &input, &cand.view(), &mut banded).unwrap();
+    assert_eq!(bs, s, "banded and serial counts differ");
+    let bv = banded.view();
+    assert_eq!(bv.id, v.id);
+    let same =
+        |x: &[f32], y: &[f32]| x.iter().map(|v| v.to_bits()).eq(y.iter().map(|v| v.to_bits()));
+    let (cols, serial_cols) = ([bv.area, bv.accel, bv.control], [v.area, v.accel, v.control]);
+    assert!(cols.iter().zip(serial_cols).all(|(x, y)| same(x, y)), "banded triangles differ");
+    let (screen, serial_screen) = (bv.screen.iter().flatten(), v.screen.iter().flatten());
+    let (all, serial_all) = (screen.chain(&bv.vel), serial_screen.chain(&v.vel));
+    assert!(all.zip(serial_all).all(|(x, y)| same(x, y)), "banded triangles differ");
     let mut want = vec![RefTriangle::<f32>::default(); cap];
     let (n, r) = reference::march::<f32>(&params, &input, &mask, &mut want).unwrap();
     // `cells_tested` is the fast path's own count (it skips candidate-free tiles unread).
@@ -377,6 +395,19 @@ pub fn march(data: &[u8]) {
     }
     let (n, r) = reference::march::<f32>(&params, &input, &mask, &mut want).unwrap();
     assert!(n == r.stored && r.made == r.stored + r.overflowed && n <= cap);
+}
+
+/// A runner of `.0` chunks that runs its tasks last to first, as no thread count does.
+struct Reversed(usize);
+
+impl froth_core::Runner for Reversed {
+    fn chunks(&self) -> usize {
+        self.0
+    }
+
+    fn for_each<T: Send, F: Fn(&mut T) + Sync>(&mut self, items: &mut [T], task: F) {
+        items.iter_mut().rev().for_each(task);
+    }
 }
 
 /// What every reader promises of a frame it returns.
