@@ -258,11 +258,12 @@ const MAX_BANDS: usize = 8;
 /// Row bands whose candidates [`march_bands`] counts to cut its bands at about equal work.
 const FINE_BANDS: usize = 64;
 
-/// [`march`] with the cell rows cut into up to [`MAX_BANDS`] bands (one per chunk of
-/// `runner`), one task each ([`march_bands`]). The bands' triangles are closed up in band
-/// order, which is row order, so triangles, ids and counts are those of one pass over the
-/// rows. When the case table's bound on the frame's triangles exceeds the buffer, the march
-/// runs on one thread (where a frame that overflows is thinned as a whole).
+/// [`march`] with the cell rows cut into up to 8 bands of about equal candidate work (one
+/// per chunk of `runner`), one task each, every band marching into its own share of `out`,
+/// as large as the case table's bound on the band's triangles. The bands' triangles are closed up in band order, which is row
+/// order, so triangles, ids and counts are those of one pass over the rows. When the case
+/// table's bound on the frame's triangles exceeds the buffer, the march runs on one thread
+/// (where a frame that overflows is thinned as a whole).
 pub fn march_with<R: Runner>(
     runner: &mut R,
     params: &Params,
