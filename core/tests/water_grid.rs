@@ -17,7 +17,7 @@ use froth_core::water_grid::{
     BRICK, Columns, MIN_MASS, NODE_FLOATS, SLAB_PLANES, WaterGrid, WaterGridBuffers,
     WaterGridGeometry, WaterGridLayout, WaterGridParams, bin, brick_spans, mark_points, near_mask,
 };
-use froth_core::{Error, Params};
+use froth_core::{Error, Params, Serial};
 use proptest::prelude::*;
 
 // ---------------------------------------------------------------------------------------------
@@ -476,15 +476,9 @@ fn a_near_build_without_room_for_its_spans_runs_the_whole_grid() {
     let (mut u, mut v) = (vec![7u32; layout.u32s()], vec![7.0f32; layout.f32s()]);
     let bufs = WaterGridBuffers::carve(layout, &mut u, &mut v).unwrap();
     let [px, py, pz] = columns(&points);
-    let (grid, stats) = WaterGrid::build_near_with(
-        &mut Reversed(1),
-        &params,
-        &w.view(),
-        bufs,
-        true,
-        [&px, &py, &pz],
-    )
-    .unwrap();
+    let (grid, stats) =
+        WaterGrid::build_near_with(&mut Serial, &params, &w.view(), bufs, true, [&px, &py, &pz])
+            .unwrap();
     assert!(grid.geometry.brick_rows() > w.len(), "{:?}", grid.geometry);
     assert!(!stats.near_rows && !grid.nodes.contains(&7.0), "{stats:?}");
     let near = sample_with(&grid, &points, true, true);

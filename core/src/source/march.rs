@@ -260,10 +260,11 @@ const FINE_BANDS: usize = 64;
 
 /// [`march`] with the cell rows cut into up to 8 bands of about equal candidate work (one
 /// per chunk of `runner`), one task each, every band marching into its own share of `out`,
-/// as large as the case table's bound on the band's triangles. The bands' triangles are closed up in band order, which is row
-/// order, so triangles, ids and counts are those of one pass over the rows. When the case
-/// table's bound on the frame's triangles exceeds the buffer, the march runs on one thread
-/// (where a frame that overflows is thinned as a whole).
+/// as large as the case table's bound on the band's triangles. The bands' triangles are
+/// closed up in band order, which is row order, so triangles, ids and counts are those of one
+/// pass over the rows. When the case table's bound on the frame's triangles exceeds the
+/// buffer, the march runs on one thread (where a frame that overflows is thinned as a
+/// whole).
 pub fn march_with<R: Runner>(
     runner: &mut R,
     params: &Params,
@@ -314,7 +315,6 @@ struct Band<'a> {
     rows: Range<usize>,
     out: TrianglesMut<'a>,
     stats: MarchStats,
-    made: usize,
 }
 
 /// The banded pass of [`march_with`] over `bands` bands of cell rows, each writing into a
@@ -360,24 +360,23 @@ fn march_bands<R: Runner>(
         for (b, job) in jobs.iter_mut().enumerate().take(bands) {
             let (mine, tail) = rest.split_at(share[b]);
             rest = tail;
-            *job =
-                Some(Band { rows: band_rows(b), out: mine, stats: MarchStats::default(), made: 0 });
+            *job = Some(Band { rows: band_rows(b), out: mine, stats: MarchStats::default() });
         }
         runner.for_each(&mut jobs[..bands], |job| {
             if let Some(job) = job {
                 let mut sink = Sink::new(&mut job.out, None);
                 march_cells(k, input, cand, job.rows.clone(), &mut sink, &mut job.stats);
                 sink.flush();
-                job.made = sink.made;
+                (job.stats.made, job.stats.stored) = (sink.made, sink.stored);
             }
         });
         for (m, job) in made.iter_mut().zip(jobs.iter().flatten()) {
             // Cannot happen (the shares bound what the cells make); if it did, the serial pass
             // would still give the right triangles.
-            if job.made > job.out.capacity() {
+            if job.stats.made > job.stats.stored {
                 return None;
             }
-            *m = job.made;
+            *m = job.stats.made;
             stats = stats.merge(job.stats);
         }
     }
@@ -387,9 +386,8 @@ fn march_bands<R: Runner>(
         *m = (from..from + made, to);
         (from, to) = (from + share, to + made);
     }
-    out.move_down(runner, &moves[1..bands], to);
-    (stats.made, stats.stored, stats.overflowed) = (to, to, 0);
-    out.set_len(to);
+    out.move_down(runner, &moves[1..bands], stats.stored);
+    out.set_len(stats.stored);
     Some(stats)
 }
 

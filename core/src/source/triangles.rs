@@ -158,80 +158,57 @@ impl<'a> TrianglesMut<'a> {
     /// Empty buffers over the entries before `mid` and from it (the output regions of the
     /// banded marching squares).
     pub(crate) fn split_at(self, mid: usize) -> (TrianglesMut<'a>, TrianglesMut<'a>) {
-        type Halves<'b> = ([&'b mut [f32]; 3], [&'b mut [f32]; 3]);
-        fn cut3<'b>(c: [&'b mut [f32]; 3], mid: usize) -> Halves<'b> {
+        type Three<'b> = [&'b mut [f32]; 3];
+        fn cut3(c: Three<'_>, mid: usize) -> (Three<'_>, Three<'_>) {
             let [a, b, c] = c;
-            let ((a0, a1), (b0, b1)) = (a.split_at_mut(mid), b.split_at_mut(mid));
-            let (c0, c1) = c.split_at_mut(mid);
+            let ((a0, a1), (b0, b1), (c0, c1)) =
+                (a.split_at_mut(mid), b.split_at_mut(mid), c.split_at_mut(mid));
             ([a0, b0, c0], [a1, b1, c1])
+        }
+        fn empty<'b>(
+            screen: [Three<'b>; 3],
+            world: [Three<'b>; 3],
+            [area, accel, control]: Three<'b>,
+            vel: Three<'b>,
+            id: &'b mut [u32],
+        ) -> TrianglesMut<'b> {
+            TrianglesMut { screen, world, area, accel, control, vel, id, len: 0 }
         }
         let [s0, s1, s2] = self.screen;
         let ((sa0, sb0), (sa1, sb1), (sa2, sb2)) = (cut3(s0, mid), cut3(s1, mid), cut3(s2, mid));
         let [w0, w1, w2] = self.world;
         let ((wa0, wb0), (wa1, wb1), (wa2, wb2)) = (cut3(w0, mid), cut3(w1, mid), cut3(w2, mid));
+        let (means0, means1) = cut3([self.area, self.accel, self.control], mid);
         let (vel0, vel1) = cut3(self.vel, mid);
-        let ((area0, area1), (accel0, accel1)) =
-            (self.area.split_at_mut(mid), self.accel.split_at_mut(mid));
-        let ((control0, control1), (id0, id1)) =
-            (self.control.split_at_mut(mid), self.id.split_at_mut(mid));
+        let (id0, id1) = self.id.split_at_mut(mid);
         (
-            TrianglesMut {
-                screen: [sa0, sa1, sa2],
-                world: [wa0, wa1, wa2],
-                area: area0,
-                accel: accel0,
-                control: control0,
-                vel: vel0,
-                id: id0,
-                len: 0,
-            },
-            TrianglesMut {
-                screen: [sb0, sb1, sb2],
-                world: [wb0, wb1, wb2],
-                area: area1,
-                accel: accel1,
-                control: control1,
-                vel: vel1,
-                id: id1,
-                len: 0,
-            },
+            empty([sa0, sa1, sa2], [wa0, wa1, wa2], means0, vel0, id0),
+            empty([sb0, sb1, sb2], [wb0, wb1, wb2], means1, vel1, id1),
         )
     }
 
     /// Moves the triangles of each `(from, to)` of `moves` (in increasing order, to ≤
     /// from.start) down to start at `to` in the columns marching squares writes, one task per
-    /// column through `runner`, and numbers every id by its index up to `len`.
+    /// column through `runner` when some move is one, and numbers every id by its index up to
+    /// `len`.
     pub(crate) fn move_down<R: Runner>(
         &mut self,
         runner: &mut R,
         moves: &[(Range<usize>, usize)],
         len: usize,
     ) {
-        let [s0, s1, s2] = &mut self.screen;
-        let [v0, v1, v2] = &mut self.vel;
-        let ([a, b, c], [d, e, f], [g, h, i]) = (s0, s1, s2);
-        let mut cols: [&mut [f32]; 15] = [
-            a,
-            b,
-            c,
-            d,
-            e,
-            f,
-            g,
-            h,
-            i,
-            v0,
-            v1,
-            v2,
-            &mut *self.area,
-            &mut *self.accel,
-            &mut *self.control,
-        ];
-        runner.for_each(&mut cols, |c| {
-            for (from, to) in moves {
-                c.copy_within(from.clone(), *to);
-            }
-        });
+        if moves.iter().any(|(from, to)| from.start != *to) {
+            // The 15 f32 columns besides the world vertices (back-projection writes those).
+            let area = [&mut self.area, &mut self.accel, &mut self.control];
+            let mut c = self.screen.iter_mut().flatten().chain(&mut self.vel).chain(area);
+            let mut cols: [&mut [f32]; 15] =
+                core::array::from_fn(|_| &mut **c.next().expect("15 columns"));
+            runner.for_each(&mut cols, |c| {
+                for (from, to) in moves {
+                    c.copy_within(from.clone(), *to);
+                }
+            });
+        }
         for (k, id) in self.id[..len].iter_mut().enumerate() {
             *id = k as u32;
         }
