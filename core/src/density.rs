@@ -680,12 +680,15 @@ pub fn splat_rows(
         return;
     }
     let h = k.span.spacing;
+    let inv_h = 1.0 / h;
+    let reach = |n| kernel_reach(k.radius, h, n);
+    let (reach_x, reach_y) = (reach(nx), reach(k.geom.nodes.1));
     // A band also reads the band above's particles, most of which end above it: when
-    // fl(yp + r_s) < fl((row0 − 4)·h), node_span's last row ⌈fl(yp + r_s)/h⌉ + 1 is below
-    // row0 (the roundings move the quotient by far less than a row), so the span is empty;
-    // this comparison skips them before node_span's two divisions (cheaper than filing them
-    // apart in bin_bands, which was tried: benches/RESULTS.md).
+    // fl(yp + r_s) < fl((row0 − 4)·h), no row of the band is within r_s (the roundings move
+    // the distance by far less than a row); this comparison skips them before the spans
+    // (cheaper than filing them apart in bin_bands, which was tried: benches/RESULTS.md).
     let above = (row0 as f32 - 4.0) * h;
+    let last_row = (row0 + rows - 1) as i64;
     for f in particles {
         if !is_counted(cols.state[f]) {
             continue;
@@ -694,10 +697,13 @@ pub fn splat_rows(
         if yp + k.radius < above {
             continue;
         }
-        let Some((j0, j1)) = k.span.node_span(yp, k.radius, row0, row0 + rows - 1) else {
+        let (jc, ic) = (nearest_node(yp, inv_h), nearest_node(xp, inv_h));
+        let (j0, j1) = ((jc - reach_y).max(row0 as i64), (jc + reach_y).min(last_row));
+        let (i0, i1) = ((ic - reach_x).max(0), (ic + reach_x).min(nx as i64 - 1));
+        if j0 > j1 || i0 > i1 {
             continue;
-        };
-        let Some((i0, i1)) = k.span.node_span(xp, k.radius, 0, nx - 1) else { continue };
+        }
+        let (j0, j1, i0, i1) = (j0 as usize, j1 as usize, i0 as usize, i1 as usize);
         // STATE_NEW is set under RandomNewFirst only, whose ρ_new was cleared above.
         let new = cols.state[f] & STATE_NEW != 0;
         // Every q² of row j is at least fl(fl(dy²)·(1/r_s²)) (rounding is monotonic), so a row
@@ -734,6 +740,33 @@ pub fn splat_rows(
     }
 }
 
+/// The node nearest pixel coordinate `c` on an axis of spacing h = 1/`inv_h`,
+/// ⌊fl(fl(c·(1/h)) + 1/2)⌋ where that is ≥ 0 (the counted particles: their nearest node is on
+/// the grid). Below 0 the cast rounds up instead (NaN gives 0), which moves the window of
+/// [`kernel_reach`] right by less than a node while every node it loses is below 0, so the
+/// window still holds every node of the axis the kernel reaches.
+#[inline(always)]
+fn nearest_node(c: f32, inv_h: f32) -> i64 {
+    (c * inv_h + 0.5) as i32 as i64
+}
+
+/// How many nodes either side of a particle's [`nearest_node`], on an axis of `n` nodes of
+/// spacing `h`, a density kernel of radius `radius` (r_s) can give weight: ⌈r_s/h + 1/2 + ε⌉
+/// − 1. A node with weight has q² < 1, so fl(fl(d²)·(1/r_s²)) < 1 for its distance
+/// d = fl(fl(i·h) − c) along the axis, so |i − c/h| < r_s/h·(1 + 2⁻²¹) + |i|·2⁻²⁴ (the
+/// roundings of fl(i·h), the difference and the square), and the nearest node is within
+/// 1/2 + (|c/h| + 1)·3·2⁻²⁴ of c/h; ε = (n + 2r_s/h + 4)·2⁻²⁰ bounds both error terms for
+/// the counted particles (nearest node on the grid) with room to spare. So the window holds
+/// every node the reference's [`SplatConsts::node_span`] box gives weight to, and the splat
+/// over it has the same bits (the nodes outside get +0). At r_s = 2h it is 5 nodes where the
+/// box has 7 or 8, and it needs no division.
+fn kernel_reach(radius: f32, h: f32, n: usize) -> i64 {
+    let reach = radius as f64 / h as f64;
+    let eps = (n as f64 + 2.0 * reach + 4.0) / (1u64 << 20) as f64;
+    // At most 2³¹, so a window's ends fit an i64 without saturating arithmetic.
+    (libm::ceil(reach + 0.5 + eps) as i64 - 1).min(1 << 31)
+}
+
 /// One row of a particle's kernel, nodes `i0..=i1`, added to each of `lines` (ρ, and ρ_new
 /// for new foam, which takes the same weights), in lanes where they fit.
 #[inline(always)]
@@ -758,18 +791,18 @@ fn splat_line<const N: usize>(
     }
 }
 
-/// The fewest node rows a band of [`bin_bands`] may have: more than any kernel footprint
-/// spans ([`crate::SplatConsts::node_span`] of r_s, ≤ 2r_s/h + 5 rows) from the row
-/// [`bin_bands`] files it under (up to 3 rows early), so a particle reaches at most the band
-/// after its own.
+/// The fewest node rows a band of [`bin_bands`] may have: more than the rows a kernel gives
+/// weight to (within r_s of yp, fewer than 2r_s/h + 1 of them) reach past the row
+/// [`bin_bands`] files it under (up to 4 rows early), so a particle reaches at most the band
+/// after its own (the rows of its [`splat_rows`] window beyond that get no weight).
 pub fn band_rows_min(k: &DensityConsts<f32>) -> usize {
     libm::ceilf(2.0 * k.radius / k.span.spacing) as usize + 8
 }
 
 /// Phase 2's binning for banded splats: the counted particles of `cols` by the band
 /// (`band_rows` ≥ [`band_rows_min`] node rows each) of the first row their kernel can reach,
-/// taken one or two rows early (⌊(yp − r_s)/h⌋ − 2 by a multiply, which cannot land after
-/// [`crate::SplatConsts::node_span`]'s first row), in index order (a stable counting sort
+/// taken three or four rows early (⌊(yp − r_s)/h⌋ − 3 by a multiply, which cannot land after
+/// the first row the kernel gives weight to), in index order (a stable counting sort
 /// into `order`, ≥ the particle count). `cols` may be one chunk of the particles, the first
 /// of which has index `first`: the indices written are `first + i`, and `band_start` holds
 /// positions offset by `first`, so with `order` the chunk's part of an index buffer that
@@ -1139,4 +1172,56 @@ pub fn compact<R: Real>(k: &DensityConsts<R>, state: &[u32], pool: &mut FoamPool
     }
     debug_assert_eq!(state.len(), pool.len());
     pool.retain(|_, i| !(is_counted(state[i]) && state[i] & STATE_REMOVE != 0))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every node whose distance alone keeps q² below 1 (a necessary condition for weight,
+    /// computed as [`splat_rows`] computes it) is within [`kernel_reach`] of the
+    /// [`nearest_node`], on axes of up to 2²³ nodes, for centres anywhere on the axis and on
+    /// the rounding ties (half-way between nodes, at r_s from a node, one ulp either side).
+    #[test]
+    fn the_kernel_window_holds_every_node_the_kernel_can_reach() {
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed
+        };
+        let ulps =
+            |c: f32| [c, f32::from_bits(c.to_bits() + 1), f32::from_bits(c.to_bits().max(1) - 1)];
+        for n in [2usize, 100, 4097, 1 << 20, 1 << 23] {
+            for h in [0.5f32, 1.0, 2.0, 3.0] {
+                for nodes in [0.5f32, 1.0, 2.0, 2.5, 3.7, 7.0] {
+                    let r = nodes * h;
+                    let (inv_h, inv_r2, reach) = (1.0 / h, 1.0 / (r * r), kernel_reach(r, h, n));
+                    for _ in 0..200 {
+                        let k = (next() % n as u64) as f32;
+                        let frac = (next() >> 40) as f32 / (1u64 << 24) as f32;
+                        for c in [(k + frac) * h, (k + 0.5) * h, k * h + r, k * h - r]
+                            .into_iter()
+                            .flat_map(ulps)
+                            .filter(|&c| c >= -0.5 * h && c <= (n as f32 - 0.5) * h)
+                        {
+                            let near = nearest_node(c, inv_h);
+                            let lo = (near - reach - 40).max(0);
+                            let hi = (near + reach + 40).min(n as i64 - 1);
+                            for i in lo..=hi {
+                                let d = i as f32 * h - c;
+                                if d * d * inv_r2 < 1.0 {
+                                    assert!(
+                                        (i - near).abs() <= reach,
+                                        "node {i}, nearest {near}, reach {reach}: c {c}, h {h}, r {r}, n {n}"
+                                    );
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
 }
