@@ -32,8 +32,11 @@
 //!    of age 0 (emitted this frame) does not fade: no picture or file has shown it, its
 //!    fade-in alpha is 0, and a fade of T_out would only make it appear as its fade-in
 //!    rises. Its life is set to 0 (`unseen`) and the lifetime stage deletes it.
-//! 5. **Spreading** of counted particles: Δs = −λ_ρ·h·∇ρ/(ρ_f + 1) in pixels, ∇ρ per pixel
-//!    by central differences of the bilinear field one node spacing either side; the world
+//! 5. **Spreading** of the counted particles that stay (not those step 4 deletes at once or
+//!    as unseen: nothing reads their positions again, and at the defaults they are most of
+//!    the counted foam, whose ∇ρ and back-projections this saves): Δs = −λ_ρ·h·∇ρ/(ρ_f + 1)
+//!    in pixels, ∇ρ per pixel by central differences of the bilinear field one node spacing
+//!    either side; the world
 //!    displacement is Δx = Q(xp + Δsx, yp + Δsy, zp) − Q(xp, yp, zp) (eq. 7–8, the difference
 //!    of two back-projections, so there is no round-trip drift); x += Δx and, when k_v > 0 and
 //!    dt > 0, v += (k_v/dt)·Δx. A particle whose Δs is 0 is not written, so λ_ρ = 0 leaves
@@ -118,7 +121,7 @@ pub struct DensityStats {
     pub outside: usize,
     /// Visible particles already fading (life ≤ T_out): not counted, not tested.
     pub fading: usize,
-    /// Visible, non-fading particles: they make ρ and are tested and spread.
+    /// Visible, non-fading particles: they make ρ and are tested, and those that stay spread.
     pub counted: usize,
     /// Removed particles that were set to fade out (life ← T_out).
     pub faded: usize,
@@ -127,7 +130,7 @@ pub struct DensityStats {
     pub unseen: usize,
     /// Removed particles deleted from the pool (`removal_fade` off).
     pub removed: usize,
-    /// Counted particles moved by the spreading (Δs ≠ 0).
+    /// Counted particles that stay and were moved by the spreading (Δs ≠ 0).
     pub spread: usize,
     /// Particles whose new position or velocity was not finite and were left unchanged.
     pub guarded: usize,
@@ -441,11 +444,27 @@ impl<R: Real> DensityConsts<R> {
     /// Steps 3 and 5's inputs: ρ_f and ∇ρ (per pixel) at (xp, yp).
     #[inline]
     pub fn sample(&self, rho: &[f32], xp: R, yp: R) -> [R; 3] {
+        let [gx, gy] = self.gradient(rho, xp, yp);
+        [self.bilinear(rho, xp, yp), gx, gy]
+    }
+
+    /// Step 5's ∇ρ (per pixel) at (xp, yp): central differences of the bilinear field one
+    /// node spacing either side.
+    #[inline]
+    pub fn gradient(&self, rho: &[f32], xp: R, yp: R) -> [R; 2] {
         let h = self.geom.screen[2];
         let b = |x, y| self.bilinear(rho, x, y);
         let gx = (b(xp + h, yp) - b(xp - h, yp)) * self.inv_two_h;
         let gy = (b(xp, yp + h) - b(xp, yp - h)) * self.inv_two_h;
-        [b(xp, yp), gx, gy]
+        [gx, gy]
+    }
+
+    /// Whether this stage deletes the particle of state `st` and age `age`: counted, removed,
+    /// and either deleted at once (`removal_fade` off, by [`compact`]) or never shown (age 0,
+    /// [`LifeChange::Unseen`]). Step 5 does not spread it: nothing reads its position again.
+    #[inline]
+    pub fn deletes(&self, st: u32, age: R) -> bool {
+        is_counted(st) && st & STATE_REMOVE != 0 && !(self.removal_fade && age > R::ZERO)
     }
 
     /// Step 4's random rules: whether the counted particle of state `st`, id `id` and density
@@ -1016,20 +1035,20 @@ pub fn adjust_range(
     stats
 }
 
-/// Fewest counted particles of a lane group for which [`sample_lanes`] runs: it costs about
-/// what two or three scalar samples do (callgrind), and most of a pool can be fading foam that
-/// is not counted.
+/// Fewest particles of a lane group for which ρ (or ∇ρ) is read in lanes rather than per
+/// lane: the lanes cost about what two or three scalar reads do (callgrind), and most of a
+/// pool can be fading foam that is not counted, or foam this stage deletes, which needs no ∇ρ.
 const LANE_SAMPLE_MIN: usize = 3;
 
-/// [`DensityConsts::sample`] in lanes: the same operations per lane, on grids of at least
+/// [`DensityConsts::gradient`] in lanes: the same operations per lane, on grids of at least
 /// 2 × 2 nodes.
 #[inline(always)]
-fn sample_lanes<L: Lane>(k: &DensityConsts<f32>, rho: &[f32], xp: L, yp: L) -> [L; 3] {
+fn gradient_lanes<L: Lane>(k: &DensityConsts<f32>, rho: &[f32], xp: L, yp: L) -> [L; 2] {
     let (h, inv_two_h) = (L::splat(k.geom.screen[2]), L::splat(k.inv_two_h));
     let b = |x, y| bilinear_lanes(k, rho, x, y);
     let gx = (b(xp + h, yp) - b(xp - h, yp)) * inv_two_h;
     let gy = (b(xp, yp + h) - b(xp, yp - h)) * inv_two_h;
-    [b(xp, yp), gx, gy]
+    [gx, gy]
 }
 
 /// [`DensityConsts::bilinear`] in lanes, on grids of at least 2 × 2 nodes (where a cell's
@@ -1085,19 +1104,18 @@ fn adjust_lanes<L: Lane>(
     i: usize,
     stats: &mut DensityStats,
 ) {
-    // ρ and ∇ρ of the counted lanes: in lanes where enough of them are (on grids of 2 × 2
-    // nodes or more), else DensityConsts::sample per lane. The decisions go per lane.
+    // ρ (and RandomNewFirst's ρ_new) of the counted lanes, then ∇ρ of those that stay: in
+    // lanes where enough of them are (on grids of 2 × 2 nodes or more), else per lane. The
+    // decisions go per lane.
     let (nx, ny) = k.geom.nodes;
+    let lanes = |n: u32| nx >= 2 && ny >= 2 && ones(n) >= LANE_SAMPLE_MIN;
     let counted_bits =
         (0..L::WIDTH).fold(0u32, |b, l| b | (is_counted(cols.state[i + l]) as u32) << l);
-    let mut sampled = [[0.0f32; 8]; 3];
-    // RandomNewFirst's ρ_new, read in lanes along with ρ (else per lane, when needed).
+    let mut dens = [0.0f32; 8];
     let mut new_rho = None;
-    if nx >= 2 && ny >= 2 && ones(counted_bits) >= LANE_SAMPLE_MIN {
-        let (xp, yp) = (L::load(&cols.xp[i..]), L::load(&cols.yp[i..]));
-        for (out, v) in sampled.iter_mut().zip(sample_lanes(k, rho, xp, yp)) {
-            v.store(out);
-        }
+    let (xp, yp) = (L::load(&cols.xp[i..]), L::load(&cols.yp[i..]));
+    if lanes(counted_bits) {
+        bilinear_lanes(k, rho, xp, yp).store(&mut dens);
         if k.removal == DensityRemoval::RandomNewFirst {
             let mut v = [0.0f32; 8];
             bilinear_lanes(k, rho_new, xp, yp).store(&mut v);
@@ -1105,15 +1123,13 @@ fn adjust_lanes<L: Lane>(
         }
     } else {
         for lane in (0..L::WIDTH).filter(|l| counted_bits >> l & 1 != 0) {
-            let j = i + lane;
-            let v = k.sample(rho, cols.xp[j], cols.yp[j]);
-            (0..3).for_each(|c| sampled[c][lane] = v[c]);
+            dens[lane] = k.bilinear(rho, cols.xp[i + lane], cols.yp[i + lane]);
         }
     }
-    let mut counted = [0.0f32; 8];
+    let mut staying = counted_bits;
     for lane in (0..L::WIDTH).filter(|l| counted_bits >> l & 1 != 0) {
         let j = i + lane;
-        let r = sampled[0][lane];
+        let r = dens[lane];
         cols.rho_f[j] = r;
         stats.max_density = stats.max_density.max(r);
         let rho_new =
@@ -1121,20 +1137,36 @@ fn adjust_lanes<L: Lane>(
         if k.random_remove(cols.state[j], foam.id[j], r, rho_new) {
             cols.state[j] |= STATE_REMOVE;
         }
-        counted[lane] = 1.0;
+        if k.deletes(cols.state[j], foam.age[j]) {
+            staying &= !(1 << lane);
+        }
     }
-    if k.spreads() {
+    if k.spreads() && staying != 0 {
+        let mut grad = [[0.0f32; 8]; 2];
+        if lanes(staying) {
+            for (out, v) in grad.iter_mut().zip(gradient_lanes(k, rho, xp, yp)) {
+                v.store(out);
+            }
+        } else {
+            for lane in (0..L::WIDTH).filter(|l| staying >> l & 1 != 0) {
+                let g = k.gradient(rho, cols.xp[i + lane], cols.yp[i + lane]);
+                (0..2).for_each(|c| grad[c][lane] = g[c]);
+            }
+        }
         let s = L::splat;
         let zero = s(0.0);
-        // Lanes not counted hold a finite sample or 0 and are masked out by `counted`.
-        let counted = L::load(&counted).gt(zero);
-        let [dens, gx, gy] = sampled.map(|c| L::load(&c));
+        // The lanes that do not stay hold a finite value or 0 and are masked out.
+        let mut stay = [0.0f32; 8];
+        (0..L::WIDTH).filter(|l| staying >> l & 1 != 0).for_each(|l| stay[l] = 1.0);
+        let stay = L::load(&stay).gt(zero);
+        let [gx, gy] = grad.map(|c| L::load(&c));
+        let dens = L::load(&dens);
         let scale = s(0.0) - s(k.spread) / (dens + s(1.0));
         let ds = [gx * scale, gy * scale];
         let nonzero = |v: L| !(v.le(zero) & v.ge(zero));
-        let moving = counted & (nonzero(ds[0]) | nonzero(ds[1]));
+        let moving = stay & (nonzero(ds[0]) | nonzero(ds[1]));
         if L::bits(moving) != 0 {
-            let sp = [L::load(&cols.xp[i..]), L::load(&cols.yp[i..]), L::load(&cols.zp[i..])];
+            let sp = [xp, yp, L::load(&cols.zp[i..])];
             let a = unproject_lanes(&k.geom, [sp[0] + ds[0], sp[1] + ds[1], sp[2]]);
             let b = unproject_lanes(&k.geom, sp);
             let d: [L; 3] = core::array::from_fn(|c| a[c] - b[c]);

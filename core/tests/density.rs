@@ -683,6 +683,41 @@ fn spreading_moves_a_clump_apart() {
     }
 }
 
+/// Foam the stage deletes is not spread (nothing reads it again); the foam that stays is,
+/// faded or not, and the reference agrees bit for bit.
+#[test]
+fn foam_the_stage_deletes_is_not_spread() {
+    let cam = dambreak_camera(160, 90, 2.0);
+    // 20 shown particles (age 1) and 40 new ones (age 0) in one clump: the shown foam alone
+    // is above ρ_max, so no new one has room and every new one is deleted unseen.
+    let parts: Vec<_> = (0..60)
+        .map(|k| {
+            let (a, r) = (k as f32 * 2.4, 0.01 * (k % 20) as f32 / 20.0);
+            let age = if k < 20 { 1.0 } else { 0.0 };
+            FoamParticle { age, ..foam([r * a.cos(), 0.9 + r * a.sin(), 0.0], 3.0) }
+        })
+        .collect();
+    let params = Params {
+        density_removal: DensityRemoval::RandomNewFirst,
+        density_spread: 1.0,
+        ..Params::for_radius(0.05)
+    };
+    let mut f = Frame::new(&cam, &parts);
+    let s = f.fast(&cam, &params, 3, 1.0 / 60.0);
+    assert_eq!((s.counted, s.unseen), (60, 40), "{s:?}");
+    let live = f.live();
+    for (p, q) in parts.iter().zip(&live) {
+        if p.age == 0.0 {
+            assert_eq!((q.life, q.pos, q.vel), (0.0, p.pos, p.vel), "deleted: left as it was");
+        }
+    }
+    let moved = parts.iter().zip(&live).filter(|(p, q)| p.age == 1.0 && p.pos != q.pos).count();
+    assert!(moved > 10 && s.spread == moved && s.faded > 0, "{moved} moved: {s:?}");
+    let mut g = Frame::new(&cam, &parts);
+    assert_eq!(g.reference::<f32>(&cam, &params, 3, 1.0 / 60.0), s);
+    assert_eq!(g.live_bits(), f.live_bits());
+}
+
 #[test]
 fn extreme_inputs_stay_finite() {
     let cam = dambreak_camera(160, 90, 2.0);

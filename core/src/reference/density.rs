@@ -114,7 +114,8 @@ pub fn density<R: Real>(
             // Δs = −λ_ρ·h·∇ρ/(ρ_f + 1); Δx = Q(s + Δs) − Q(s).
             let scale = R::ZERO - k.spread / (r + R::ONE);
             let ds = [gx * scale, gy * scale];
-            if k.spreads() && (ds[0] != R::ZERO || ds[1] != R::ZERO) {
+            let stays = !k.deletes(c.state[i], f(foam.age[i]));
+            if k.spreads() && stays && (ds[0] != R::ZERO || ds[1] != R::ZERO) {
                 let a = k.geom.unproject([xp + ds[0], yp + ds[1], zp]);
                 let b = k.geom.unproject([xp, yp, zp]);
                 let x = [f(foam.x[i]), f(foam.y[i]), f(foam.z[i])];
