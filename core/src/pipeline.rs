@@ -575,7 +575,10 @@ impl Pipeline {
                 &mut jobs[..chunks.used],
                 |(first, f, c, order, table)| {
                     let s = d::project_range(k, maps, f, c);
-                    d::bin_bands(k, &c.view(), *first, per, &mut table[..bands + 1], order)?;
+                    // One band (one chunk of the runner) splats every particle in index order.
+                    if bands > 1 {
+                        d::bin_bands(k, &c.view(), *first, per, &mut table[..bands + 1], order)?;
+                    }
                     Ok(s)
                 },
                 DensityStats::merge,
@@ -593,8 +596,12 @@ impl Pipeline {
                 runner,
                 &mut jobs[..bands],
                 |(b, band, band_new)| {
-                    let particles = d::band_particles(order, tables, *b);
-                    d::splat_rows(k, &view, *b * per, band, band_new, particles);
+                    if bands == 1 {
+                        d::splat_rows(k, &view, 0, band, band_new, 0..n);
+                    } else {
+                        let particles = d::band_particles(order, tables, *b);
+                        d::splat_rows(k, &view, *b * per, band, band_new, particles);
+                    }
                     Ok(())
                 },
                 |_, _| (),
