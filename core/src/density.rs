@@ -699,7 +699,6 @@ pub fn splat_rows(
         return;
     }
     let h = k.span.spacing;
-    let inv_h = 1.0 / h;
     let reach = |n| kernel_reach(k.radius, h, n);
     let (reach_x, reach_y) = (reach(nx), reach(k.geom.nodes.1));
     // A band also reads the band above's particles, most of which end above it: when
@@ -716,7 +715,9 @@ pub fn splat_rows(
         if yp + k.radius < above {
             continue;
         }
-        let (jc, ic) = (nearest_node(yp, inv_h), nearest_node(xp, inv_h));
+        // The nearest node, which the state of a counted particle holds.
+        let node = cols.state[f] & (STATE_NEW - 1);
+        let (jc, ic) = ((node / nx as u32) as i64, (node % nx as u32) as i64);
         let (j0, j1) = ((jc - reach_y).max(row0 as i64), (jc + reach_y).min(last_row));
         let (i0, i1) = ((ic - reach_x).max(0), (ic + reach_x).min(nx as i64 - 1));
         if j0 > j1 || i0 > i1 {
@@ -759,26 +760,17 @@ pub fn splat_rows(
     }
 }
 
-/// The node nearest pixel coordinate `c` on an axis of spacing h = 1/`inv_h`,
-/// ⌊fl(fl(c·(1/h)) + 1/2)⌋ where that is ≥ 0 (the counted particles: their nearest node is on
-/// the grid). Below 0 the cast rounds up instead (NaN gives 0), which moves the window of
-/// [`kernel_reach`] right by less than a node while every node it loses is below 0, so the
-/// window still holds every node of the axis the kernel reaches.
-#[inline(always)]
-fn nearest_node(c: f32, inv_h: f32) -> i64 {
-    (c * inv_h + 0.5) as i32 as i64
-}
-
-/// How many nodes either side of a particle's [`nearest_node`], on an axis of `n` nodes of
-/// spacing `h`, a density kernel of radius `radius` (r_s) can give weight: ⌈r_s/h + 1/2 + ε⌉
-/// − 1. A node with weight has q² < 1, so fl(fl(d²)·(1/r_s²)) < 1 for its distance
+/// How many nodes either side of a counted particle's nearest node (the one its state holds,
+/// ⌊fl(fl(c/h) + 1/2)⌋ per axis, [`AdvectConsts::node`]), on an axis of `n` nodes of spacing
+/// `h`, a density kernel of radius `radius` (r_s) can give weight: ⌈r_s/h + 1/2 + ε⌉ − 1. A
+/// node with weight has q² < 1, so fl(fl(d²)·(1/r_s²)) < 1 for its distance
 /// d = fl(fl(i·h) − c) along the axis, so |i − c/h| < r_s/h·(1 + 2⁻²¹) + |i|·2⁻²⁴ (the
 /// roundings of fl(i·h), the difference and the square), and the nearest node is within
-/// 1/2 + (|c/h| + 1)·3·2⁻²⁴ of c/h; ε = (n + 2r_s/h + 4)·2⁻²⁰ bounds both error terms for
-/// the counted particles (nearest node on the grid) with room to spare. So the window holds
+/// 1/2 + (|c/h| + 1)·3·2⁻²⁴ of c/h; ε = (n + 2r_s/h + 4)·2⁻²⁰ bounds both error terms with
+/// room to spare. So the window holds
 /// every node the reference's [`SplatConsts::node_span`] box gives weight to, and the splat
 /// over it has the same bits (the nodes outside get +0). At r_s = 2h it is 5 nodes where the
-/// box has 7 or 8, and it needs no division.
+/// box has 7 or 8, and it needs no floating-point division.
 fn kernel_reach(radius: f32, h: f32, n: usize) -> i64 {
     let reach = radius as f64 / h as f64;
     let eps = (n as f64 + 2.0 * reach + 4.0) / (1u64 << 20) as f64;
@@ -1211,8 +1203,8 @@ mod tests {
     use super::*;
 
     /// Every node whose distance alone keeps q² below 1 (a necessary condition for weight,
-    /// computed as [`splat_rows`] computes it) is within [`kernel_reach`] of the
-    /// [`nearest_node`], on axes of up to 2²³ nodes, for centres anywhere on the axis and on
+    /// computed as [`splat_rows`] computes it) is within [`kernel_reach`] of the nearest node
+    /// (computed as [`AdvectConsts::node`] computes it per axis), on axes of up to 2²³ nodes, for centres anywhere on the axis and on
     /// the rounding ties (half-way between nodes, at r_s from a node, one ulp either side).
     #[test]
     fn the_kernel_window_holds_every_node_the_kernel_can_reach() {
@@ -1229,7 +1221,7 @@ mod tests {
             for h in [0.5f32, 1.0, 2.0, 3.0] {
                 for nodes in [0.5f32, 1.0, 2.0, 2.5, 3.7, 7.0] {
                     let r = nodes * h;
-                    let (inv_h, inv_r2, reach) = (1.0 / h, 1.0 / (r * r), kernel_reach(r, h, n));
+                    let (inv_r2, reach) = (1.0 / (r * r), kernel_reach(r, h, n));
                     for _ in 0..200 {
                         let k = (next() % n as u64) as f32;
                         let frac = (next() >> 40) as f32 / (1u64 << 24) as f32;
@@ -1238,7 +1230,7 @@ mod tests {
                             .flat_map(ulps)
                             .filter(|&c| c >= -0.5 * h && c <= (n as f32 - 0.5) * h)
                         {
-                            let near = nearest_node(c, inv_h);
+                            let near = (c / h + 0.5) as i64;
                             let lo = (near - reach - 40).max(0);
                             let hi = (near + reach + 40).min(n as i64 - 1);
                             for i in lo..=hi {

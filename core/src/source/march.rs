@@ -352,7 +352,9 @@ fn march_bands<R: Runner>(
     let bands = b + 1;
     cut[bands] = FINE_BANDS;
     let band_rows = |b: usize| cut[b] * rows / FINE_BANDS..cut[b + 1] * rows / FINE_BANDS;
-    let mut made = [0usize; MAX_BANDS];
+    // Band b's triangles, at the sum of the earlier shares, move down to the sum of the
+    // earlier bands' triangles.
+    let mut moves: [(Range<usize>, usize); MAX_BANDS] = core::array::from_fn(|_| (0..0, 0));
     let mut stats = MarchStats::default();
     {
         let mut jobs: [Option<Band>; MAX_BANDS] = core::array::from_fn(|_| None);
@@ -370,21 +372,17 @@ fn march_bands<R: Runner>(
                 (job.stats.made, job.stats.stored) = (sink.made, sink.stored);
             }
         });
-        for (m, job) in made.iter_mut().zip(jobs.iter().flatten()) {
+        let mut from = 0;
+        for ((job, &share), m) in jobs.iter().flatten().zip(&share).zip(&mut moves) {
             // Cannot happen (the shares bound what the cells make); if it did, the serial pass
             // would still give the right triangles.
             if job.stats.made > job.stats.stored {
                 return None;
             }
-            *m = job.stats.made;
+            *m = (from..from + job.stats.made, stats.made);
+            from += share;
             stats = stats.merge(job.stats);
         }
-    }
-    let mut moves: [(Range<usize>, usize); MAX_BANDS] = core::array::from_fn(|_| (0..0, 0));
-    let (mut from, mut to) = (0, 0);
-    for ((&share, &made), m) in share.iter().zip(&made).zip(&mut moves).take(bands) {
-        *m = (from..from + made, to);
-        (from, to) = (from + share, to + made);
     }
     out.move_down(runner, &moves[1..bands], stats.stored);
     out.set_len(stats.stored);
