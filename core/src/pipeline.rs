@@ -669,7 +669,8 @@ impl Pipeline {
         let confinement = params.vorticity_confinement > 0.0 && stages.contains(Stages::ADVECT);
         let parts = ws.dynamics_parts();
         let foam = parts.foam;
-        let cap = parts.samples.len() / SAMPLE_COLUMNS;
+        // Live foam means foam capacity, and step_with checked the layout's sampler.
+        let cap = parts.samples.len() / sample_columns(params.water_sampler);
         let (sampler, confinement) = match params.water_sampler {
             WaterSampler::Particles => {
                 // Live foam means foam capacity, and step_with checked the layout's sampler.
@@ -753,10 +754,12 @@ impl Pipeline {
         };
         let chunks = Chunks::new(n, runner.chunks());
         let mut cols = parts.samples.chunks_exact_mut(cap).map(|c| &mut c[..n]);
-        let mut col = || cols.next().expect("SAMPLE_COLUMNS columns");
+        let mut col = || cols.next().expect("the sampler's sample columns");
         let (vx, vy, vz, weight) = (col(), col(), col(), col());
-        let (ox, oy, oz, cx, cy, cz) = (col(), col(), col(), col(), col(), col());
         let (qx, qy, qz, ex, ey, ez) = (col(), col(), col(), col(), col(), col());
+        // Empty for the grid sampler, whose parameters cannot ask for METHOD §13.
+        let mut col = || cols.next().unwrap_or_default();
+        let (ox, oy, oz, cx, cy, cz) = (col(), col(), col(), col(), col(), col());
         let count = &mut parts.sample_count[..n];
         {
             let view = foam.view();
@@ -929,9 +932,16 @@ pub const NEAR_FOAM_PER_WATER: usize = 2;
 /// computes the water vorticity of η (METHOD §9a): 20× the ≈ 213 of water at rest spacing.
 pub const MAX_MEAN_CANDIDATES: f64 = 4096.0;
 
-/// f32 columns per foam particle of the workspace's water samples: velocity (3), kernel weight,
-/// angular velocity ω_L (3), centre offset (3), vorticity ω (3) and η = ∇|ω| (3).
-pub(crate) const SAMPLE_COLUMNS: usize = 16;
+/// f32 columns per foam particle of the workspace's water samples for `sampler`: velocity (3),
+/// kernel weight, vorticity ω (3) and η = ∇|ω| (3), and for [`WaterSampler::Particles`] the
+/// angular velocity ω_L (3) and centre offset (3) of METHOD §13, which the grid sampler does
+/// not offer (so its workspace is 6 columns, 24 bytes per foam slot, smaller).
+pub(crate) fn sample_columns(sampler: WaterSampler) -> usize {
+    match sampler {
+        WaterSampler::Particles => 16,
+        WaterSampler::Grid => 10,
+    }
+}
 
 /// [`Params::validate`] and the neighbour grid's own limits on h_k and its kernel constants
 /// ([`NeighborParams::validate`]), so a frame with foam cannot fail half-way on them.

@@ -17,7 +17,7 @@ use crate::grid::{Maps, MapsMut, ScreenGrid};
 use crate::lifetime::{Domain, LifetimeStats};
 use crate::neighbors::GridLayout;
 use crate::params::{Capacities, Params, WaterSampler};
-use crate::pipeline::SAMPLE_COLUMNS;
+use crate::pipeline::sample_columns;
 use crate::project::ProjectStats;
 use crate::source::{
     CandidateMut, Candidates, SourceInput, SourceStats, TRIANGLE_F32_COLUMNS, Triangles,
@@ -78,6 +78,8 @@ enum Count {
     Foam,
     /// One per node when there is foam capacity (the density stage's grids).
     FoamNodes,
+    /// One per foam slot and column of the sampler's water samples.
+    SampleColumns,
     GridU32,
     GridF32,
     WaterGridU32,
@@ -121,7 +123,7 @@ const REGIONS: [(&str, Count, usize, usize); 36] = [
     ("neighbors.f32", Count::GridF32, 1, 4),
     ("water_grid.u32", Count::WaterGridU32, 1, 4),
     ("water_grid.f32", Count::WaterGridF32, 1, 4),
-    ("samples.f32", Count::Foam, SAMPLE_COLUMNS, 4),
+    ("samples.f32", Count::SampleColumns, 1, 4),
     ("samples.count", Count::Foam, 1, 4),
     ("density.f32", Count::Foam, DENSITY_F32_COLUMNS, 4),
     ("density.u32", Count::Foam, DENSITY_U32_COLUMNS, 4),
@@ -155,6 +157,7 @@ impl Layout {
                 Count::Triangles => self.capacities.triangles,
                 Count::Foam => self.capacities.foam,
                 Count::FoamNodes => (self.capacities.foam > 0) as usize * self.grid.nodes(),
+                Count::SampleColumns => self.capacities.foam * sample_columns(self.sampler),
                 Count::GridU32 => self.grid_layout().map_or(0, |g| g.u32s() + 2 * g.cell_words()),
                 Count::GridF32 => self.grid_layout().map_or(0, |g| g.f32s() + g.vorticity_len()),
                 Count::WaterGridU32 => self.water_grid_layout().map_or(0, |g| g.u32s()),

@@ -6,7 +6,7 @@ use froth_core::curvature::{CurvatureMut, curvature};
 use froth_core::source::{CandidateMut, SourceInput, TRIANGLE_F32_COLUMNS, TrianglesMut, sources};
 use froth_core::{
     AccelSource, Camera, Capacities, FoamColumns, FoamPool, Layout, Params, Pipeline, Stages,
-    WaterView, Workspace,
+    WaterSampler, WaterView, Workspace,
 };
 use glam::Vec3;
 
@@ -230,4 +230,37 @@ fn a_trusted_resume_skips_the_finite_scan_and_the_pipeline_survives_bad_foam() {
     for _ in 0..5 {
         let _ = pipe.step(&mut ws, &water, 0.01);
     }
+}
+
+#[test]
+fn the_grid_sampler_carves_no_sample_columns_for_angular_momentum() {
+    let cam = camera();
+    let caps = Capacities { water: 4096, triangles: 50_000, foam: 3000 };
+    let samples = |sampler| {
+        let layout = Layout::new(cam.grid(), caps).for_sampler(sampler);
+        layout.regions().find(|r| r.name == "samples.f32").expect("a sample region").len
+    };
+    // Velocity, weight, ω and η; the particle sampler also ω_L and the centre offset.
+    assert_eq!(samples(WaterSampler::Grid), 10 * caps.foam);
+    assert_eq!(samples(WaterSampler::Particles), 16 * caps.foam);
+    // The particle sampler's layout still runs METHOD §13 (its columns are carved).
+    let s = scene();
+    let params = Params {
+        water_sampler: WaterSampler::Particles,
+        angular_momentum: 0.5,
+        // Slow enough a scale that the foam is wave foam, which METHOD §13 moves.
+        speed_scale: 0.01,
+        speed_from_percentile: false,
+        ..Params::for_radius(0.05)
+    };
+    let layout = Layout::new(cam.grid(), Capacities { water: s.x.len(), ..caps })
+        .for_sampler(WaterSampler::Particles);
+    let mut block = vec![0u64; layout.bytes().div_ceil(8)];
+    let mut ws = Workspace::from_pod(layout, &mut block).unwrap();
+    let mut pipe = Pipeline::new(cam, params).unwrap();
+    let ran = (0..4).any(|_| {
+        let st = pipe.step(&mut ws, &s.view(), 0.02).unwrap();
+        st.ran.contains(Stages::ANGULAR_MOMENTUM)
+    });
+    assert!(ran, "angular momentum never ran");
 }
