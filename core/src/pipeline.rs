@@ -669,7 +669,7 @@ impl Pipeline {
         let confinement = params.vorticity_confinement > 0.0 && stages.contains(Stages::ADVECT);
         let parts = ws.dynamics_parts();
         let foam = parts.foam;
-        // Live foam means foam capacity, and step_with checked the layout's sampler.
+        // The layout's sampler is the parameters' (step_with checked it).
         let cap = parts.samples.len() / sample_columns(params.water_sampler);
         let (sampler, confinement) = match params.water_sampler {
             WaterSampler::Particles => {
