@@ -767,10 +767,10 @@ pub fn splat_rows(
 /// d = fl(fl(i·h) − c) along the axis, so |i − c/h| < r_s/h·(1 + 2⁻²¹) + |i|·2⁻²⁴ (the
 /// roundings of fl(i·h), the difference and the square), and the nearest node is within
 /// 1/2 + (|c/h| + 1)·3·2⁻²⁴ of c/h; ε = (n + 2r_s/h + 4)·2⁻²⁰ bounds both error terms with
-/// room to spare. So the window holds
-/// every node the reference's [`SplatConsts::node_span`] box gives weight to, and the splat
-/// over it has the same bits (the nodes outside get +0). At r_s = 2h it is 5 nodes where the
-/// box has 7 or 8, and it needs no floating-point division.
+/// room to spare. So the window holds every node the reference's [`SplatConsts::node_span`]
+/// box gives weight to, and the splat over it has the same bits (the nodes outside get +0).
+/// At r_s = 2h it is 5 nodes where the box has 7 or 8, and it needs no floating-point
+/// division.
 fn kernel_reach(radius: f32, h: f32, n: usize) -> i64 {
     let reach = radius as f64 / h as f64;
     let eps = (n as f64 + 2.0 * reach + 4.0) / (1u64 << 20) as f64;
@@ -1204,8 +1204,9 @@ mod tests {
 
     /// Every node whose distance alone keeps q² below 1 (a necessary condition for weight,
     /// computed as [`splat_rows`] computes it) is within [`kernel_reach`] of the nearest node
-    /// (computed as [`AdvectConsts::node`] computes it per axis), on axes of up to 2²³ nodes, for centres anywhere on the axis and on
-    /// the rounding ties (half-way between nodes, at r_s from a node, one ulp either side).
+    /// (computed as [`AdvectConsts::node`] computes it per axis), on axes of up to 2²³ nodes,
+    /// for centres anywhere on the axis and on the rounding ties (half-way between nodes, at
+    /// r_s from a node, one ulp either side).
     #[test]
     fn the_kernel_window_holds_every_node_the_kernel_can_reach() {
         let mut seed = 0x2545_f491_4f6c_dd1du64;

@@ -669,11 +669,11 @@ impl Pipeline {
         let confinement = params.vorticity_confinement > 0.0 && stages.contains(Stages::ADVECT);
         let parts = ws.dynamics_parts();
         let foam = parts.foam;
-        // The layout's sampler is the parameters' (step_with checked it).
+        // Live foam means foam capacity, and step_with checked that the layout was carved for
+        // the parameters' sampler: its sample columns here, its grids below.
         let cap = parts.samples.len() / sample_columns(params.water_sampler);
         let (sampler, confinement) = match params.water_sampler {
             WaterSampler::Particles => {
-                // Live foam means foam capacity, and step_with checked the layout's sampler.
                 let grid_layout = grid_layout.ok_or(SAMPLER_MISMATCH)?;
                 let np = NeighborParams::from_params(&params, grid_layout.max_cells as u32);
                 let (grid_f32, omega) = parts.grid_f32.split_at_mut(grid_layout.f32s());
