@@ -1346,12 +1346,12 @@ impl<'a> WaterGrid<'a> {
         stats
     }
 
-    /// Points `i..i + L::WIDTH`, one per lane. The corner values of every lane's cell are
-    /// first copied side by side (a transposed gather: the eight points' cache misses overlap
-    /// instead of queueing behind each point's arithmetic), then interpolated in lanes: per
-    /// corner in the order (z, y, x), `[value, ∂x, ∂y, ∂z]` of `[Mx, My, Mz, m, A]` and C,
-    /// the same operations per lane whatever `L`, so a point's sample does not depend on which
-    /// lane or tail it falls in.
+    /// Points `i..i + L::WIDTH`, one per lane. The corners of every lane's cell are read in
+    /// pairs along x; each pair's values are copied side by side (a transposed gather: the
+    /// eight points' cache misses overlap instead of queueing behind each point's arithmetic)
+    /// and interpolated in lanes: per corner in the order (z, y, x), `[value, ∂x, ∂y, ∂z]` of
+    /// `[Mx, My, Mz, m, A]` and C, the same operations per lane whatever `L`, so a point's
+    /// sample does not depend on which lane or tail it falls in.
     #[inline(always)]
     fn sample_lanes<L: Lane, const VORT: bool, const ETA: bool>(
         &self,
@@ -1369,7 +1369,7 @@ impl<'a> WaterGrid<'a> {
         if L::WIDTH == 8 {
             for half in 0..2 {
                 let at = i + 4 * half;
-                let p = points.map(|c| core::array::from_fn(|l| c[at + l]));
+                let p = points.map(|c| <[f32; 4]>::try_from(&c[at..at + 4]).expect("four points"));
                 let (b, f, bits) = g.locate4(p);
                 for l in 0..4 {
                     let lane = 4 * half + l;
@@ -1390,48 +1390,21 @@ impl<'a> WaterGrid<'a> {
                 }
             }
         }
-        // [corner][Mx, My, Mz, m, C, A][lane], corner = 4·dz + 2·dy + dx.
-        let mut vals = [[[0.0f32; 8]; NODE_FLOATS + 2]; 8];
         let (row, plane) = (g.dims[0] as usize, g.plane());
         let om = self.omega.unwrap_or(&[]);
-        // The corners in pairs along x (adjacent in memory): one bounds check per pair.
-        let pair_at = |n: usize| -> &[f32; 2 * NODE_FLOATS] {
-            self.nodes[NODE_FLOATS * n..NODE_FLOATS * (n + 2)].try_into().expect("pair")
-        };
-        for (pair, v) in vals.chunks_exact_mut(2).enumerate() {
-            let offset = (pair >> 1) * plane + (pair & 1) * row;
-            // Without AVX wide's transpose is per element, slower than the moves below.
-            if L::WIDTH == 8 && cfg!(target_feature = "avx") {
-                // Eight lanes' pairs [Mx, My, Mz, m] × 2 transposed in registers.
-                let t = f32x8::transpose(core::array::from_fn(|l| {
-                    f32x8::from(*pair_at(base[l] + offset))
-                }));
-                for (dx, v) in v.iter_mut().enumerate() {
-                    for q in 0..NODE_FLOATS {
-                        v[q] = t[NODE_FLOATS * dx + q].to_array();
-                    }
-                }
-            } else {
-                for (lane, &b) in base.iter().enumerate().take(L::WIDTH) {
-                    let nodes = pair_at(b + offset);
-                    for (dx, v) in v.iter_mut().enumerate() {
-                        for q in 0..NODE_FLOATS {
-                            v[q][lane] = nodes[NODE_FLOATS * dx + q];
-                        }
-                    }
-                }
-            }
-            for (lane, &b) in base.iter().enumerate().take(L::WIDTH) {
-                let n = b + offset;
-                let count: &[f32; 2] = self.count[n..n + 2].try_into().expect("pair");
-                (0..2).for_each(|dx| v[dx][NODE_FLOATS][lane] = count[dx]);
-                if ETA {
-                    let om: &[f32; 2] = om[n..n + 2].try_into().expect("pair");
-                    (0..2).for_each(|dx| v[dx][NODE_FLOATS + 1][lane] = om[dx]);
-                }
-            }
+        // A cell's corners lie in nodes b..b + span of its base node b, in pairs along x at
+        // offsets 0, row, plane and plane + row: one slice per lane and array, bounds-checked
+        // once, and the pairs' checks against span do not depend on the lane, so the compiler
+        // makes them once per group instead of once per lane and pair.
+        let span = plane + row + 2;
+        let mut cells = [[&[][..]; 3]; 8];
+        for (cell, &b) in cells.iter_mut().zip(&base).take(L::WIDTH) {
+            *cell = [
+                &self.nodes[NODE_FLOATS * b..][..NODE_FLOATS * span],
+                &self.count[b..][..span],
+                if ETA { &om[b..][..span] } else { &[][..] },
+            ];
         }
-
         let s = L::splat;
         let zero = s(0.0);
         let f = frac.map(|f| L::load(&f));
@@ -1440,25 +1413,55 @@ impl<'a> WaterGrid<'a> {
         let dw = [s(-inv), s(inv)];
         let mut acc = [[zero; NODE_FLOATS + 1]; 4];
         let mut count = zero;
-        for dz in 0..2 {
-            for dy in 0..2 {
-                let (yz, dyz, ydz) = (w[1][dy] * w[2][dz], dw[dy] * w[2][dz], w[1][dy] * dw[dz]);
-                for dx in 0..2 {
-                    // Weights of the corner's value and of its gradient along x, y and z.
-                    let kq = [w[0][dx] * yz, dw[dx] * yz, w[0][dx] * dyz, w[0][dx] * ydz];
-                    let v = &vals[4 * dz + 2 * dy + dx];
-                    for c in 0..NODE_FLOATS {
-                        let vc = L::load(&v[c]);
-                        for q in 0..4 {
-                            acc[q][c] = acc[q][c] + vc * kq[q];
-                        }
+        // Pair = 2·dz + dy, read and interpolated before the next: no array of all eight
+        // corners to zero first (1.5 KB per group of eight points).
+        for pair in 0..4 {
+            let (dz, dy) = (pair >> 1, pair & 1);
+            let offset = dz * plane + dy * row;
+            let pair_at = |lane: usize| -> &[f32; 2 * NODE_FLOATS] {
+                cells[lane][0][NODE_FLOATS * offset..][..2 * NODE_FLOATS].try_into().expect("pair")
+            };
+            // [NODE_FLOATS·dx + q][lane]. Without AVX wide's transpose is per element, slower
+            // than the moves of the other branch.
+            let mut nodes = [[0.0f32; 8]; 2 * NODE_FLOATS];
+            if L::WIDTH == 8 && cfg!(target_feature = "avx") {
+                // Eight lanes' pairs [Mx, My, Mz, m] × 2 transposed in registers.
+                let t = f32x8::transpose(core::array::from_fn(|l| f32x8::from(*pair_at(l))));
+                for (n, t) in nodes.iter_mut().zip(t) {
+                    *n = t.to_array();
+                }
+            } else {
+                for lane in 0..L::WIDTH {
+                    for (n, &v) in nodes.iter_mut().zip(pair_at(lane)) {
+                        n[lane] = v;
                     }
-                    count = count + kq[0] * L::load(&v[NODE_FLOATS]);
-                    if ETA {
-                        let an = L::load(&v[NODE_FLOATS + 1]);
-                        for q in 0..4 {
-                            acc[q][NODE_FLOATS] = acc[q][NODE_FLOATS] + kq[q] * an;
-                        }
+                }
+            }
+            // [C at dx = 0, 1; A at dx = 0, 1][lane].
+            let mut extra = [[0.0f32; 8]; 4];
+            for (lane, cell) in cells.iter().enumerate().take(L::WIDTH) {
+                let count: &[f32; 2] = cell[1][offset..][..2].try_into().expect("pair");
+                (0..2).for_each(|dx| extra[dx][lane] = count[dx]);
+                if ETA {
+                    let om: &[f32; 2] = cell[2][offset..][..2].try_into().expect("pair");
+                    (0..2).for_each(|dx| extra[2 + dx][lane] = om[dx]);
+                }
+            }
+            let (yz, dyz, ydz) = (w[1][dy] * w[2][dz], dw[dy] * w[2][dz], w[1][dy] * dw[dz]);
+            for dx in 0..2 {
+                // Weights of the corner's value and of its gradient along x, y and z.
+                let kq = [w[0][dx] * yz, dw[dx] * yz, w[0][dx] * dyz, w[0][dx] * ydz];
+                for c in 0..NODE_FLOATS {
+                    let vc = L::load(&nodes[NODE_FLOATS * dx + c]);
+                    for q in 0..4 {
+                        acc[q][c] = acc[q][c] + vc * kq[q];
+                    }
+                }
+                count = count + kq[0] * L::load(&extra[dx]);
+                if ETA {
+                    let an = L::load(&extra[2 + dx]);
+                    for q in 0..4 {
+                        acc[q][NODE_FLOATS] = acc[q][NODE_FLOATS] + kq[q] * an;
                     }
                 }
             }
