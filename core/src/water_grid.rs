@@ -974,12 +974,18 @@ impl WaterBins<'_> {
         let pair_v = [v[0], v[1], v[2], v[3], v[0], v[1], v[2], v[3]];
         let [w0, w1, w2] = w[0];
         let pair_w = [w0, w0, w0, w0, w1, w1, w1, w1];
+        // The 27 nodes lie in base..base + span, in rows of three at offsets dz·plane + dy·row:
+        // one slice and one node index per particle; each row's check is then a comparison
+        // with bounds that are the same for every particle.
+        let (row, plane) = (g.dims[0] as usize, g.plane());
+        let span = 2 * plane + 2 * row + 3;
+        let base = g.index(b[0], b[1], b[2] - first_plane);
+        let cell = &mut nodes[NODE_FLOATS * base..][..NODE_FLOATS * span];
         for dz in 0..3 {
             for dy in 0..3 {
                 let wyz = w[1][dy] * w[2][dz];
-                let at = NODE_FLOATS * g.index(b[0], b[1] + dy, b[2] + dz - first_plane);
-                // The row's three nodes are 12 consecutive floats: one bounds check.
-                let row = &mut nodes[at..at + 3 * NODE_FLOATS];
+                let at = NODE_FLOATS * (dz * plane + dy * row);
+                let row = &mut cell[at..][..3 * NODE_FLOATS];
                 let (pair, last) = row.split_at_mut(2 * NODE_FLOATS);
                 add_pair::<Wide>(pair, &pair_v, &pair_w, wyz);
                 add_scaled::<Half>(last, &v, w2 * wyz);
