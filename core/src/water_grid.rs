@@ -1100,14 +1100,18 @@ impl NodeVorticity {
         }
         // [node, +x, −x, +y, −y, +z, −z][Mx, My, Mz, m][lane]
         let mut v = [[[0.0f32; 8]; NODE_FLOATS]; 7];
+        // A node's six neighbours lie in n − plane ..= n + plane, at offsets the same for
+        // every node: one slice and its check per lane, and each neighbour's check is a
+        // comparison with fixed bounds.
+        let [sx, sy, sz] = self.steps;
+        let at = [sz, sz + sx, sz - sx, sz + sy, sz - sy, 2 * sz, 0];
         for (lane, n) in (n0..n0 + L::WIDTH).enumerate() {
             if mass_bits >> lane & 1 == 0 {
                 continue;
             }
-            let at = [n, n + self.steps[0], n - self.steps[0], n + self.steps[1]];
-            let more = [n - self.steps[1], n + self.steps[2], n - self.steps[2]];
-            for (slot, &m) in at.iter().chain(&more).enumerate() {
-                let node = &nodes[NODE_FLOATS * m..][..NODE_FLOATS];
+            let around = &nodes[NODE_FLOATS * (n - sz)..][..NODE_FLOATS * (2 * sz + 1)];
+            for (slot, &m) in at.iter().enumerate() {
+                let node = &around[NODE_FLOATS * m..][..NODE_FLOATS];
                 for (q, &x) in node.iter().enumerate() {
                     v[slot][q][lane] = x;
                 }
