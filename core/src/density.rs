@@ -728,7 +728,7 @@ pub fn splat_rows(
         let new = cols.state[f] & STATE_NEW != 0;
         // Every q² of row j is at least fl(fl(dy²)·(1/r_s²)) (rounding is monotonic), so a row
         // where that is ≥ 1 gets only zeros: the rows with some weight and their dy.
-        let rows_hit = (j0..=j1).filter_map(|j| {
+        let rows_hit = (j0..j1 + 1).filter_map(|j| {
             let dy = j as f32 * h - yp;
             (dy * dy * k.inv_radius2 < 1.0).then_some((j, dy))
         });
