@@ -1101,11 +1101,16 @@ fn adjust_lanes<L: Lane>(
     // decisions go per lane.
     let (nx, ny) = k.geom.nodes;
     let lanes = |n: u32| nx >= 2 && ny >= 2 && ones(n) >= LANE_SAMPLE_MIN;
+    // The group's part of each column, sliced once: the per-lane reads below need no checks.
+    let group = i..i + L::WIDTH;
+    let (state, rho_f) = (&mut cols.state[group.clone()], &mut cols.rho_f[group.clone()]);
+    let (xs, ys) = (&cols.xp[group.clone()], &cols.yp[group.clone()]);
+    let (id, age) = (&foam.id[group.clone()], &foam.age[group.clone()]);
     let counted_bits =
-        (0..L::WIDTH).fold(0u32, |b, l| b | (is_counted(cols.state[i + l]) as u32) << l);
+        state.iter().enumerate().fold(0u32, |b, (l, &st)| b | (is_counted(st) as u32) << l);
     let mut dens = [0.0f32; 8];
     let mut new_rho = None;
-    let (xp, yp) = (L::load(&cols.xp[i..]), L::load(&cols.yp[i..]));
+    let (xp, yp) = (L::load(xs), L::load(ys));
     if lanes(counted_bits) {
         bilinear_lanes(k, rho, xp, yp).store(&mut dens);
         if k.removal == DensityRemoval::RandomNewFirst {
@@ -1115,21 +1120,20 @@ fn adjust_lanes<L: Lane>(
         }
     } else {
         for lane in (0..L::WIDTH).filter(|l| counted_bits >> l & 1 != 0) {
-            dens[lane] = k.bilinear(rho, cols.xp[i + lane], cols.yp[i + lane]);
+            dens[lane] = k.bilinear(rho, xs[lane], ys[lane]);
         }
     }
     let mut staying = counted_bits;
     for lane in (0..L::WIDTH).filter(|l| counted_bits >> l & 1 != 0) {
-        let j = i + lane;
         let r = dens[lane];
-        cols.rho_f[j] = r;
+        rho_f[lane] = r;
         stats.max_density = stats.max_density.max(r);
         let rho_new =
-            || new_rho.map_or_else(|| k.bilinear(rho_new, cols.xp[j], cols.yp[j]), |v| v[lane]);
-        if k.random_remove(cols.state[j], foam.id[j], r, rho_new) {
-            cols.state[j] |= STATE_REMOVE;
+            || new_rho.map_or_else(|| k.bilinear(rho_new, xs[lane], ys[lane]), |v| v[lane]);
+        if k.random_remove(state[lane], id[lane], r, rho_new) {
+            state[lane] |= STATE_REMOVE;
         }
-        if k.deletes(cols.state[j], foam.age[j]) {
+        if k.deletes(state[lane], age[lane]) {
             staying &= !(1 << lane);
         }
     }
@@ -1141,7 +1145,7 @@ fn adjust_lanes<L: Lane>(
             }
         } else {
             for lane in (0..L::WIDTH).filter(|l| staying >> l & 1 != 0) {
-                let g = k.gradient(rho, cols.xp[i + lane], cols.yp[i + lane]);
+                let g = k.gradient(rho, xs[lane], ys[lane]);
                 (0..2).for_each(|c| grad[c][lane] = g[c]);
             }
         }
@@ -1179,10 +1183,9 @@ fn adjust_lanes<L: Lane>(
             }
         }
     }
-    for lane in 0..L::WIDTH {
-        let j = i + lane;
-        let (life, change) = k.age_or_fade(cols.state[j], foam.life[j], foam.age[j]);
-        foam.life[j] = life;
+    for ((life, &age), &st) in foam.life[group].iter_mut().zip(age).zip(&*state) {
+        let (l, change) = k.age_or_fade(st, *life, age);
+        *life = l;
         stats.count(change);
     }
 }
