@@ -431,8 +431,8 @@ pub(crate) fn check(input: &AdvectInput, foam: &FoamColumns) -> Result<()> {
 #[inline(always)]
 fn kind_masks<L: Lane>(kind: &[u8], i: usize) -> [L::Mask; 3] {
     let mut buf = [0.0f32; 8];
-    for (lane, b) in buf.iter_mut().enumerate().take(L::WIDTH) {
-        *b = kind[i + lane] as f32;
+    for (b, &kind) in buf.iter_mut().zip(&kind[i..i + L::WIDTH]) {
+        *b = kind as f32;
     }
     let v = L::load(&buf);
     [FoamKind::Surface, FoamKind::Wave, FoamKind::Spray].map(|c| {
@@ -474,14 +474,16 @@ fn lanes<L: Lane>(
     let mut curv = [f32::NAN; 8];
     let mut normal = [[0.0f32; 8]; 3];
     let mut noise = [[0.0f32; 8]; 3];
+    // The group's kinds and ids sliced once: no check per lane.
+    let (kinds, ids) = (&foam.kind[i..i + L::WIDTH], &foam.id[i..i + L::WIDTH]);
     for lane in 0..L::WIDTH {
-        let (kind, n) = (foam.kind[i + lane], node[lane]);
+        let (kind, n) = (kinds[lane], node[lane]);
         if kind == FoamKind::Surface as u8 {
             if n != NO_NODE {
                 depth[lane] = input.maps.depth[n as usize];
             }
             if k.diffusion > 0.0 {
-                let d = diffusion_sample(k.diffusion_key, foam.id[i + lane]);
+                let d = diffusion_sample(k.diffusion_key, ids[lane]);
                 (0..3).for_each(|a| noise[a][lane] = d[a]);
             }
         } else if kind == FoamKind::Wave as u8

@@ -645,14 +645,17 @@ fn project_lanes<L: Lane>(
     // DensityConsts::classify: the node in lanes, the depth test per lane.
     let on = w.gt(s(0.0)) & xp.finite() & yp.finite() & zc.finite();
     let node = nodes_lanes(&k.geom, [xp, yp, zc], on);
+    // The group's part of each column, sliced once: the per-lane reads need no checks.
+    let group = i..i + L::WIDTH;
+    let (zp, state) = (&out.zp[group.clone()], &mut out.state[group.clone()]);
+    let (life, age) = (&foam.life[group.clone()], &foam.age[group]);
     for (lane, &n) in node.iter().enumerate().take(L::WIDTH) {
-        let j = i + lane;
         let st = if n == NO_NODE {
             STATE_OUTSIDE
         } else {
-            k.state_at(maps, n as usize, out.zp[j], foam.life[j], foam.age[j])
+            k.state_at(maps, n as usize, zp[lane], life[lane], age[lane])
         };
-        out.state[j] = st;
+        state[lane] = st;
         count_state(st, stats);
     }
 }
