@@ -207,9 +207,10 @@ fn lanes<L: Lane>(
     // ClassifyConsts::decide in lanes, without a branch per particle (kinds mix from one
     // particle to the next): kinds and the spray test as f32 lanes, the rule as selects.
     let (mut prev, mut few) = ([0.0f32; 8], [0.0f32; 8]);
+    let (kind, neighbors) = (&mut kind[i..i + L::WIDTH], &neighbors[i..i + L::WIDTH]);
     for lane in 0..L::WIDTH {
-        prev[lane] = f32::from(kind[i + lane]);
-        few[lane] = f32::from(u8::from(neighbors[i + lane] < k.spray_neighbors));
+        prev[lane] = f32::from(kind[lane]);
+        few[lane] = f32::from(u8::from(neighbors[lane] < k.spray_neighbors));
     }
     let s = L::splat;
     let (prev, zero) = (L::load(&prev), s(0.0));
@@ -228,8 +229,8 @@ fn lanes<L: Lane>(
     );
     let mut out = [0.0f32; 8];
     next.store(&mut out);
-    for lane in 0..L::WIDTH {
-        kind[i + lane] = out[lane] as u8;
+    for (kind, &v) in kind.iter_mut().zip(&out) {
+        *kind = v as u8;
     }
     for c in [FoamKind::Surface, FoamKind::Wave, FoamKind::Spray] {
         stats.by_kind[c as usize] += L::bits(is(next, c)).count_ones() as usize;

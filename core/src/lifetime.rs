@@ -135,8 +135,8 @@ fn age_lanes<L: Lane>(
     i: usize,
 ) {
     let mut rate = [0.0f32; 8];
-    for (lane, r) in rate.iter_mut().enumerate().take(L::WIDTH) {
-        *r = if kind[i + lane] == FoamKind::Wave as u8 { k.wave_dt } else { k.dt };
+    for (r, &kind) in rate.iter_mut().zip(&kind[i..i + L::WIDTH]) {
+        *r = if kind == FoamKind::Wave as u8 { k.wave_dt } else { k.dt };
     }
     (L::load(&life[i..]) - L::load(&rate)).store(&mut life[i..]);
     (L::load(&age[i..]) + L::splat(k.dt)).store(&mut age[i..]);
