@@ -646,9 +646,9 @@ fn project_lanes<L: Lane>(
     let on = w.gt(s(0.0)) & xp.finite() & yp.finite() & zc.finite();
     let node = nodes_lanes(&k.geom, [xp, yp, zc], on);
     // The group's part of each column, sliced once: the per-lane reads need no checks.
-    let group = i..i + L::WIDTH;
-    let (zp, state) = (&out.zp[group.clone()], &mut out.state[group.clone()]);
-    let (life, age) = (&foam.life[group.clone()], &foam.age[group]);
+    let width = L::WIDTH;
+    let (zp, state) = (&out.zp[i..i + width], &mut out.state[i..i + width]);
+    let (life, age) = (&foam.life[i..i + width], &foam.age[i..i + width]);
     for (lane, &n) in node.iter().enumerate().take(L::WIDTH) {
         let st = if n == NO_NODE {
             STATE_OUTSIDE
@@ -1105,10 +1105,10 @@ fn adjust_lanes<L: Lane>(
     let (nx, ny) = k.geom.nodes;
     let lanes = |n: u32| nx >= 2 && ny >= 2 && ones(n) >= LANE_SAMPLE_MIN;
     // The group's part of each column, sliced once: the per-lane reads below need no checks.
-    let group = i..i + L::WIDTH;
-    let (state, rho_f) = (&mut cols.state[group.clone()], &mut cols.rho_f[group.clone()]);
-    let (xs, ys) = (&cols.xp[group.clone()], &cols.yp[group.clone()]);
-    let (id, age) = (&foam.id[group.clone()], &foam.age[group.clone()]);
+    let width = L::WIDTH;
+    let (state, rho_f) = (&mut cols.state[i..i + width], &mut cols.rho_f[i..i + width]);
+    let (xs, ys) = (&cols.xp[i..i + width], &cols.yp[i..i + width]);
+    let (id, age) = (&foam.id[i..i + width], &foam.age[i..i + width]);
     let counted_bits =
         state.iter().enumerate().fold(0u32, |b, (l, &st)| b | (is_counted(st) as u32) << l);
     let mut dens = [0.0f32; 8];
@@ -1186,7 +1186,7 @@ fn adjust_lanes<L: Lane>(
             }
         }
     }
-    for ((life, &age), &st) in foam.life[group].iter_mut().zip(age).zip(&*state) {
+    for ((life, &age), &st) in foam.life[i..i + width].iter_mut().zip(age).zip(&*state) {
         let (l, change) = k.age_or_fade(st, *life, age);
         *life = l;
         stats.count(change);

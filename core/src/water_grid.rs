@@ -985,8 +985,8 @@ impl WaterBins<'_> {
             for dy in 0..3 {
                 let wyz = w[1][dy] * w[2][dz];
                 let at = NODE_FLOATS * (dz * plane + dy * row);
-                let row = &mut cell[at..][..3 * NODE_FLOATS];
-                let (pair, last) = row.split_at_mut(2 * NODE_FLOATS);
+                let three = &mut cell[at..][..3 * NODE_FLOATS];
+                let (pair, last) = three.split_at_mut(2 * NODE_FLOATS);
                 add_pair::<Wide>(pair, &pair_v, &pair_w, wyz);
                 add_scaled::<Half>(last, &v, w2 * wyz);
             }
@@ -1405,8 +1405,9 @@ impl<'a> WaterGrid<'a> {
         // A cell's corners lie in nodes b..b + span of its base node b, in pairs along x at
         // offsets 0, row, plane and plane + row: one slice per lane and array, bounds-checked
         // once, and the pairs' checks against span do not depend on the lane, so the compiler
-        // makes them once per group instead of once per lane and pair.
+        // can make them once per group instead of once per lane and pair.
         let span = plane + row + 2;
+        // Per lane: [nodes, C, A] from the cell's base node.
         let mut cells = [[&[][..]; 3]; 8];
         for (cell, &b) in cells.iter_mut().zip(&base).take(L::WIDTH) {
             *cell = [
@@ -1429,7 +1430,8 @@ impl<'a> WaterGrid<'a> {
             let (dz, dy) = (pair >> 1, pair & 1);
             let offset = dz * plane + dy * row;
             let pair_at = |lane: usize| -> &[f32; 2 * NODE_FLOATS] {
-                cells[lane][0][NODE_FLOATS * offset..][..2 * NODE_FLOATS].try_into().expect("pair")
+                let [nodes, _, _] = cells[lane];
+                nodes[NODE_FLOATS * offset..][..2 * NODE_FLOATS].try_into().expect("pair")
             };
             // [NODE_FLOATS·dx + q][lane]. Without AVX wide's transpose is per element, slower
             // than the moves of the other branch.
@@ -1449,11 +1451,11 @@ impl<'a> WaterGrid<'a> {
             }
             // [C at dx = 0, 1; A at dx = 0, 1][lane].
             let mut extra = [[0.0f32; 8]; 4];
-            for (lane, cell) in cells.iter().enumerate().take(L::WIDTH) {
-                let count: &[f32; 2] = cell[1][offset..][..2].try_into().expect("pair");
+            for (lane, [_, count, om]) in cells.iter().enumerate().take(L::WIDTH) {
+                let count: &[f32; 2] = count[offset..][..2].try_into().expect("pair");
                 (0..2).for_each(|dx| extra[dx][lane] = count[dx]);
                 if ETA {
-                    let om: &[f32; 2] = cell[2][offset..][..2].try_into().expect("pair");
+                    let om: &[f32; 2] = om[offset..][..2].try_into().expect("pair");
                     (0..2).for_each(|dx| extra[2 + dx][lane] = om[dx]);
                 }
             }
