@@ -88,6 +88,9 @@ pub struct FoamColumns<'a> {
     pub id: &'a mut [u32],
 }
 
+/// Entries per verdict of [`FoamColumns::retain_groups`] (the bits of a `u64`).
+pub(crate) const RETAIN_GROUP: usize = 64;
+
 impl<'a> FoamColumns<'a> {
     /// Carves the ten columns of capacity `ids.len()` out of one f32 block of at least
     /// 8·capacity entries, a kind column and an id column.
@@ -125,12 +128,32 @@ impl<'a> FoamColumns<'a> {
         n: usize,
         mut keep: impl FnMut(&FoamColumns, usize) -> bool,
     ) -> usize {
-        // Kept particles move in runs (one memmove per column between two removed ones), so
-        // the rare deaths of a frame cost a few block copies, not a rewrite of the pool.
+        self.retain_groups(n, |c, at, len| {
+            (0..len).fold(0, |bits, k| bits | (keep(c, at + k) as u64) << k)
+        })
+    }
+
+    /// [`FoamColumns::retain_prefix`] with the verdicts [`RETAIN_GROUP`] entries at a time:
+    /// `kept(columns, at, len)` returns bit k set when entry `at + k` stays, for `at` = 0,
+    /// [`RETAIN_GROUP`], 2·[`RETAIN_GROUP`], … in turn (`len` is [`RETAIN_GROUP`] but for the
+    /// last group), before any entry from `at` on has moved; it may change those entries.
+    pub(crate) fn retain_groups(
+        &mut self,
+        n: usize,
+        mut kept: impl FnMut(&mut FoamColumns, usize, usize) -> u64,
+    ) -> usize {
+        // Kept particles move in runs (one block copy per column between two removed ones),
+        // so the rare deaths of a frame cost a few block copies, not a rewrite of the pool.
         let (mut w, mut run) = (0, 0);
-        for r in 0..n {
-            if !keep(self, r) {
-                self.move_run(run..r, w);
+        for at in (0..n).step_by(RETAIN_GROUP) {
+            let len = (n - at).min(RETAIN_GROUP);
+            let mut dropped = !kept(self, at, len) & (u64::MAX >> (RETAIN_GROUP - len));
+            while dropped != 0 {
+                let r = at + dropped.trailing_zeros() as usize;
+                dropped &= dropped - 1;
+                if r > run {
+                    self.move_run(run..r, w);
+                }
                 w += r - run;
                 run = r + 1;
             }

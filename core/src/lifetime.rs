@@ -98,21 +98,50 @@ pub fn age(
 /// chunk's front (`alive` of them; [`FoamPool::join_chunks`] then joins the chunks).
 pub(crate) fn age_chunk(k: &AgeConsts<f32>, domain: &Domain, c: &mut FoamColumns) -> LifetimeStats {
     let n = c.id.len();
-    let mut i = 0;
-    while i + <Wide as Lane>::WIDTH <= n {
-        age_lanes::<Wide>(k, c.kind, c.life, c.age, i);
-        i += <Wide as Lane>::WIDTH;
-    }
-    while i < n {
-        age_lanes::<f32>(k, c.kind, c.life, c.age, i);
-        i += 1;
-    }
+    let width = <Wide as Lane>::WIDTH;
+    let all = (1u64 << width) - 1;
     let mut stats = LifetimeStats::default();
-    stats.alive = c.retain_prefix(n, |c, i| keep(domain, &mut stats, c, i));
+    // One pass: each lane group is aged and judged while in cache. A group whose particles
+    // all stay (most of them) is judged in lanes; any other one by one, which counts the dead.
+    stats.alive = c.retain_groups(n, |c, at, len| {
+        let (mut bits, mut i) = (0, at);
+        while i + width <= at + len {
+            // Each column sliced to the group once: no bounds checks per lane.
+            let end = i + width;
+            age_lanes::<Wide>(k, &c.kind[i..end], &mut c.life[i..end], &mut c.age[i..end], 0);
+            let pos = [&c.x[i..end], &c.y[i..end], &c.z[i..end]];
+            let mut group = stays_lanes::<Wide>(domain, &c.life[i..end], pos) as u64;
+            if group != all {
+                group =
+                    (0..width).fold(0, |b, l| b | (keep(domain, &mut stats, c, i + l) as u64) << l);
+            }
+            bits |= group << (i - at);
+            i += width;
+        }
+        while i < at + len {
+            age_lanes::<f32>(k, c.kind, c.life, c.age, i);
+            bits |= (keep(domain, &mut stats, c, i) as u64) << (i - at);
+            i += 1;
+        }
+        bits
+    });
     stats
 }
 
-/// Whether particle `i` survives: alive and inside `domain`; counts the others in `stats`.
+/// [`keep`]'s verdict in lanes for the particles of one lane group (`life` and the position
+/// columns sliced to it; bit l for lane l), without its counts: life > 0 and the position
+/// inside the domain, the same ordered comparisons, so NaN leaves too.
+#[inline(always)]
+fn stays_lanes<L: Lane>(domain: &Domain, life: &[f32], pos: [&[f32]; 3]) -> u32 {
+    let s = L::splat;
+    let mut m = L::load(life).gt(s(0.0));
+    for (a, col) in pos.into_iter().enumerate() {
+        let v = L::load(col);
+        m = m & v.ge(s(domain.min[a])) & v.le(s(domain.max[a]));
+    }
+    L::bits(m)
+}
+
 #[inline(always)]
 fn keep(domain: &Domain, stats: &mut LifetimeStats, c: &FoamColumns, i: usize) -> bool {
     if !(c.life[i] > 0.0) {
