@@ -8,6 +8,7 @@
 //! The pool never holds a non-finite value: [`FoamPool::push`] refuses one.
 
 use crate::error::{Error, Result};
+use crate::pipeline::Runner;
 
 /// The type of a foam particle (METHOD §7), stored as its `u8` discriminant in the `kind`
 /// column.
@@ -86,6 +87,35 @@ pub struct FoamColumns<'a> {
     pub kind: &'a mut [u8],
     /// Stable id.
     pub id: &'a mut [u32],
+}
+
+/// One column of a pool, for work split by column.
+enum ColumnMut<'a> {
+    F32(&'a mut [f32]),
+    Kind(&'a mut [u8]),
+    Id(&'a mut [u32]),
+}
+
+impl ColumnMut<'_> {
+    /// Moves the runs (start, length) of `segments` (relative to `base`, increasing and
+    /// disjoint) down to follow each other from `base`.
+    fn close_gaps(&mut self, base: usize, segments: &[(usize, usize)]) {
+        fn close<T: Copy>(col: &mut [T], base: usize, segments: &[(usize, usize)]) {
+            let mut to = base;
+            for &(at, len) in segments {
+                debug_assert!(base + at >= to && base + at + len <= col.len());
+                if base + at != to {
+                    col.copy_within(base + at..base + at + len, to);
+                }
+                to += len;
+            }
+        }
+        match self {
+            Self::F32(c) => close(c, base, segments),
+            Self::Kind(c) => close(c, base, segments),
+            Self::Id(c) => close(c, base, segments),
+        }
+    }
 }
 
 /// Entries per verdict of [`FoamColumns::retain_groups`] (the bits of a `u64`).
@@ -175,6 +205,13 @@ impl<'a> FoamColumns<'a> {
         self.age.copy_within(from.clone(), to);
         self.kind.copy_within(from.clone(), to);
         self.id.copy_within(from, to);
+    }
+
+    /// The ten columns, for work split by column.
+    fn columns(&mut self) -> [ColumnMut<'_>; 10] {
+        use ColumnMut::{F32, Id, Kind};
+        let Self { x, y, z, vx, vy, vz, life, age, kind, id } = self;
+        [F32(x), F32(y), F32(z), F32(vx), F32(vy), F32(vz), F32(life), F32(age), Kind(kind), Id(id)]
     }
 
     /// Every column cut at `k` (≤ the length): entries `..k` and `k..`.
@@ -484,9 +521,12 @@ impl<'a> FoamPool<'a> {
     /// ((start, length) relative to the first free slot, in increasing order, disjoint): they
     /// are appended in that order, the gaps closed, with the ids [`FoamPool::push`] would
     /// have given them one at a time.
-    pub(crate) fn adopt(&mut self, segments: impl Iterator<Item = (usize, usize)>) {
+    pub(crate) fn adopt(&mut self, segments: &[(usize, usize)]) {
         let start = self.len;
-        let to = self.close_gaps(start, segments);
+        for c in &mut self.cols.columns() {
+            c.close_gaps(start, segments);
+        }
+        let to = start + segments.iter().map(|s| s.1).sum::<usize>();
         for id in &mut self.cols.id[start..to] {
             *id = self.next_id;
             self.next_id = self.next_id.wrapping_add(1);
@@ -529,20 +569,11 @@ impl<'a> FoamPool<'a> {
     /// ([`FoamColumns::retain_prefix`] on consecutive ranges of the live particles): chunk c
     /// starts at `chunks[c].0` and kept its first `chunks[c].1` entries. The survivors move
     /// down in order, so the result is that of one [`FoamPool::retain`] over the whole pool.
-    pub(crate) fn join_chunks(&mut self, chunks: impl Iterator<Item = (usize, usize)>) {
-        self.len = self.close_gaps(0, chunks);
-    }
-
-    /// Moves the runs (start, length) of `segments` (relative to `base`, increasing and
-    /// disjoint) down to follow each other from `base`; returns where the last one ends.
-    fn close_gaps(&mut self, base: usize, segments: impl Iterator<Item = (usize, usize)>) -> usize {
-        let mut to = base;
-        for (at, len) in segments {
-            debug_assert!(base + at >= to && base + at + len <= self.capacity());
-            self.cols.move_run(base + at..base + at + len, to);
-            to += len;
-        }
-        to
+    /// One task per column through `runner`: each chunk's move must wait for the one before
+    /// it, so the columns are what can go in parallel.
+    pub(crate) fn join_chunks<R: Runner>(&mut self, runner: &mut R, chunks: &[(usize, usize)]) {
+        runner.for_each(&mut self.cols.columns(), |c| c.close_gaps(0, chunks));
+        self.len = chunks.iter().map(|c| c.1).sum();
     }
 
     /// Reorders the live particles so that entry i becomes the old entry `order[i]` (`order`

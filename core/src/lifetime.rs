@@ -90,7 +90,7 @@ pub fn age(
 ) -> Result<LifetimeStats> {
     let k = AgeConsts::<f32>::new(params, dt)?;
     let stats = age_chunk(&k, domain, &mut pool.live_mut());
-    pool.join_chunks([(0, stats.alive)].into_iter());
+    pool.join_chunks(&mut crate::pipeline::Serial, &[(0, stats.alive)]);
     Ok(stats)
 }
 

@@ -1018,7 +1018,7 @@ fn lifetime<R: Runner>(
             stats = stats.merge(*s);
         }
     }
-    pool.join_chunks(kept[..chunks.used].iter().copied());
+    pool.join_chunks(runner, &kept[..chunks.used]);
     ws.sync_foam_len();
     Ok(stats)
 }

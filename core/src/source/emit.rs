@@ -280,7 +280,7 @@ pub fn emit_with<R: Runner>(
         at += j.share;
     }
     let stats = work[..chunks.used].iter().fold(EmitStats::default(), |a, w| a.merge(w.2));
-    pool.adopt(segments[..chunks.used].iter().copied());
+    pool.adopt(&segments[..chunks.used]);
     Ok(stats)
 }
 
