@@ -79,7 +79,6 @@ use crate::params::{DensityRemoval, Params};
 use crate::real::Real;
 use crate::rng;
 use crate::splat::SplatConsts;
-use crate::workspace::spread_columns;
 
 /// Stream domain of the removal numbers (METHOD §10 step 4); the stream id is the particle id.
 pub const DOMAIN_DENSITY: u64 = 4;
@@ -262,9 +261,7 @@ pub struct DensityBuffers<'a> {
 impl<'a> DensityBuffers<'a> {
     /// Carves the buffers for `grid` and `foam_capacity` particles: `f32_block` holds
     /// [`DENSITY_F32_COLUMNS`]·capacity entries, `u32_block` [`DENSITY_U32_COLUMNS`]·capacity,
-    /// `rho` two entries per node (ρ and ρ_new), `cell_start` one. The columns of a block are
-    /// spread evenly over it (a workspace gives each block a
-    /// [`crate::workspace::column_stride`] per column); a longer `cell_start` is cut.
+    /// `rho` two entries per node (ρ and ρ_new), `cell_start` one. Longer slices are cut.
     /// Errors with [`Error::BufferTooSmall`] naming the short buffer.
     pub fn carve(
         grid: &ScreenGrid,
@@ -286,9 +283,13 @@ impl<'a> DensityBuffers<'a> {
                 return Err(Error::BufferTooSmall { buffer, needed, got });
             }
         }
-        let [xp, yp, zp, rho_f] = spread_columns(f32_block, cap);
-        let [state, order] = spread_columns(u32_block, cap);
-        let [rho, rho_new] = spread_columns(rho, nodes);
+        let (xp, r) = f32_block.split_at_mut(cap);
+        let (yp, r) = r.split_at_mut(cap);
+        let (zp, r) = r.split_at_mut(cap);
+        let rho_f = &mut r[..cap];
+        let (state, r) = u32_block.split_at_mut(cap);
+        let order = &mut r[..cap];
+        let (rho, rho_new) = rho[..2 * nodes].split_at_mut(nodes);
         Ok(Self {
             grid: *grid,
             rho,

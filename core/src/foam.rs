@@ -9,9 +9,6 @@
 
 use crate::error::{Error, Result};
 use crate::pipeline::Runner;
-#[cfg(doc)]
-use crate::workspace::column_stride;
-use crate::workspace::spread_columns;
 
 /// The type of a foam particle (METHOD §7), stored as its `u8` discriminant in the `kind`
 /// column.
@@ -126,8 +123,7 @@ pub(crate) const RETAIN_GROUP: usize = 64;
 
 impl<'a> FoamColumns<'a> {
     /// Carves the ten columns of capacity `ids.len()` out of one f32 block of at least
-    /// 8·capacity entries (spread evenly over it: a workspace gives it 8·[`column_stride`]),
-    /// a kind column and an id column.
+    /// 8·capacity entries, a kind column and an id column.
     pub fn carve(f32s: &'a mut [f32], kind: &'a mut [u8], id: &'a mut [u32]) -> Result<Self> {
         let cap = id.len();
         if f32s.len() < 8 * cap {
@@ -144,7 +140,14 @@ impl<'a> FoamColumns<'a> {
                 got: kind.len(),
             });
         }
-        let [x, y, z, vx, vy, vz, life, age] = spread_columns(f32s, cap);
+        let (x, r) = f32s.split_at_mut(cap);
+        let (y, r) = r.split_at_mut(cap);
+        let (z, r) = r.split_at_mut(cap);
+        let (vx, r) = r.split_at_mut(cap);
+        let (vy, r) = r.split_at_mut(cap);
+        let (vz, r) = r.split_at_mut(cap);
+        let (life, r) = r.split_at_mut(cap);
+        let age = &mut r[..cap];
         Ok(Self { x, y, z, vx, vy, vz, life, age, kind: &mut kind[..cap], id })
     }
 

@@ -31,34 +31,6 @@ use bytemuck::Pod;
 /// Alignment of every region (a cache line; also the widest SIMD load).
 pub const REGION_ALIGN: usize = 64;
 
-/// Bytes [`Layout::bytes`] sets aside for a region of `bytes` bytes: an odd number of cache
-/// lines. Regions of power-of-two sizes would otherwise all start at the same offset in a
-/// 4 KiB page, that is in the same L1 set (and the same L2 set), and a stage walking more of
-/// them in step than the L1 has ways (12 on Zen 5) would evict its own lines
-/// (benches/RESULTS.md); an odd number of lines moves each start one line on.
-const fn reserved(bytes: usize) -> usize {
-    (bytes.div_ceil(REGION_ALIGN) | 1) * REGION_ALIGN
-}
-
-/// Entries from the start of one column to the next in a workspace block of several 4-byte
-/// columns of `cap` entries (the foam's, the triangles', the density stage's, the samples'):
-/// an odd number of cache lines, so that columns walked in step at one index fall in
-/// different cache sets, for the reason [`reserved`] gives for regions; 0 for no entries.
-/// The carving functions ([`FoamColumns::carve`], [`TrianglesMut::carve`],
-/// [`DensityBuffers::carve`]) spread their columns evenly over the block they are given, so
-/// a block of k strides puts them this far apart.
-pub const fn column_stride(cap: usize) -> usize {
-    if cap == 0 { 0 } else { (cap.div_ceil(16) | 1) * 16 }
-}
-
-/// `block` cut into `K` columns of `cap` entries spread evenly over it: column c starts at
-/// c·⌊len/K⌋ ([`column_stride`] apart in a workspace). The caller checks `K·cap ≤ len`.
-pub(crate) fn spread_columns<T, const K: usize>(block: &mut [T], cap: usize) -> [&mut [T]; K] {
-    debug_assert!(K * cap <= block.len());
-    let mut strides = block.chunks_exact_mut((block.len() / K).max(1));
-    core::array::from_fn(|_| strides.next().map_or_else(Default::default, |c| &mut c[..cap]))
-}
-
 /// u64 words of the state header at the start of every block.
 pub const HEADER_WORDS: usize = 8;
 const MAGIC: u64 = u64::from_le_bytes(*b"froth\0ws");
@@ -185,17 +157,13 @@ impl Layout {
                 Count::Triangles => self.capacities.triangles,
                 Count::Foam => self.capacities.foam,
                 Count::FoamNodes => (self.capacities.foam > 0) as usize * self.grid.nodes(),
-                Count::SampleColumns => {
-                    column_stride(self.capacities.foam) * sample_columns(self.sampler)
-                }
+                Count::SampleColumns => self.capacities.foam * sample_columns(self.sampler),
                 Count::GridU32 => self.grid_layout().map_or(0, |g| g.u32s() + 2 * g.cell_words()),
                 Count::GridF32 => self.grid_layout().map_or(0, |g| g.f32s() + g.vorticity_len()),
                 Count::WaterGridU32 => self.water_grid_layout().map_or(0, |g| g.u32s()),
                 Count::WaterGridF32 => self.water_grid_layout().map_or(0, |g| g.f32s()),
             };
-            // A block of several columns keeps them a stride apart.
-            let len = if per > 1 { column_stride(unit) * per } else { unit * per };
-            Region { name, len, elem }
+            Region { name, len: unit * per, elem }
         })
     }
 
@@ -244,7 +212,8 @@ impl Layout {
 
     /// Bytes a block must have to be carved into this layout, whatever its alignment.
     pub fn bytes(&self) -> usize {
-        REGION_ALIGN + self.regions().map(|r| reserved(r.len * r.elem)).sum::<usize>()
+        REGION_ALIGN
+            + self.regions().map(|r| (r.len * r.elem).next_multiple_of(REGION_ALIGN)).sum::<usize>()
     }
 }
 
@@ -259,11 +228,9 @@ impl<'a> Carver<'a> {
     fn take<T: Pod>(&mut self, r: Region) -> Result<&'a mut [T]> {
         debug_assert_eq!(r.elem, core::mem::size_of::<T>());
         let rest = core::mem::take(&mut self.rest);
-        // Only the first region needs the pad: every reserved span is a whole number of lines.
         let pad = rest.as_ptr().align_offset(REGION_ALIGN);
         let bytes = r.len * r.elem;
-        let span = reserved(bytes);
-        if pad.saturating_add(span) > rest.len() {
+        if pad.saturating_add(bytes) > rest.len() {
             return Err(Error::BufferTooSmall {
                 buffer: r.name,
                 needed: self.needed,
@@ -271,9 +238,9 @@ impl<'a> Carver<'a> {
             });
         }
         let (_, rest) = rest.split_at_mut(pad);
-        let (mine, rest) = rest.split_at_mut(span);
+        let (mine, rest) = rest.split_at_mut(bytes);
         self.rest = rest;
-        Ok(bytemuck::cast_slice_mut(&mut mine[..bytes]))
+        Ok(bytemuck::cast_slice_mut(mine))
     }
 }
 

@@ -241,9 +241,8 @@ fn the_grid_sampler_carves_no_sample_columns_for_angular_momentum() {
         layout.regions().find(|r| r.name == "samples.f32").expect("a sample region").len
     };
     // Velocity, weight, ω and η; the particle sampler also ω_L and the centre offset.
-    let stride = froth_core::workspace::column_stride(caps.foam);
-    assert_eq!(samples(WaterSampler::Grid), 10 * stride);
-    assert_eq!(samples(WaterSampler::Particles), 16 * stride);
+    assert_eq!(samples(WaterSampler::Grid), 10 * caps.foam);
+    assert_eq!(samples(WaterSampler::Particles), 16 * caps.foam);
     // The particle sampler's layout still runs METHOD §13 (its columns are carved).
     let s = scene();
     let params = Params {
@@ -264,40 +263,4 @@ fn the_grid_sampler_carves_no_sample_columns_for_angular_momentum() {
         st.ran.contains(Stages::ANGULAR_MOMENTUM)
     });
     assert!(ran, "angular momentum never ran");
-}
-
-/// Columns a stage walks in step at one index start in different L1 sets (64-byte lines of a
-/// 4 KiB page), even with power-of-two capacities, which would put every packed column at
-/// the same offset in its page: emission reads 25 triangle columns at once, more than an L1
-/// has ways.
-#[test]
-fn columns_walked_in_step_start_in_different_cache_sets() {
-    let caps = Capacities { water: 1 << 12, triangles: 1 << 12, foam: 1 << 13 };
-    let layout = Layout::new(camera().grid(), caps);
-    let mut block = vec![0u64; layout.bytes().div_ceil(8)];
-    let ws = Workspace::from_pod(layout, &mut block).unwrap();
-    let set = |p: *const u8| (p as usize / 64) % 64;
-    let f32s = |cols: &[&[f32]]| cols.iter().map(|c| set(c.as_ptr().cast())).collect::<Vec<_>>();
-    let distinct = |what: &str, sets: Vec<usize>| {
-        let mut unique = sets.clone();
-        unique.sort_unstable();
-        unique.dedup();
-        assert_eq!(unique.len(), sets.len(), "{what}: sets {sets:?}");
-    };
-    let t = ws.triangles();
-    let mut cols: Vec<&[f32]> = t.screen.iter().chain(&t.world).flatten().copied().collect();
-    cols.extend([t.area, t.accel, t.control]);
-    cols.extend(t.vel);
-    let mut sets = f32s(&cols);
-    sets.push(set(t.id.as_ptr().cast()));
-    assert_eq!(sets.len(), TRIANGLE_F32_COLUMNS + 1);
-    distinct("triangles", sets);
-    let f = ws.foam();
-    let mut sets = f32s(&[f.x, f.y, f.z, f.vx, f.vy, f.vz, f.life, f.age]);
-    sets.extend([set(f.kind.as_ptr()), set(f.id.as_ptr().cast())]);
-    distinct("foam", sets);
-    let p = ws.projected();
-    let mut sets = f32s(&[p.xp, p.yp, p.zp, p.rp, p.dv]);
-    sets.push(set(p.src.as_ptr().cast()));
-    distinct("projected", sets);
 }

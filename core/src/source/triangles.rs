@@ -2,7 +2,6 @@
 
 use crate::error::{Error, Result};
 use crate::pipeline::Runner;
-use crate::workspace::spread_columns;
 use core::ops::Range;
 
 /// f32 columns per triangle: 9 screen, 9 world coordinates, area, d̄, M̄ and 3 velocity.
@@ -68,11 +67,16 @@ pub struct Triangles<'a> {
     pub id: &'a [u32],
 }
 
+fn split3(r: &mut [f32], cap: usize) -> ([&mut [f32]; 3], &mut [f32]) {
+    let (a, r) = r.split_at_mut(cap);
+    let (b, r) = r.split_at_mut(cap);
+    let (c, r) = r.split_at_mut(cap);
+    ([a, b, c], r)
+}
+
 impl<'a> TrianglesMut<'a> {
     /// Carves an empty buffer of capacity `id.len()` from `f32s` (at least
-    /// [`TRIANGLE_F32_COLUMNS`]·capacity entries, the columns spread evenly over it: a
-    /// workspace gives it [`TRIANGLE_F32_COLUMNS`]·[`crate::workspace::column_stride`]) and
-    /// `id`.
+    /// [`TRIANGLE_F32_COLUMNS`]·capacity entries) and `id`.
     pub fn carve(f32s: &'a mut [f32], id: &'a mut [u32]) -> Result<Self> {
         let cap = id.len();
         let needed = TRIANGLE_F32_COLUMNS * cap;
@@ -83,13 +87,19 @@ impl<'a> TrianglesMut<'a> {
                 got: f32s.len(),
             });
         }
-        let [s00, s01, s02, s10, s11, s12, s20, s21, s22, rest @ ..] =
-            spread_columns::<_, TRIANGLE_F32_COLUMNS>(f32s, cap);
-        let [w00, w01, w02, w10, w11, w12, w20, w21, w22, area, accel, control, v0, v1, v2] = rest;
-        let vel = [v0, v1, v2];
+        let (s0, r) = split3(f32s, cap);
+        let (s1, r) = split3(r, cap);
+        let (s2, r) = split3(r, cap);
+        let (w0, r) = split3(r, cap);
+        let (w1, r) = split3(r, cap);
+        let (w2, r) = split3(r, cap);
+        let (area, r) = r.split_at_mut(cap);
+        let (accel, r) = r.split_at_mut(cap);
+        let (control, r) = r.split_at_mut(cap);
+        let (vel, _) = split3(r, cap);
         Ok(Self {
-            screen: [[s00, s01, s02], [s10, s11, s12], [s20, s21, s22]],
-            world: [[w00, w01, w02], [w10, w11, w12], [w20, w21, w22]],
+            screen: [s0, s1, s2],
+            world: [w0, w1, w2],
             area,
             accel,
             control,
