@@ -744,9 +744,9 @@ pub fn splat_rows(
             for (j, dy) in rows_hit {
                 let w = kernel_lanes(k, dx2, dy);
                 let at = (j - row0) * nx + i0;
-                (Wide::load(&rho[at..]) + w).store(&mut rho[at..]);
+                add_lanes(&mut rho[at..at + width], w);
                 if new {
-                    (Wide::load(&rho_new[at..]) + w).store(&mut rho_new[at..]);
+                    add_lanes(&mut rho_new[at..at + width], w);
                 }
             }
             continue;
@@ -937,8 +937,14 @@ fn splat_lanes<L: Lane, const N: usize>(
     let dx = L::ramp(i as f32) * L::splat(k.span.spacing) - L::splat(xp);
     let w = kernel_lanes(k, dx * dx, dy);
     for line in lines.iter_mut() {
-        (L::load(&line[i..]) + w).store(&mut line[i..]);
+        add_lanes(&mut line[i..i + L::WIDTH], w);
     }
+}
+
+/// Adds `w` to the lane group `s` (sliced to it: one bounds check for the load and the store).
+#[inline(always)]
+fn add_lanes<L: Lane>(s: &mut [f32], w: L) {
+    (L::load(s) + w).store(s);
 }
 
 /// [`DensityConsts::kernel`] in lanes from fl(dx²) per lane and the row's dy.
