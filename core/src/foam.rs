@@ -173,7 +173,7 @@ impl<'a> FoamColumns<'a> {
         mut kept: impl FnMut(&mut FoamColumns, usize, usize) -> u64,
     ) -> usize {
         // Kept particles move in runs (one block copy per column between two removed ones),
-        // so the rare deaths of a frame cost a few block copies, not a rewrite of the pool.
+        // not one by one; a run already in place does not move.
         let (mut w, mut run) = (0, 0);
         for at in (0..n).step_by(RETAIN_GROUP) {
             let len = (n - at).min(RETAIN_GROUP);

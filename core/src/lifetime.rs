@@ -142,6 +142,7 @@ fn stays_lanes<L: Lane>(domain: &Domain, life: &[f32], pos: [&[f32]; 3]) -> u32 
     L::bits(m)
 }
 
+/// Whether particle `i` survives: alive and inside `domain`; counts the others in `stats`.
 #[inline(always)]
 fn keep(domain: &Domain, stats: &mut LifetimeStats, c: &FoamColumns, i: usize) -> bool {
     if !(c.life[i] > 0.0) {
