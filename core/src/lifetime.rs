@@ -98,34 +98,42 @@ pub fn age(
 /// chunk's front (`alive` of them; [`FoamPool::join_chunks`] then joins the chunks).
 pub(crate) fn age_chunk(k: &AgeConsts<f32>, domain: &Domain, c: &mut FoamColumns) -> LifetimeStats {
     let n = c.id.len();
-    let width = <Wide as Lane>::WIDTH;
-    let all = (1u64 << width) - 1;
     let mut stats = LifetimeStats::default();
-    // One pass: each lane group is aged and judged while in cache. A group whose particles
-    // all stay (most of them) is judged in lanes; any other one by one, which counts the dead.
+    // One pass: each lane group is aged and judged while in cache.
     stats.alive = c.retain_groups(n, |c, at, len| {
         let (mut bits, mut i) = (0, at);
-        while i + width <= at + len {
-            // Each column sliced to the group once: no bounds checks per lane.
-            let end = i + width;
-            age_lanes::<Wide>(k, &c.kind[i..end], &mut c.life[i..end], &mut c.age[i..end], 0);
-            let pos = [&c.x[i..end], &c.y[i..end], &c.z[i..end]];
-            let mut group = stays_lanes::<Wide>(domain, &c.life[i..end], pos) as u64;
-            if group != all {
-                group =
-                    (0..width).fold(0, |b, l| b | (keep(domain, &mut stats, c, i + l) as u64) << l);
-            }
-            bits |= group << (i - at);
-            i += width;
+        while i + <Wide as Lane>::WIDTH <= at + len {
+            bits |= age_group::<Wide>(k, domain, &mut stats, c, i) << (i - at);
+            i += <Wide as Lane>::WIDTH;
         }
-        while i < at + len {
-            age_lanes::<f32>(k, c.kind, c.life, c.age, i);
-            bits |= (keep(domain, &mut stats, c, i) as u64) << (i - at);
-            i += 1;
+        for i in i..at + len {
+            bits |= age_group::<f32>(k, domain, &mut stats, c, i) << (i - at);
         }
         bits
     });
     stats
+}
+
+/// Ages particles `i .. i + L::WIDTH` and returns their verdicts (bit l for particle i + l).
+/// A group whose particles all stay (most of them) is judged in lanes; any other one by one,
+/// which counts the dead.
+#[inline(always)]
+fn age_group<L: Lane>(
+    k: &AgeConsts<f32>,
+    domain: &Domain,
+    stats: &mut LifetimeStats,
+    c: &mut FoamColumns,
+    i: usize,
+) -> u64 {
+    // Each column sliced to the group once: no bounds checks per lane.
+    let end = i + L::WIDTH;
+    age_lanes::<L>(k, &c.kind[i..end], &mut c.life[i..end], &mut c.age[i..end]);
+    let pos = [&c.x[i..end], &c.y[i..end], &c.z[i..end]];
+    let stays = stays_lanes::<L>(domain, &c.life[i..end], pos) as u64;
+    if stays == (1 << L::WIDTH) - 1 {
+        return stays;
+    }
+    (0..L::WIDTH).fold(0, |b, l| b | (keep(domain, stats, c, i + l) as u64) << l)
 }
 
 /// [`keep`]'s verdict in lanes for the particles of one lane group (`life` and the position
@@ -156,20 +164,16 @@ fn keep(domain: &Domain, stats: &mut LifetimeStats, c: &FoamColumns, i: usize) -
     }
 }
 
+/// One lane group's ageing (the columns sliced to it): life −= dt (λ_w·dt for wave foam),
+/// age += dt.
 #[inline(always)]
-fn age_lanes<L: Lane>(
-    k: &AgeConsts<f32>,
-    kind: &[u8],
-    life: &mut [f32],
-    age: &mut [f32],
-    i: usize,
-) {
+fn age_lanes<L: Lane>(k: &AgeConsts<f32>, kind: &[u8], life: &mut [f32], age: &mut [f32]) {
     let mut rate = [0.0f32; 8];
-    for (r, &kind) in rate.iter_mut().zip(&kind[i..i + L::WIDTH]) {
+    for (r, &kind) in rate.iter_mut().zip(kind) {
         *r = if kind == FoamKind::Wave as u8 { k.wave_dt } else { k.dt };
     }
-    (L::load(&life[i..]) - L::load(&rate)).store(&mut life[i..]);
-    (L::load(&age[i..]) + L::splat(k.dt)).store(&mut age[i..]);
+    (L::load(life) - L::load(&rate)).store(life);
+    (L::load(age) + L::splat(k.dt)).store(age);
 }
 
 /// Deletes dead and out-of-domain particles by stable compaction and counts them.
